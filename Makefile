@@ -1,0 +1,37 @@
+# Two entry points for a new user: `make demo` (the whole pipeline on the built-in simulated benchmark)
+# and `make test` (the test suite). Both set up a Python 3.12 virtual environment in .venv first.
+SHELL := /bin/bash
+VENV ?= .venv
+PY := $(VENV)/bin/python
+# lerobot 0.6 needs Python 3.12: take it from pyenv when present, else python3.12 on PATH.
+PYTHON312 ?= $(shell (pyenv prefix 3.12.1 2>/dev/null || pyenv prefix 3.12 2>/dev/null) | head -n1 | sed 's|$$|/bin/python|' | grep -v '^/bin/python$$' || command -v python3.12)
+DEMO_DIR ?= outputs/demo
+
+.PHONY: setup test demo lint bench clean-venv
+
+$(VENV)/.installed: pyproject.toml
+	@command -v ffmpeg >/dev/null || { echo "Installing system FFmpeg (video decoding)"; \
+	  (apt-get update -qq && apt-get install -y -qq --no-install-recommends ffmpeg) >/dev/null || \
+	  echo "warning: could not install ffmpeg; lerobot will fall back to PyAV"; }
+	@test -n "$(PYTHON312)" || { echo "error: Python 3.12 not found (pyenv install 3.12 or set PYTHON312=/path/to/python3.12)"; exit 1; }
+	@test -x $(PY) || $(PYTHON312) -m venv $(VENV)
+	$(PY) -m pip install -q -U pip 'setuptools>=69.0.3' wheel
+	$(PY) -m pip install -q -e '.[sim,dev]'
+	@touch $@
+
+setup: $(VENV)/.installed
+
+test: setup
+	MUJOCO_GL=egl HF_HUB_OFFLINE=1 $(PY) -m pytest -q
+
+lint: setup
+	$(VENV)/bin/ruff check . && $(VENV)/bin/ruff format --check .
+
+demo: setup
+	MUJOCO_GL=egl HF_HUB_OFFLINE=1 $(VENV)/bin/contactguard-demo --output_dir=$(DEMO_DIR)
+
+bench: setup
+	MUJOCO_GL=egl HF_HUB_OFFLINE=1 $(VENV)/bin/contactguard-bench
+
+clean-venv:
+	rm -rf $(VENV)

@@ -1,0 +1,128 @@
+"""The methods of the paper's comparison tables, each a feature builder + scorer (see `methods.py`).
+
+ContactGuard (the guard's own frozen probe on z_hat_{t+K}), Current latent (probe on z_t), Direct-linear
+(probe on [z_t, chunk]), Direct-MLP small / large (`mlp.py`), RND (success-only, `detectors.py`), and the
+world-model variants (single view, with state) that need their own checkpoints and their own encodings of the
+same attempts.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from functools import partial
+from pathlib import Path
+
+from lerobot_contactguard.evaluation.detectors import RNDConfig, RNDDetector
+from lerobot_contactguard.evaluation.methods import (
+    FrozenScorer,
+    Method,
+    current_latent_features,
+    direct_features,
+    predicted_latent_features,
+)
+from lerobot_contactguard.evaluation.mlp import DirectMLP, MLPSweepConfig
+from lerobot_contactguard.probe import FailureProbe
+
+GUARD = "ContactGuard"
+CURRENT = "Current latent"
+DIRECT_LINEAR = "Direct-linear"
+MLP_SMALL = "Direct-MLP small"
+MLP_LARGE = "Direct-MLP large"
+RND = "RND (success-only)"
+SINGLE_VIEW = "World model, single view"
+WITH_STATE = "World model + state"
+RND_LATENTS = ("current", "predicted")
+
+
+@dataclass
+class BaselineConfig:
+    """Which comparison rows to fit (each on the same train split, thresholded on the same validation split)."""
+
+    current_latent: bool = True
+    """Current latent: the guard's probe family on z_t instead of z_hat_{t+K}."""
+    direct_linear: bool = True
+    """Direct-linear: the probe family on [z_t, flattened normalised chunk]."""
+    direct_mlp: bool = True
+    """Direct-MLP small (1 hidden layer) and large (2 hidden layers), swept over `mlp`."""
+    mlp: MLPSweepConfig = field(default_factory=MLPSweepConfig)
+    """Grid and schedule of the Direct-MLP sweep (default: the paper's 27-point grid)."""
+    mlp_cheap: bool = False
+    """Replace `mlp` by MLPSweepConfig.cheap(), a one-point grid with a short schedule, for CI and smoke runs."""
+    rnd: bool = True
+    """RND, the success-only reference detector."""
+    rnd_latent: str = "current"
+    """Which latent RND reads: "current" (z_t, the observation at the trigger) or "predicted" (z_hat_{t+K})."""
+    rnd_config: RNDConfig = field(default_factory=RNDConfig)
+    """Networks and schedule of RND."""
+    single_view_world_model: Path | None = None
+    """A contactguard_wm checkpoint trained on one camera (LeWM in the paper); None: the row is "not run"."""
+    state_world_model: Path | None = None
+    """A contactguard_wm checkpoint trained with use_state=True; None: the row is "not run"."""
+
+    def __post_init__(self) -> None:
+        if self.rnd_latent not in RND_LATENTS:
+            raise ValueError(f"rnd_latent must be one of {RND_LATENTS}, got {self.rnd_latent!r}")
+        if self.mlp_cheap:
+            self.mlp = MLPSweepConfig.cheap()
+        for name in ("single_view_world_model", "state_world_model"):
+            path = getattr(self, name)
+            if path is not None and not Path(path).is_dir():
+                raise FileNotFoundError(f"baselines.{name}={path} is not a directory")
+
+
+def guard_method(world_model, probe: FailureProbe) -> Method:
+    """The guard as deployed: its frozen probe and tau on z_hat_{t+K}."""
+    return Method(
+        GUARD,
+        predicted_latent_features(world_model),
+        partial(FrozenScorer, probe),
+        trained=False,
+        description="guard probe and tau as saved by contactguard-fit, on z_hat_{t+K}",
+    )
+
+
+def refit_guard_method(world_model) -> Method:
+    """The guard's recipe with a fresh probe (for cross-validation and refit ablations)."""
+    return Method(
+        GUARD, predicted_latent_features(world_model), FailureProbe, description="probe on z_hat_{t+K}"
+    )
+
+
+def world_model_method(name: str, world_model) -> Method:
+    """A world-model variant: the guard's recipe on another checkpoint's rollouts (fit on its own encodings)."""
+    return Method(
+        name, predicted_latent_features(world_model), FailureProbe, description="probe on its z_hat_{t+K}"
+    )
+
+
+def baseline_methods(cfg: BaselineConfig, world_model) -> list[Method]:
+    """The enabled rows that read the guard's own world model's encodings."""
+    methods = []
+    if cfg.current_latent:
+        methods.append(Method(CURRENT, current_latent_features, FailureProbe, description="probe on z_t"))
+    if cfg.direct_linear:
+        methods.append(
+            Method(DIRECT_LINEAR, direct_features, FailureProbe, description="probe on [z_t, chunk]")
+        )
+    if cfg.direct_mlp:
+        methods += [
+            Method(
+                MLP_SMALL, direct_features, partial(DirectMLP, 1, cfg.mlp), description="1-hidden-layer MLP"
+            ),
+            Method(
+                MLP_LARGE, direct_features, partial(DirectMLP, 2, cfg.mlp), description="2-hidden-layer MLP"
+            ),
+        ]
+    if cfg.rnd:
+        latent = (
+            current_latent_features if cfg.rnd_latent == "current" else predicted_latent_features(world_model)
+        )
+        methods.append(
+            Method(
+                RND,
+                latent,
+                partial(RNDDetector, cfg.rnd_config),
+                description=f"RND on the {cfg.rnd_latent} latent",
+            )
+        )
+    return methods

@@ -1,0 +1,233 @@
+"""One evaluation of a guard: held-out table, ablations, counterfactual swap and the cross-validation protocol.
+
+Inputs are a world model, the guard's fitted probe and AttemptFeatures per split (see `data.py` to build them
+from datasets); output is an `EvaluationResults` for `report.write_outputs`.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass, field
+
+import numpy as np
+import torch
+from tqdm.auto import tqdm
+
+from lerobot_contactguard.evaluation.ablations import AblationConfig, counterfactual_swap, run_ablations
+from lerobot_contactguard.evaluation.baselines import (
+    GUARD,
+    RND,
+    SINGLE_VIEW,
+    WITH_STATE,
+    BaselineConfig,
+    baseline_methods,
+    guard_method,
+    refit_guard_method,
+    world_model_method,
+)
+from lerobot_contactguard.evaluation.cross_validation import (
+    CVConfig,
+    out_of_fold_scores,
+    paired_bootstrap_auc_difference,
+    per_seed_auc,
+)
+from lerobot_contactguard.evaluation.held_out import (
+    MethodResult,
+    NotRun,
+    Splits,
+    ThresholdConfig,
+    evaluate_method,
+)
+from lerobot_contactguard.evaluation.methods import Method, check_same_world_model
+from lerobot_contactguard.evaluation.metrics import check_binary_labels
+from lerobot_contactguard.evaluation.report import CVRow, EvaluationResults
+from lerobot_contactguard.probe import FailureProbe
+
+logger = logging.getLogger(__name__)
+
+
+@dataclass
+class EvaluationConfig:
+    """What to measure beyond the guard's own held-out metrics."""
+
+    threshold: ThresholdConfig | None = None
+    """How the fitted baselines choose tau on validation; None: the way the guard's probe chose its tau."""
+    baselines: BaselineConfig = field(default_factory=BaselineConfig)
+    """Comparison rows."""
+    ablations: AblationConfig = field(default_factory=AblationConfig)
+    """Corrupted-chunk ablations and the counterfactual swap."""
+    cv: CVConfig = field(default_factory=CVConfig)
+    """The seeds x folds protocol and the paired bootstrap."""
+
+
+@dataclass(frozen=True)
+class WorldModelVariant:
+    """Another world model's encodings of the same attempts (single view, with state), or why it is absent."""
+
+    name: str
+    world_model: object | None = None
+    splits: Splits | None = None
+    reason: str = ""
+
+
+def guard_threshold(probe: FailureProbe) -> ThresholdConfig:
+    """The guard's own threshold rule, so baselines are thresholded like the guard."""
+    method = probe.threshold_method or "youden"
+    return ThresholdConfig(method, float(probe.val_metrics.get("target_far", probe.config.target_far)))
+
+
+def zero_action(world_model) -> np.ndarray:
+    """(A,) the normalised image of the command 0 in robot units."""
+    with torch.no_grad():
+        return world_model.normalize_actions(torch.zeros(world_model.action_dim)).cpu().numpy()
+
+
+def same_attempts(a: Splits, b: Splits, name: str) -> None:
+    """Raise unless b encodes the same attempts as a (same episodes, attempts and labels per split)."""
+    for split, feats in a.present().items():
+        other = getattr(b, split)
+        keys = ("episode_index", "attempt_index", "labels")
+        if other is None or any(not np.array_equal(getattr(feats, k), getattr(other, k)) for k in keys):
+            raise ValueError(
+                f"{name}: its {split} attempts differ from the guard's; encode the same datasets"
+            )
+
+
+def held_out(
+    world_model, probe: FailureProbe, splits: Splits, cfg: EvaluationConfig, variants: list[WorldModelVariant]
+) -> tuple[list[MethodResult | NotRun], dict[str, Method]]:
+    """The held-out table (guard first) and the methods that ran on the guard's encodings."""
+    threshold = cfg.threshold or guard_threshold(probe)
+    methods = [guard_method(world_model, probe), *baseline_methods(cfg.baselines, world_model)]
+    rows = [evaluate_method(m, splits, threshold) for m in tqdm(methods, desc="held-out methods")]
+    for variant in variants:
+        if variant.world_model is None:
+            rows.append(NotRun(variant.name, variant.reason))
+            continue
+        same_attempts(splits, variant.splits, variant.name)
+        rows.append(
+            evaluate_method(world_model_method(variant.name, variant.world_model), variant.splits, threshold)
+        )
+    ran = {m.name: m for m in methods}
+    return rows, ran
+
+
+def cross_validate(
+    methods: dict[str, Method], splits: Splits, cfg: CVConfig
+) -> tuple[list[CVRow], dict[str, object]]:
+    """Seeds x folds over the pool of every present split; bootstrap of each method minus the reference."""
+    present = splits.present()
+    y = np.concatenate([splits.labels(s) for s in present])
+    groups = np.concatenate(
+        [i * 1_000_000 + np.asarray(f.episode_index) for i, f in enumerate(present.values())]
+    )  # (N,) episodes of different splits never share an id
+    oof = {}
+    for name in [n for n in cfg.methods if n in methods]:
+        x = np.concatenate([methods[name].features(f, None) for f in present.values()])
+        oof[name] = out_of_fold_scores(methods[name].make_scorer, x, y, groups, cfg, desc=f"cv {name}")
+    rows = [CVRow(name, per_seed_auc(y, scores).tolist()) for name, scores in oof.items()]
+    boot = {}
+    if cfg.reference in oof:
+        for name in (n for n in oof if n != cfg.reference):
+            boot[name] = paired_bootstrap_auc_difference(
+                y, oof[name], oof[cfg.reference], cfg, desc=f"bootstrap {name}"
+            )
+    return rows, boot
+
+
+def protocol_notes(cfg: EvaluationConfig, threshold: ThresholdConfig) -> list[str]:
+    """How the numbers were made, for the report."""
+    scoring = (
+        "a fresh probe fit on corrupted train rollouts"
+        if cfg.ablations.refit_probe
+        else "the guard's frozen probe and tau"
+    )
+    mlp = cfg.baselines.mlp
+    grid = len(mlp.hidden_sizes) * len(mlp.dropouts) * len(mlp.weight_decays)
+    return [
+        f"Fitted baselines choose tau on validation by {threshold.method}"
+        + (f" (target FAR {threshold.target_far})" if threshold.method == "far" else "")
+        + ".",
+        f"Ablations re-roll the world model under the corrupted test chunks, scored with {scoring}.",
+        f"Direct-MLP sweep: {grid} configuration{'s' if grid != 1 else ''}, early stopping patience {mlp.patience} on internal validation AUC.",
+        f"Cross-validation pools every given split (train, val, test); "
+        f"{'episodes are kept within one fold' if cfg.cv.group_by_episode else 'attempts are folded independently'}.",
+    ]
+
+
+def check_splits(world_model, splits: Splits) -> None:
+    """Every split was encoded by `world_model` and holds both classes."""
+    fingerprint = world_model.fingerprint()
+    for split, feats in splits.present().items():
+        check_same_world_model(feats, fingerprint, f"the {split} attempts")
+        check_binary_labels(feats.labels, f"the {split} split")
+
+
+def ablate(
+    res: EvaluationResults,
+    ran: dict[str, Method],
+    world_model,
+    splits: Splits,
+    cfg: EvaluationConfig,
+    threshold: ThresholdConfig,
+) -> None:
+    """Fill res.ablations (corrupted chunks) and res.swap (counterfactual swap)."""
+    if cfg.ablations.enabled:
+        res.ablations = run_ablations(
+            ran[GUARD], FailureProbe, splits, cfg.ablations, threshold, zero_action(world_model)
+        )
+    if cfg.ablations.counterfactual:
+        # RND's score is a novelty, not a probability: its change would not read as a change in P(fail).
+        fitted = {r.name: (ran[r.name], r.scorer) for r in res.run() if r.name in ran and r.name != RND}
+        res.swap = counterfactual_swap(fitted, splits.test, seed=cfg.ablations.seed)
+
+
+def cross_validate_pool(
+    res: EvaluationResults, ran: dict[str, Method], world_model, splits: Splits, cfg: CVConfig
+) -> None:
+    """Fill res.cv and res.bootstrap, or note why the pool is too small for the folds."""
+    counts = np.bincount(np.concatenate([f.labels for f in splits.present().values()]), minlength=2)
+    if counts.min() < cfg.n_folds:
+        res.notes.append(
+            f"cross-validation not run: {cfg.n_folds} folds need at least as many attempts of each class, "
+            f"the pool has {counts[0]} successes and {counts[1]} failures"
+        )
+        return
+    trainable = {**ran, GUARD: refit_guard_method(world_model)}
+    res.cv, res.bootstrap = cross_validate(trainable, splits, cfg)
+
+
+def evaluate_guard(
+    world_model,
+    probe: FailureProbe,
+    splits: Splits,
+    cfg: EvaluationConfig,
+    variants: list[WorldModelVariant] | None = None,
+    provenance: dict | None = None,
+) -> EvaluationResults:
+    """Every table of the paper's offline evaluation for one guard (world model + fitted probe)."""
+    check_splits(world_model, splits)
+    if variants is None:
+        variants = [
+            WorldModelVariant(SINGLE_VIEW, reason="no single-view checkpoint given"),
+            WorldModelVariant(WITH_STATE, reason="no with-state checkpoint given"),
+        ]
+    rows, ran = held_out(world_model, probe, splits, cfg, variants)
+    threshold = cfg.threshold or guard_threshold(probe)
+    res = EvaluationResults(
+        guard=GUARD,
+        provenance=provenance or {},
+        counts={
+            s: {"failures": int(f.labels.sum()), "successes": int((f.labels == 0).sum())}
+            for s, f in splits.present().items()
+        },
+        held_out=rows,
+        cv_reference=cfg.cv.reference,
+        descriptions={m.name: m.description for m in ran.values()},
+        notes=protocol_notes(cfg, threshold),
+    )
+    ablate(res, ran, world_model, splits, cfg, threshold)
+    if cfg.cv.enabled:
+        cross_validate_pool(res, ran, world_model, splits, cfg.cv)
+    logger.info("guard test AUC %.3f", res.find(GUARD).metrics.auc)
+    return res

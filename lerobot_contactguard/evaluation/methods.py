@@ -1,0 +1,131 @@
+"""A monitor under evaluation = a feature builder + a scorer; baselines and ablations are all of this form.
+
+A feature builder turns labelled attempts (an `AttemptFeatures`) and optional replacement actions into a feature
+matrix X (N, F). A scorer has FailureProbe's interface (`fit(X, y)`, `predict_proba(X)`,
+`choose_threshold(X_val, y_val, method, target_far)`, `tau`). Evaluation then runs the same procedure for every
+method: fit on train, threshold on validation, score the test split.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Protocol
+
+import numpy as np
+
+from lerobot_contactguard.evaluation.metrics import check_binary_labels
+from lerobot_contactguard.probe import select_threshold
+
+if TYPE_CHECKING:
+    from lerobot_contactguard.features import AttemptFeatures
+
+
+class Scorer(Protocol):
+    """What evaluation needs of a failure monitor (FailureProbe, DirectMLP and RNDDetector provide it)."""
+
+    tau: float | None
+
+    def fit(self, x: np.ndarray, y: np.ndarray) -> Scorer: ...
+
+    def predict_proba(self, x: np.ndarray) -> np.ndarray: ...
+
+    def choose_threshold(
+        self, x_val: np.ndarray, y_val: np.ndarray, method: str = "youden", target_far: float = 0.1
+    ) -> float: ...
+
+
+FeatureBuilder = Callable[["AttemptFeatures", "np.ndarray | None"], np.ndarray]
+"""(attempts, actions (N, K, A) normalised or None for the recorded ones) -> X (N, F)."""
+
+
+@dataclass(frozen=True)
+class Method:
+    """One row of the evaluation tables."""
+
+    name: str
+    """Row label, e.g. "ContactGuard", "Current latent"."""
+    features: FeatureBuilder
+    """How X is made from the attempts (and optionally replaced actions)."""
+    make_scorer: Callable[[], Scorer]
+    """A fresh, unfitted scorer (or a frozen one whose fit is a no-op)."""
+    trained: bool = True
+    """False for a frozen scorer (the guard's own probe): no train/val split is needed."""
+    description: str = ""
+    """One line for the report."""
+
+
+class ValidationThreshold:
+    """choose_threshold for scorers that define predict_proba, with FailureProbe's conventions."""
+
+    tau: float | None = None
+
+    def predict_proba(self, x: np.ndarray) -> np.ndarray:
+        raise NotImplementedError
+
+    def choose_threshold(
+        self, x_val: np.ndarray, y_val: np.ndarray, method: str = "youden", target_far: float = 0.1
+    ) -> float:
+        """Set and return tau from validation attempts (Youden's J or the lowest tau with FAR <= target_far)."""
+        y_val = check_binary_labels(y_val, "validation split")
+        self.tau = select_threshold(y_val, self.predict_proba(x_val), method, target_far)
+        return self.tau
+
+
+class FrozenScorer:
+    """A fitted scorer whose fit and threshold are frozen: the guard's own probe and tau, used as deployed."""
+
+    def __init__(self, scorer: Scorer) -> None:
+        if scorer.tau is None:
+            raise ValueError("FrozenScorer needs a scorer with a chosen threshold (tau is None)")
+        self._scorer = scorer
+        self.tau = scorer.tau
+
+    def fit(self, x: np.ndarray, y: np.ndarray) -> FrozenScorer:
+        """No-op: the wrapped scorer stays as fitted."""
+        return self
+
+    def predict_proba(self, x: np.ndarray) -> np.ndarray:
+        return self._scorer.predict_proba(x)
+
+    def choose_threshold(
+        self, x_val: np.ndarray, y_val: np.ndarray, method: str = "youden", target_far: float = 0.1
+    ) -> float:
+        """No-op: returns the frozen tau."""
+        return self.tau
+
+
+def current_latent_features(attempts: AttemptFeatures, actions: np.ndarray | None = None) -> np.ndarray:
+    """z_t (N, D); the actions are ignored by construction."""
+    return np.asarray(attempts.current_latent(), dtype=np.float64)
+
+
+def direct_features(attempts: AttemptFeatures, actions: np.ndarray | None = None) -> np.ndarray:
+    """[z_t, flattened chunk] (N, D + K * A): the Direct-linear / Direct-MLP input."""
+    chunk = attempts.actions if actions is None else actions  # (N, K, A)
+    chunk = np.asarray(chunk, dtype=np.float64)
+    return np.concatenate([current_latent_features(attempts), chunk.reshape(len(chunk), -1)], axis=1)
+
+
+def check_same_world_model(attempts: AttemptFeatures, fingerprint: str, where: str = "attempts") -> None:
+    """Raise if `attempts` were encoded by a world model other than the one with `fingerprint`.
+
+    Features without a recorded fingerprint (built by hand) are accepted.
+    """
+    recorded = attempts.metadata.get("world_model_fingerprint")
+    if recorded is not None and recorded != fingerprint:
+        raise ValueError(
+            f"{where} were encoded by world model {recorded[:16]}..., not by the one evaluated "
+            f"({fingerprint[:16]}...): re-extract the features with this world model"
+        )
+
+
+def predicted_latent_features(world_model) -> FeatureBuilder:
+    """Builder of z_hat_{t+K} (N, D), rolled out by `world_model` under the recorded or replaced actions."""
+    fingerprint = world_model.fingerprint()
+
+    def build(attempts: AttemptFeatures, actions: np.ndarray | None = None) -> np.ndarray:
+        check_same_world_model(attempts, fingerprint)
+        return np.asarray(attempts.predicted_latent(world_model, actions=actions), dtype=np.float64)
+
+    return build

@@ -1,0 +1,95 @@
+"""Classification metrics of a failure monitor at its threshold.
+
+Conventions (the paper's, App. "Per-Task Operating Points"): label 1 = failure = the positive class; a monitor
+aborts (predicts failure) when its score is strictly above tau. TP is a vetoed failure, FP a false abort, TN an
+allowed success, FN a missed failure.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+import numpy as np
+from sklearn.metrics import (
+    balanced_accuracy_score,
+    confusion_matrix,
+    precision_score,
+    recall_score,
+    roc_auc_score,
+)
+
+
+def check_binary_labels(labels: np.ndarray, where: str) -> np.ndarray:
+    """Return `labels` as an int array of 0/1, or raise naming `where` if it is empty or holds one class."""
+    labels = np.asarray(labels)
+    if labels.ndim != 1 or labels.size == 0:
+        raise ValueError(f"{where}: expected a non-empty 1-d label vector, got shape {labels.shape}")
+    values = set(np.unique(labels).tolist())
+    if not values <= {0, 1}:
+        raise ValueError(f"{where}: labels must be 0 (success) or 1 (failure), got values {sorted(values)}")
+    if len(values) < 2:
+        only = "failures" if values == {1} else "successes"
+        raise ValueError(
+            f"{where}: all {labels.size} attempts are {only}; AUC and thresholds need both classes"
+        )
+    return labels.astype(np.int64)
+
+
+def predict_abort(scores: np.ndarray, tau: float) -> np.ndarray:
+    """Abort decisions (N,) in {0, 1}: 1 where the failure score is strictly above `tau`."""
+    return (np.asarray(scores) > tau).astype(np.int64)
+
+
+def false_abort_rate(labels: np.ndarray, aborts: np.ndarray) -> float:
+    """FP / (FP + TN): the fraction of successful attempts the monitor would abort."""
+    tn, fp, _, _ = confusion_matrix(labels, aborts, labels=[0, 1]).ravel()
+    return float(fp / (fp + tn)) if fp + tn else float("nan")
+
+
+def roc_auc(labels: np.ndarray, scores: np.ndarray, where: str = "roc_auc") -> float:
+    """ROC AUC of failure scores (higher = more likely failure) against labels (1 = failure)."""
+    return float(roc_auc_score(check_binary_labels(labels, where), np.asarray(scores, dtype=np.float64)))
+
+
+@dataclass(frozen=True)
+class BinaryMetrics:
+    """The paper's operating-point table row for one monitor on one split."""
+
+    auc: float
+    balanced_accuracy: float
+    precision: float
+    recall: float
+    false_abort_rate: float
+    tau: float
+    tp: int
+    fp: int
+    tn: int
+    fn: int
+    n_failures: int
+    n_successes: int
+
+    def to_dict(self) -> dict[str, float | int]:
+        return asdict(self)
+
+
+def binary_metrics(
+    labels: np.ndarray, scores: np.ndarray, tau: float, where: str = "metrics"
+) -> BinaryMetrics:
+    """All metrics of failure `scores` (N,) against `labels` (N,) at threshold `tau`."""
+    labels = check_binary_labels(labels, where)
+    aborts = predict_abort(scores, tau)
+    tn, fp, fn, tp = (int(v) for v in confusion_matrix(labels, aborts, labels=[0, 1]).ravel())
+    return BinaryMetrics(
+        auc=roc_auc(labels, scores, where),
+        balanced_accuracy=float(balanced_accuracy_score(labels, aborts)),
+        precision=float(precision_score(labels, aborts, zero_division=0.0)),
+        recall=float(recall_score(labels, aborts, zero_division=0.0)),
+        false_abort_rate=false_abort_rate(labels, aborts),
+        tau=float(tau),
+        tp=tp,
+        fp=fp,
+        tn=tn,
+        fn=fn,
+        n_failures=int(labels.sum()),
+        n_successes=int((1 - labels).sum()),
+    )

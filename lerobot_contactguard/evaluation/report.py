@@ -1,0 +1,207 @@
+"""Collects an evaluation's results and writes them: metrics.json, report.md and the PNG plots."""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from lerobot_contactguard.evaluation.ablations import SwapResult
+from lerobot_contactguard.evaluation.cross_validation import BootstrapCI
+from lerobot_contactguard.evaluation.held_out import MethodResult, NotRun
+from lerobot_contactguard.evaluation.plots import plot_ablation_bars, plot_roc_curves, plot_score_histograms
+
+
+@dataclass(frozen=True)
+class CVRow:
+    """Per-seed AUCs of one method's pooled out-of-fold scores."""
+
+    name: str
+    seed_aucs: list[float]
+
+    @property
+    def mean(self) -> float:
+        return float(np.mean(self.seed_aucs))
+
+    @property
+    def std(self) -> float:
+        return float(np.std(self.seed_aucs))
+
+
+@dataclass
+class EvaluationResults:
+    """Everything contactguard-eval measured; `guard` is the name of the guard's row in `held_out`."""
+
+    guard: str
+    provenance: dict
+    counts: dict[str, dict[str, int]]
+    held_out: list[MethodResult | NotRun]
+    ablations: dict[str, MethodResult | NotRun] = field(default_factory=dict)
+    swap: dict[str, SwapResult] = field(default_factory=dict)
+    cv: list[CVRow] = field(default_factory=list)
+    bootstrap: dict[str, BootstrapCI] = field(default_factory=dict)
+    cv_reference: str = "Current latent"
+    descriptions: dict[str, str] = field(default_factory=dict)
+    """Method name -> what it reads and how it scores, listed under the held-out table."""
+    notes: list[str] = field(default_factory=list)
+    """Protocol facts a reader needs (how ablations were scored, what the CV pool was, what did not run)."""
+
+    def run(self) -> list[MethodResult]:
+        return [r for r in self.held_out if isinstance(r, MethodResult)]
+
+    def find(self, name: str) -> MethodResult | None:
+        return next((r for r in self.run() if r.name == name), None)
+
+    def ablation_aucs(self) -> dict[str, float]:
+        """The ablation table row: Full, Current latent, then each corrupted-chunk variant that ran."""
+        rows = {"Full": self.find(self.guard), "Current": self.find("Current latent")}
+        rows |= {variant.capitalize(): r for variant, r in self.ablations.items()}
+        return {k: r.metrics.auc for k, r in rows.items() if isinstance(r, MethodResult)}
+
+
+def _method_dict(result: MethodResult | NotRun) -> dict:
+    if isinstance(result, NotRun):
+        return {"name": result.name, "status": "not run", "reason": result.reason}
+    return {"name": result.name, "status": "ok", **result.metrics.to_dict(), **result.details}
+
+
+def results_to_dict(res: EvaluationResults) -> dict:
+    """JSON-ready view of the results (NaN written as null)."""
+    out = {
+        "guard": res.guard,
+        "provenance": res.provenance,
+        "notes": res.notes,
+        "descriptions": res.descriptions,
+        "counts": res.counts,
+        "held_out": [_method_dict(r) for r in res.held_out],
+        "ablations": {k: _method_dict(r) for k, r in res.ablations.items()},
+        "ablation_aucs": res.ablation_aucs(),
+        "counterfactual_swap": {k: asdict(v) for k, v in res.swap.items()},
+        "cross_validation": [
+            {"name": r.name, "seed_aucs": r.seed_aucs, "mean": r.mean, "std": r.std} for r in res.cv
+        ],
+        "bootstrap_vs_reference": {
+            k: {**asdict(v), "excludes_zero": v.excludes_zero, "reference": res.cv_reference}
+            for k, v in res.bootstrap.items()
+        },
+    }
+    return _nan_to_none(out)
+
+
+def _nan_to_none(obj):
+    if isinstance(obj, dict):
+        return {k: _nan_to_none(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [_nan_to_none(v) for v in obj]
+    if isinstance(obj, float) and math.isnan(obj):
+        return None
+    return obj
+
+
+def _f(value: float) -> str:
+    return "n/a" if value is None or math.isnan(value) else f"{value:.3f}"
+
+
+def held_out_table(res: EvaluationResults) -> list[str]:
+    lines = [
+        "| Method | N+/N- | tau | TP/FP/TN/FN | Recall | FAR | bal-acc | Precision | AUC |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    for r in res.held_out:
+        if isinstance(r, NotRun):
+            lines.append(f"| {r.name} | not run: {r.reason} |  |  |  |  |  |  |  |")
+            continue
+        m = r.metrics
+        lines.append(
+            f"| {r.name} | {m.n_failures}/{m.n_successes} | {m.tau:.3f} | {m.tp}/{m.fp}/{m.tn}/{m.fn} | "
+            f"{_f(m.recall)} | {_f(m.false_abort_rate)} | {_f(m.balanced_accuracy)} | {_f(m.precision)} | {_f(m.auc)} |"
+        )
+    return lines
+
+
+def ablation_section(res: EvaluationResults) -> list[str]:
+    aucs = res.ablation_aucs()
+    lines = ["## Action-conditioning ablations (test AUC)", ""]
+    lines += [
+        "| " + " | ".join(aucs) + " |",
+        "|" + "---|" * len(aucs),
+        "| " + " | ".join(_f(v) for v in aucs.values()) + " |",
+    ]
+    lines += [f"- {r.name}: not run ({r.reason})" for r in res.ablations.values() if isinstance(r, NotRun)]
+    if res.swap:
+        lines += [
+            "",
+            "Counterfactual swap (each test success gets a failed attempt's chunk; mean change in P(fail)):",
+            "",
+        ]
+        lines += ["| Method | mean dP(fail) | std | raised | successes |", "|---|---|---|---|---|"]
+        lines += [
+            f"| {s.name} | {s.mean_delta:+.3f} | {s.std_delta:.3f} | {s.fraction_raised:.0%} | {s.n_successes} |"
+            for s in res.swap.values()
+        ]
+    return lines
+
+
+def cv_section(res: EvaluationResults) -> list[str]:
+    if not res.cv:
+        return []
+    n_seeds = len(res.cv[0].seed_aucs)
+    lines = [
+        "## Cross-validation (paper protocol)",
+        "",
+        f"ROC AUC, mean +- std over {n_seeds} seeded stratified k-fold runs.",
+        "",
+    ]
+    lines += [
+        "| Method | AUC | paired bootstrap CI of the difference vs " + res.cv_reference + " |",
+        "|---|---|---|",
+    ]
+    for row in res.cv:
+        ci = res.bootstrap.get(row.name)
+        ci_text = (
+            f"{ci.difference:+.3f} [{ci.low:+.3f}, {ci.high:+.3f}] ({ci.confidence:.0%}{', excludes 0' if ci.excludes_zero else ''})"
+            if ci
+            else ""
+        )
+        lines.append(f"| {row.name} | {row.mean:.3f} +- {row.std:.3f} | {ci_text} |")
+    return lines
+
+
+def render_markdown(res: EvaluationResults, figures: dict[str, str]) -> str:
+    counts = ", ".join(
+        f"{s}: {c['failures']} failures / {c['successes']} successes" for s, c in res.counts.items()
+    )
+    lines = [
+        "# ContactGuard evaluation",
+        "",
+        f"Attempts ({counts}). Label 1 = failure; abort = P(fail) > tau.",
+        "",
+    ]
+    lines += ["## Held-out test split", "", "Trained methods: fit on train, tau on validation.", ""]
+    lines += held_out_table(res)
+    lines += ["", *(f"- {name}: {text}" for name, text in res.descriptions.items())]
+    lines += ["", *ablation_section(res), "", *cv_section(res), ""]
+    if res.notes:
+        lines += ["## Notes", "", *(f"- {note}" for note in res.notes), ""]
+    lines += [f"![{name}]({file})" for name, file in figures.items()]
+    return "\n".join(lines) + "\n"
+
+
+def write_outputs(res: EvaluationResults, out_dir: Path) -> dict[str, Path]:
+    """Write metrics.json, report.md, roc.png, p_fail_hist.png and ablations.png into out_dir."""
+    out_dir.mkdir(parents=True, exist_ok=True)
+    paths = {"roc": plot_roc_curves(res.run(), out_dir / "roc.png")}
+    guard = res.find(res.guard)
+    if guard is not None:
+        paths["p_fail_hist"] = plot_score_histograms(guard, out_dir / "p_fail_hist.png")
+    if len(res.ablation_aucs()) > 1:
+        paths["ablations"] = plot_ablation_bars(res.ablation_aucs(), out_dir / "ablations.png")
+    paths["metrics"] = out_dir / "metrics.json"
+    paths["metrics"].write_text(json.dumps(results_to_dict(res), indent=2))
+    figures = {k: p.name for k, p in paths.items() if p.suffix == ".png"}
+    paths["report"] = out_dir / "report.md"
+    paths["report"].write_text(render_markdown(res, figures))
+    return paths

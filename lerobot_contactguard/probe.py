@@ -1,0 +1,247 @@
+"""FailureProbe: per-dimension standardisation + L2 logistic regression + a frozen threshold tau.
+
+The probe knows latents, not images: ``X`` is (N, D) features (z_hat_{t+K} for the guard), ``y`` (N,) with
+1 = failure. Saved as ``probe.safetensors`` (mean, scale, coef, intercept) + ``probe.json``.
+"""
+
+import inspect
+import json
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+import torch
+from safetensors.torch import load_file, save_file
+from sklearn.linear_model import LogisticRegression
+from sklearn.metrics import roc_auc_score, roc_curve
+from sklearn.preprocessing import StandardScaler
+
+PROBE_WEIGHTS = "probe.safetensors"
+PROBE_META = "probe.json"
+THRESHOLD_METHODS = ("youden", "far")
+
+
+@dataclass
+class ProbeConfig:
+    """Probe hyper-parameters (paper: C=1, class-balanced, tau by Youden's J on validation).
+
+    Attributes:
+        C: inverse L2 regularisation strength of the logistic regression (rho = 1 in the paper). Default 1.0.
+        class_weight: ``balanced`` (N / (2 N_c)) or ``none``. Default ``balanced``.
+        max_iter: solver iterations (lbfgs). Default 1000.
+        threshold: ``youden`` (max TPR - FPR on validation) or ``far`` (largest recall with validation
+            false-abort rate <= ``target_far``). Default ``youden``.
+        target_far: target false-abort rate FP / (FP + TN) for ``far`` (fraction). Default 0.1.
+    """
+
+    C: float = 1.0
+    class_weight: str = "balanced"
+    max_iter: int = 1000
+    threshold: str = "youden"
+    target_far: float = 0.1
+
+    def __post_init__(self) -> None:
+        if not self.C > 0:
+            raise ValueError(f"`C` must be > 0, got {self.C!r}.")
+        if self.class_weight not in ("balanced", "none"):
+            raise ValueError(f"`class_weight` must be 'balanced' or 'none', got {self.class_weight!r}.")
+        if self.max_iter < 1:
+            raise ValueError(f"`max_iter` must be >= 1, got {self.max_iter!r}.")
+        if self.threshold not in THRESHOLD_METHODS:
+            raise ValueError(f"`threshold` must be one of {THRESHOLD_METHODS}, got {self.threshold!r}.")
+        if not 0 <= self.target_far <= 1:
+            raise ValueError(f"`target_far` must be in [0, 1], got {self.target_far!r}.")
+
+
+@dataclass
+class FailureProbe:
+    """Standardise -> logistic regression -> P(fail); abort when P(fail) > tau.
+
+    Attributes:
+        config: hyper-parameters.
+        tau: decision threshold on P(fail) (set by :meth:`choose_threshold`; 0.5 until then).
+        threshold_method: how tau was chosen (``youden``, ``far``, or None while unset).
+        val_metrics: validation metrics at tau (auc, tpr, far, tp, fp, tn, fn, n).
+        metadata: free JSON (world_model_fingerprint, feature, k_pre, horizon, ...), saved in probe.json.
+    """
+
+    config: ProbeConfig = field(default_factory=ProbeConfig)
+    tau: float = 0.5
+    threshold_method: str | None = None
+    val_metrics: dict = field(default_factory=dict)
+    metadata: dict = field(default_factory=dict)
+    mean: np.ndarray | None = None  # (D,) standardisation mean, training split only
+    scale: np.ndarray | None = None  # (D,) standardisation scale
+    coef: np.ndarray | None = None  # (D,) logistic weights on standardised features
+    intercept: float = 0.0
+
+    # ----- fitting -----------------------------------------------------------------------------------
+    def fit(self, X: np.ndarray, y: np.ndarray) -> "FailureProbe":
+        """Fits the standardisation and the logistic regression on the training split (N, D), (N,)."""
+        X, y = _check_xy(X, y, "training")
+        scaler = StandardScaler().fit(X)
+        weight = "balanced" if self.config.class_weight == "balanced" else None
+        model = LogisticRegression(
+            **_l2_strength(self.config.C), class_weight=weight, max_iter=self.config.max_iter
+        )
+        model.fit(scaler.transform(X), y)
+        self.mean, self.scale = scaler.mean_.copy(), scaler.scale_.copy()
+        self.coef, self.intercept = model.coef_[0].copy(), float(model.intercept_[0])
+        return self
+
+    def decision_function(self, X: np.ndarray) -> np.ndarray:
+        """Logits (N,) of P(fail) for features (N, D)."""
+        if self.coef is None:
+            raise RuntimeError("FailureProbe is not fitted: call fit(X, y) or load(dir) first.")
+        X = np.asarray(X, dtype=np.float64)
+        if X.ndim != 2 or X.shape[1] != len(self.coef):
+            raise ValueError(f"Probe expects features of shape (N, {len(self.coef)}), got {X.shape}.")
+        return (X - self.mean) / self.scale @ self.coef + self.intercept
+
+    def predict_proba(self, X: np.ndarray) -> np.ndarray:
+        """P(fail) (N,) for features (N, D)."""
+        return 1.0 / (1.0 + np.exp(-self.decision_function(X)))
+
+    def predict(self, X: np.ndarray) -> np.ndarray:
+        """Abort decisions (N,) int: 1 where P(fail) > tau."""
+        return (self.predict_proba(X) > self.tau).astype(np.int64)
+
+    def choose_threshold(
+        self,
+        X_val: np.ndarray,
+        y_val: np.ndarray,
+        method: str | None = None,
+        target_far: float | None = None,
+    ) -> float:
+        """Sets and returns tau from the validation split; records the validation metrics at tau.
+
+        ``youden``: tau maximising TPR - FPR. ``far``: the lowest tau whose validation false-abort rate
+        FP / (FP + TN) is <= ``target_far`` (the most failures caught within that budget).
+        """
+        method = method or self.config.threshold
+        target_far = self.config.target_far if target_far is None else target_far
+        X_val, y_val = _check_xy(X_val, y_val, "validation")
+        p_fail = self.predict_proba(X_val)  # (N,)
+        self.tau = select_threshold(y_val, p_fail, method, target_far)
+        self.threshold_method = method
+        self.val_metrics = metrics_at(y_val, p_fail, self.tau)
+        if method == "far":
+            self.val_metrics["target_far"] = float(target_far)
+        return self.tau
+
+    # ----- I/O ---------------------------------------------------------------------------------------
+    def save(self, directory: str | Path) -> Path:
+        """Writes probe.safetensors + probe.json into ``directory`` (created if needed)."""
+        if self.coef is None:
+            raise RuntimeError("Cannot save an unfitted FailureProbe.")
+        directory = Path(directory)
+        directory.mkdir(parents=True, exist_ok=True)
+        tensors = {
+            "mean": torch.from_numpy(self.mean.astype(np.float32)),
+            "scale": torch.from_numpy(self.scale.astype(np.float32)),
+            "coef": torch.from_numpy(self.coef.astype(np.float32)),
+            "intercept": torch.tensor([self.intercept], dtype=torch.float32),
+        }
+        save_file(tensors, str(directory / PROBE_WEIGHTS))
+        (directory / PROBE_META).write_text(json.dumps(self.meta_dict(), indent=2))
+        return directory
+
+    def meta_dict(self) -> dict:
+        """The JSON part: config, tau, method, validation metrics and metadata."""
+        return {
+            "config": asdict(self.config),
+            "tau": self.tau,
+            "threshold_method": self.threshold_method,
+            "val_metrics": self.val_metrics,
+            **self.metadata,
+        }
+
+    @classmethod
+    def load(cls, directory: str | Path, expected_fingerprint: str | None = None) -> "FailureProbe":
+        """Reads a probe; refuses one fit on another world model when ``expected_fingerprint`` is given."""
+        directory = Path(directory)
+        for name in (PROBE_WEIGHTS, PROBE_META):
+            if not (directory / name).is_file():
+                raise FileNotFoundError(f"{directory} has no {name}: not a probe directory.")
+        meta = json.loads((directory / PROBE_META).read_text())
+        stored = meta.get("world_model_fingerprint")
+        if expected_fingerprint is not None and stored != expected_fingerprint:
+            raise ValueError(
+                f"Probe in {directory} was fit on world model {stored!r}, not on the given one "
+                f"{expected_fingerprint!r}; refit it with contactguard-fit."
+            )
+        tensors = {k: v.double().numpy() for k, v in load_file(str(directory / PROBE_WEIGHTS)).items()}
+        extra = {
+            k: v for k, v in meta.items() if k not in ("config", "tau", "threshold_method", "val_metrics")
+        }
+        return cls(
+            config=ProbeConfig(**meta["config"]),
+            tau=float(meta["tau"]),
+            threshold_method=meta["threshold_method"],
+            val_metrics=meta["val_metrics"],
+            metadata=extra,
+            mean=tensors["mean"],
+            scale=tensors["scale"],
+            coef=tensors["coef"],
+            intercept=float(tensors["intercept"][0]),
+        )
+
+
+# ----- thresholds and metrics --------------------------------------------------------------------------
+def select_threshold(y: np.ndarray, p_fail: np.ndarray, method: str, target_far: float = 0.1) -> float:
+    """tau on P(fail) for labels (N,) 1 = failure, scores (N,); decisions are ``p_fail > tau``."""
+    if method not in THRESHOLD_METHODS:
+        raise ValueError(f"Unknown threshold method {method!r}; choose one of {THRESHOLD_METHODS}.")
+    # roc_curve flags score >= threshold; tau sits just below it since the guard aborts on p_fail > tau
+    fpr, tpr, thresholds = roc_curve(y, p_fail, drop_intermediate=False)
+    best = int(np.argmax(tpr - fpr)) if method == "youden" else int(np.flatnonzero(fpr <= target_far)[-1])
+    return _tau_below(thresholds[best], p_fail)
+
+
+def _tau_below(threshold: float, p_fail: np.ndarray) -> float:
+    """A tau with ``p > tau`` exactly for ``p >= threshold``: the midpoint to the next lower score."""
+    if not np.isfinite(threshold):  # roc_curve's first point: nothing flagged
+        return float(np.max(p_fail))
+    lower = p_fail[p_fail < threshold]
+    return float((threshold + lower.max()) / 2) if len(lower) else float(np.nextafter(threshold, -np.inf))
+
+
+def metrics_at(y: np.ndarray, p_fail: np.ndarray, tau: float) -> dict:
+    """AUC and the confusion counts at ``p_fail > tau``, with recall (TPR) and false-abort rate."""
+    y = np.asarray(y).astype(int)
+    pred = (np.asarray(p_fail) > tau).astype(int)
+    tp, fp = int(((pred == 1) & (y == 1)).sum()), int(((pred == 1) & (y == 0)).sum())
+    tn, fn = int(((pred == 0) & (y == 0)).sum()), int(((pred == 0) & (y == 1)).sum())
+    return {
+        "auc": float(roc_auc_score(y, p_fail)),
+        "tpr": tp / max(tp + fn, 1),
+        "far": fp / max(fp + tn, 1),
+        "tp": tp,
+        "fp": fp,
+        "tn": tn,
+        "fn": fn,
+        "n": len(y),
+    }
+
+
+def _l2_strength(C: float) -> dict:
+    """scikit-learn >= 1.10 names the L2 strength ``alpha = 1 / C``; older releases take ``C``."""
+    return {"alpha": 1.0 / C} if "alpha" in inspect.signature(LogisticRegression).parameters else {"C": C}
+
+
+def _check_xy(X: np.ndarray, y: np.ndarray, split: str) -> tuple[np.ndarray, np.ndarray]:
+    X = np.asarray(X, dtype=np.float64)
+    y = np.asarray(y)
+    if X.ndim != 2 or y.shape != (len(X),):
+        raise ValueError(f"{split} features must be (N, D) with labels (N,); got {X.shape} and {y.shape}.")
+    if len(X) == 0:
+        raise ValueError(f"The {split} split has no labelled attempts.")
+    classes = set(np.unique(y).tolist())
+    if not classes <= {0, 1}:
+        raise ValueError(f"{split} labels must be 0 (success) or 1 (failure), got values {sorted(classes)}.")
+    if len(classes) < 2:
+        name = "failure" if 1 in classes else "success"
+        raise ValueError(
+            f"The {split} split has a single class ({len(y)} attempts, all {name}); the probe needs both."
+        )
+    return X, y.astype(np.int64)

@@ -1,0 +1,148 @@
+"""contactguard-eval: evaluate a guard on held-out attempts against the paper's baselines and ablations.
+
+    contactguard-eval --guard=outputs/guard --test='[data/sim_test]' --train='[data/sim_train]' \
+        --val='[data/sim_val]' --labels.source=sim --output_dir=outputs/eval
+
+Writes metrics.json, report.md, roc.png, p_fail_hist.png and ablations.png into --output_dir. Without
+--train/--val only the guard (frozen probe and tau) and its frozen-probe ablations run; the fitted baselines
+are reported as not run.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import draccus
+
+from lerobot_contactguard import __version__
+from lerobot_contactguard.attempts.labels import LabelConfig
+from lerobot_contactguard.evaluation.ablations import AblationConfig
+from lerobot_contactguard.evaluation.baselines import SINGLE_VIEW, WITH_STATE, BaselineConfig
+from lerobot_contactguard.evaluation.cross_validation import CVConfig
+from lerobot_contactguard.evaluation.data import load_split
+from lerobot_contactguard.evaluation.evaluate import EvaluationConfig, WorldModelVariant, evaluate_guard
+from lerobot_contactguard.evaluation.held_out import SPLIT_NAMES, Splits, ThresholdConfig
+from lerobot_contactguard.evaluation.report import EvaluationResults, write_outputs
+from lerobot_contactguard.guard import ContactGuard
+from lerobot_contactguard.world_model import load_world_model
+
+logger = logging.getLogger("contactguard-eval")
+
+
+@dataclass
+class EvalConfig:
+    """Options of contactguard-eval."""
+
+    guard: Path
+    """Guard directory written by contactguard-fit (guard.json, probe.safetensors, world_model/)."""
+    test: list[Path]
+    """Held-out test dataset root(s): never seen by the world model, the probe or its threshold."""
+    train: list[Path] = field(default_factory=list)
+    """Dataset root(s) the baselines are fit on (the guard's training split); empty: baselines not run."""
+    val: list[Path] = field(default_factory=list)
+    """Dataset root(s) the baselines choose tau on (the guard's validation split)."""
+    labels: LabelConfig = field(default_factory=LabelConfig)
+    """Where attempt labels come from (`--labels.source=sim` for contactguard-sim datasets)."""
+    output_dir: Path = Path("outputs/contactguard_eval")
+    """Folder for metrics.json, report.md and the PNG plots (created)."""
+    device: str = "cpu"
+    """Torch device of the world models."""
+    threshold: str | None = None
+    """tau rule of the fitted baselines: "youden" or "far"; None: the rule the guard's probe used."""
+    target_far: float = 0.1
+    """Target validation false-abort rate for threshold="far"."""
+    baselines: BaselineConfig = field(default_factory=BaselineConfig)
+    ablations: AblationConfig = field(default_factory=AblationConfig)
+    cv: CVConfig = field(default_factory=CVConfig)
+
+    def __post_init__(self) -> None:
+        if not self.test:
+            raise ValueError("--test must name at least one held-out dataset root")
+        if bool(self.train) != bool(self.val):
+            raise ValueError(
+                f"pass both --train and --val or neither; got train={self.train}, val={self.val}"
+            )
+        for root in [*self.test, *self.train, *self.val]:
+            if not (Path(root) / "meta" / "info.json").is_file():
+                raise FileNotFoundError(f"{root} is not a LeRobot dataset (no meta/info.json)")
+
+    def evaluation(self) -> EvaluationConfig:
+        threshold = None if self.threshold is None else ThresholdConfig(self.threshold, self.target_far)
+        return EvaluationConfig(threshold, self.baselines, self.ablations, self.cv)
+
+
+def load_splits(cfg: EvalConfig, world_model, guard: ContactGuard) -> Splits:
+    """Every given split's labelled attempts, encoded by `world_model` with the guard's trigger and offsets."""
+    roots = {"test": cfg.test, "train": cfg.train, "val": cfg.val}
+    k_pre, horizon = guard.config.k_pre, guard.config.horizon
+    return Splits(
+        **{
+            name: load_split(roots[name], world_model, guard.trigger, k_pre, horizon, cfg.labels)
+            for name in SPLIT_NAMES
+            if roots[name]
+        }
+    )
+
+
+def load_variants(cfg: EvalConfig, guard: ContactGuard) -> list[WorldModelVariant]:
+    """The single-view and with-state world models, encoded on the same datasets, or why they are absent."""
+    variants = []
+    for name, path in (
+        (SINGLE_VIEW, cfg.baselines.single_view_world_model),
+        (WITH_STATE, cfg.baselines.state_world_model),
+    ):
+        if path is None:
+            variants.append(
+                WorldModelVariant(name, reason=f"no checkpoint given (--baselines.{_flag(name)})")
+            )
+            continue
+        world_model = load_world_model(path, device=cfg.device)
+        variants.append(WorldModelVariant(name, world_model, load_splits(cfg, world_model, guard)))
+    return variants
+
+
+def _flag(name: str) -> str:
+    return "single_view_world_model" if name == SINGLE_VIEW else "state_world_model"
+
+
+def run(cfg: EvalConfig) -> EvaluationResults:
+    guard = ContactGuard.from_pretrained(cfg.guard, device=cfg.device)
+    logger.info(
+        "guard %s: tau=%.3f, k_pre=%d, K=%d", cfg.guard, guard.tau, guard.config.k_pre, guard.config.horizon
+    )
+    splits = load_splits(cfg, guard.world_model, guard)
+    provenance = {
+        "package_version": __version__,
+        "guard": str(cfg.guard),
+        "world_model_fingerprint": guard.fingerprint,
+        "k_pre": guard.config.k_pre,
+        "horizon": guard.config.horizon,
+        "datasets": {
+            "test": [str(p) for p in cfg.test],
+            "train": [str(p) for p in cfg.train],
+            "val": [str(p) for p in cfg.val],
+        },
+        "labels": cfg.labels.source,
+    }
+    results = evaluate_guard(
+        guard.world_model, guard.probe, splits, cfg.evaluation(), load_variants(cfg, guard), provenance
+    )
+    paths = write_outputs(results, Path(cfg.output_dir))
+    for name, path in paths.items():
+        logger.info("wrote %s: %s", name, path)
+    return results
+
+
+def main() -> None:
+    """Console entry point: parse the flags, evaluate, write the outputs; bad input exits with its reason."""
+    logging.basicConfig(level=logging.INFO, format="%(name)s: %(message)s")
+    try:
+        run(draccus.parse(config_class=EvalConfig))
+    except (ValueError, KeyError, FileNotFoundError) as err:
+        raise SystemExit(f"contactguard-eval: error: {err}") from err
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,78 @@
+"""``contactguard-sim``: generate the simulated grasp benchmark (LeRobot v3 datasets) and its report.
+
+Example:
+    contactguard-sim --output_dir=outputs/cg_sim --workers=2 --scene.image_height=96 --scene.image_width=96
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import sys
+import time
+from dataclasses import dataclass
+
+import datasets
+import draccus
+from draccus.utils import ParsingError
+
+from lerobot_contactguard.sim.generate import SPLITS, GenerationConfig, GenerationInterrupted, generate
+from lerobot_contactguard.sim.report import write_report
+
+logger = logging.getLogger("contactguard-sim")
+
+
+@dataclass
+class SimCommandConfig(GenerationConfig):
+    """``contactguard-sim`` flags: every ``GenerationConfig`` field, plus:
+
+    Attributes:
+        report: write ``<output_dir>/report`` (JSON, Markdown, PNG) after generation. Default True.
+    """
+
+    report: bool = True
+
+
+def run(cfg: SimCommandConfig) -> dict:
+    """Generate, then report; returns the report dict (or the split roots without a report)."""
+    start = time.perf_counter()
+    roots = generate(cfg)
+    seconds = time.perf_counter() - start
+    frames = sum(json.loads((r / "meta" / "info.json").read_text())["total_frames"] for r in roots.values())
+    logger.info("generated %d frames in %.1f s (%.1f frames/s)", frames, seconds, frames / seconds)
+    if not cfg.report:
+        return {split: str(root) for split, root in roots.items()}
+    extra = {
+        "generation_seconds": round(seconds, 1),
+        "frames": frames,
+        "frames_per_s": round(frames / seconds, 1),
+    }
+    report = write_report(cfg.output_dir, [s for s in SPLITS if cfg.episodes_per_split()[s] > 0], extra)
+    logger.info("report: %s", cfg.output_dir / "report" / "report.md")
+    return report
+
+
+def main(argv: list[str] | None = None) -> None:
+    """Console entry point; bad input and interruptions end with a one-line error and exit code 2 / 130."""
+    logging.basicConfig(
+        level=logging.INFO, format="%(asctime)s %(levelname)s %(name)s: %(message)s", force=True
+    )
+    datasets.disable_progress_bars()  # one tqdm bar (episodes) instead of one per saved episode
+    try:
+        cfg = draccus.parse(SimCommandConfig, args=argv)
+    except ParsingError as err:  # draccus wraps our configs' __post_init__ errors: show the cause
+        cause = err.__cause__.__cause__ or err.__cause__ or err
+        logger.error("%s", cause)
+        sys.exit(2)
+    try:
+        run(cfg)
+    except GenerationInterrupted as err:
+        logger.error("%s", err)
+        sys.exit(130)
+    except (ValueError, FileExistsError, FileNotFoundError, NotADirectoryError) as err:
+        logger.error("%s", err)
+        sys.exit(2)
+
+
+if __name__ == "__main__":
+    main()

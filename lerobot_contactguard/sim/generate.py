@@ -1,0 +1,335 @@
+"""Write the simulated grasp benchmark as LeRobot v3 datasets, with several worker processes.
+
+Output layout under ``output_dir``: one LeRobot dataset per split (``world_model``, ``probe_train``,
+``probe_val``, ``probe_test``), each with ``meta/contactguard_attempts.jsonl`` (one row per grasp attempt)
+and ``meta/contactguard_split.json`` (the generation manifest: config, progress, completion).
+Episode ``i`` of split ``s`` is simulated from a seed derived from (seed, s, i) alone, so a dataset is
+the same whatever the number of workers, and an interrupted run resumes exactly where it stopped.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import multiprocessing as mp
+import shutil
+import signal
+from collections.abc import Iterator
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+from tqdm import tqdm
+
+from lerobot_contactguard.sim.constants import ATTEMPTS_FILE, JOINT_NAMES, MANIFEST_FILE
+from lerobot_contactguard.sim.episode import EpisodeRecord, EpisodeRunner
+from lerobot_contactguard.sim.outcome import OutcomeConfig
+from lerobot_contactguard.sim.perturbations import PerturbationDistribution
+from lerobot_contactguard.sim.scene import SceneConfig
+from lerobot_contactguard.sim.scripted_policy import ScriptedPickConfig
+
+logger = logging.getLogger(__name__)
+
+SPLITS = ("world_model", "probe_train", "probe_val", "probe_test")
+"""Dataset splits in generation order; the index of a split enters its episode seeds."""
+ROBOT_TYPE = "contactguard_aloha_sim"
+TASK_TEXT = {"transfer_cube": "Pick up the red cube with the right arm and hold it."}
+
+
+class GenerationInterrupted(RuntimeError):
+    """Raised after a clean stop: finished episodes are saved, ``resume=true`` continues."""
+
+
+@dataclass
+class GenerationConfig:
+    """What ``contactguard-sim`` writes.
+
+    Attributes:
+        output_dir: root folder of all splits; must not exist unless ``resume`` or ``overwrite``.
+        repo_prefix: LeRobot repo id prefix; split datasets are ``<repo_prefix>_<split>``.
+        world_model_episodes: episodes in the unlabelled world-model split (mixed outcomes). Default 40.
+        probe_train_episodes: labelled probe training episodes (one attempt each). Default 60.
+        probe_val_episodes: labelled probe validation episodes. Default 40.
+        probe_test_episodes: labelled probe test episodes. Default 60.
+        seed: base seed; every episode seed derives from (seed, split, episode index). Default 0.
+        workers: simulation processes (1 = simulate in this process). Default 2.
+        video: store cameras as AV1 video instead of PNG images in parquet. Default False.
+        overwrite: delete an existing ``output_dir`` first. Default False.
+        resume: continue an interrupted run in ``output_dir`` with the same config. Default False.
+        n_action_steps: frames executed from each planned chunk before the next is planned. Default 25.
+        scene, policy, outcome, perturbations: simulation, scripted policy, labelling and sampling configs.
+    """
+
+    output_dir: Path = Path("outputs/contactguard_sim")
+    repo_prefix: str = "local/contactguard_sim"
+    world_model_episodes: int = 40
+    probe_train_episodes: int = 60
+    probe_val_episodes: int = 40
+    probe_test_episodes: int = 60
+    seed: int = 0
+    workers: int = 2
+    video: bool = False
+    overwrite: bool = False
+    resume: bool = False
+    n_action_steps: int = 25
+    scene: SceneConfig = field(default_factory=SceneConfig)
+    policy: ScriptedPickConfig = field(default_factory=ScriptedPickConfig)
+    outcome: OutcomeConfig = field(default_factory=OutcomeConfig)
+    perturbations: PerturbationDistribution = field(default_factory=PerturbationDistribution)
+
+    def __post_init__(self) -> None:
+        self.output_dir = Path(self.output_dir)
+        for split, n in self.episodes_per_split().items():
+            if n < 0:
+                raise ValueError(f"{split}_episodes={n} must be >= 0.")
+        if not 1 <= self.workers <= 64:
+            raise ValueError(f"workers={self.workers} is out of range; expected 1..64.")
+        if self.overwrite and self.resume:
+            raise ValueError("overwrite=true and resume=true contradict each other; choose one.")
+        if not 1 <= self.n_action_steps <= self.policy.chunk_size:
+            raise ValueError(
+                f"n_action_steps={self.n_action_steps} must be in 1..policy.chunk_size ({self.policy.chunk_size})."
+            )
+
+    def episodes_per_split(self) -> dict[str, int]:
+        """Split name -> number of episodes."""
+        return {split: getattr(self, f"{split}_episodes") for split in SPLITS}
+
+    def content_key(self) -> dict:
+        """The settings that decide a dataset's content (compared on resume)."""
+        keys = ("seed", "video", "n_action_steps", "scene", "policy", "outcome", "perturbations")
+        return json.loads(json.dumps({k: asdict(self)[k] for k in keys}, default=list))
+
+
+def episode_seed(seed: int, split: str, index: int) -> int:
+    """Seed (uint32) of episode ``index`` of ``split``; distinct splits draw from distinct streams."""
+    return int(np.random.SeedSequence([seed, SPLITS.index(split), index]).generate_state(1)[0])
+
+
+def dataset_features(scene: SceneConfig, video: bool) -> dict[str, dict]:
+    """LeRobot feature spec of the benchmark (shared with the sim Robot's datasets)."""
+    image = {
+        "dtype": "video" if video else "image",
+        "shape": (scene.image_height, scene.image_width, 3),
+        "names": ["height", "width", "channels"],
+    }
+    vector = {"dtype": "float32", "shape": (len(JOINT_NAMES),), "names": list(JOINT_NAMES)}
+    return {
+        **{f"observation.images.{cam}": dict(image) for cam in scene.cameras},
+        "observation.state": dict(vector),
+        "action": dict(vector),
+        "episode_success": {"dtype": "int64", "shape": (1,), "names": None},
+    }
+
+
+def attempt_row(episode_index: int, record: EpisodeRecord) -> dict:
+    """One ``contactguard_attempts.jsonl`` row (this benchmark has one attempt per episode)."""
+    return {
+        "episode_index": episode_index,
+        "attempt_index": 0,
+        "closure_frame": record.closure_frame,
+        "label": record.outcome.label,
+        "failure_kind": record.outcome.failure_kind,
+        "perturbation": record.perturbation.to_dict(),
+        "perturbation_mode": record.mode,
+        "seed": record.seed,
+        "cube_position": [round(float(v), 5) for v in record.cube_position],
+        "max_lift_m": round(record.outcome.max_lift, 5),
+        "push_distance_m": round(record.outcome.push_distance, 5),
+    }
+
+
+_RUNNER: EpisodeRunner | None = None
+
+
+def _init_worker(cfg: GenerationConfig) -> None:
+    global _RUNNER
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent handles Ctrl-C and stops the pool
+    _RUNNER = EpisodeRunner(cfg.scene, cfg.policy, cfg.outcome, cfg.n_action_steps)
+
+
+def _simulate(args: tuple[int, PerturbationDistribution]) -> EpisodeRecord:
+    seed, distribution = args
+    return _RUNNER.run(seed, distribution=distribution)
+
+
+class _Simulator:
+    """Simulated episodes in seed order, from one process pool shared by all splits (started lazily,
+    since each worker pays the import of MuJoCo and lerobot once) or in this process for one worker."""
+
+    def __init__(self, cfg: GenerationConfig):
+        self.cfg = cfg
+        self._pool = None
+        self._runner: EpisodeRunner | None = None
+
+    def records(self, seeds: list[int]) -> Iterator[EpisodeRecord]:
+        cfg = self.cfg
+        if cfg.workers == 1:
+            if self._runner is None:
+                self._runner = EpisodeRunner(cfg.scene, cfg.policy, cfg.outcome, cfg.n_action_steps)
+            return (self._runner.run(s, distribution=cfg.perturbations) for s in seeds)
+        if self._pool is None:
+            self._pool = mp.get_context("spawn").Pool(cfg.workers, initializer=_init_worker, initargs=(cfg,))
+        return self._pool.imap(_simulate, [(s, cfg.perturbations) for s in seeds])
+
+    def close(self) -> None:
+        if self._pool is not None:
+            self._pool.terminate()
+            self._pool.join()
+
+
+class SplitWriter:
+    """One split's LeRobot dataset plus its attempts file and manifest, resumable."""
+
+    def __init__(self, cfg: GenerationConfig, split: str):
+        self.cfg, self.split = cfg, split
+        self.root = cfg.output_dir / split
+        self.n_episodes = cfg.episodes_per_split()[split]
+        self.rows: list[dict] = []
+        self.dataset = None
+
+    @property
+    def manifest_path(self) -> Path:
+        return self.root / MANIFEST_FILE
+
+    def read_manifest(self) -> dict | None:
+        return json.loads(self.manifest_path.read_text()) if self.manifest_path.is_file() else None
+
+    def open(self) -> int:
+        """Create or resume the dataset; returns how many episodes are already done."""
+        from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+        repo_id = f"{self.cfg.repo_prefix}_{self.split}"
+        manifest = self.read_manifest()
+        if manifest is None:
+            if self.root.exists():
+                raise FileExistsError(
+                    f"{self.root} exists but has no {MANIFEST_FILE}: a run was killed without a clean stop. "
+                    f"Delete {self.root} to regenerate this split (finished splits are kept)."
+                )
+            self.dataset = LeRobotDataset.create(
+                repo_id,
+                fps=self.cfg.scene.fps,
+                features=dataset_features(self.cfg.scene, self.cfg.video),
+                root=self.root,
+                robot_type=ROBOT_TYPE,
+                use_videos=self.cfg.video,
+                image_writer_threads=2,
+            )
+            return 0
+        if manifest["content"] != self.cfg.content_key():
+            raise ValueError(
+                f"Cannot resume {self.root}: it was generated with a different config. Use the same flags, "
+                f"or a new output_dir, or overwrite=true."
+            )
+        self.rows = [json.loads(line) for line in (self.root / ATTEMPTS_FILE).read_text().splitlines()]
+        done = manifest["episodes_done"]
+        if done < self.n_episodes:
+            self.dataset = LeRobotDataset.resume(repo_id, root=self.root, image_writer_threads=2)
+            self.manifest_path.unlink()  # in progress again: a hard kill now leaves no stale manifest
+        return done
+
+    def write(self, record: EpisodeRecord) -> None:
+        """Append one episode to the dataset and its attempt row to the attempts file."""
+        task = TASK_TEXT[self.cfg.scene.task]
+        success = np.array([int(record.outcome.success)], dtype=np.int64)
+        for t in range(len(record.action)):
+            frame = {f"observation.images.{cam}": imgs[t] for cam, imgs in record.images.items()}
+            frame.update(
+                {"observation.state": record.state[t], "action": record.action[t], "episode_success": success}
+            )
+            self.dataset.add_frame({**frame, "task": task})
+        self.dataset.save_episode()
+        self.rows.append(attempt_row(len(self.rows), record))
+        self._write_attempts()
+
+    def _write_attempts(self) -> None:
+        path = self.root / ATTEMPTS_FILE
+        tmp = path.with_suffix(".tmp")
+        tmp.write_text("".join(json.dumps(row) + "\n" for row in self.rows))
+        tmp.replace(path)
+
+    def close(self) -> None:
+        """Finalize the dataset (dropping a half-added episode) and record progress in the manifest."""
+        if self.dataset is not None:
+            if self.dataset.has_pending_frames():
+                self.dataset.clear_episode_buffer()
+            self.dataset.finalize()
+        manifest = {
+            "split": self.split,
+            "episodes_done": len(self.rows),
+            "n_episodes": self.n_episodes,
+            "complete": len(self.rows) >= self.n_episodes,
+            "seeds": [row["seed"] for row in self.rows],
+            "content": self.cfg.content_key(),
+        }
+        self.manifest_path.parent.mkdir(parents=True, exist_ok=True)
+        self.manifest_path.write_text(json.dumps(manifest, indent=1))
+
+
+def prepare_output(cfg: GenerationConfig) -> None:
+    """Refuse to touch an existing output folder unless ``resume`` or ``overwrite`` says so."""
+    out = cfg.output_dir
+    if out.exists() and not out.is_dir():
+        raise NotADirectoryError(f"output_dir={out} exists and is not a directory.")
+    if out.exists() and any(out.iterdir()):
+        if cfg.overwrite:
+            logger.warning("overwrite=true: deleting %s", out)
+            shutil.rmtree(out)
+        elif not cfg.resume:
+            raise FileExistsError(
+                f"output_dir={out} already exists and is not empty; refusing to overwrite it. Pass "
+                f"--resume=true to continue an interrupted run, --overwrite=true to replace it, or choose "
+                f"another --output_dir."
+            )
+    elif cfg.resume:
+        raise FileNotFoundError(f"resume=true but output_dir={out} has nothing to resume.")
+    out.mkdir(parents=True, exist_ok=True)
+
+
+def _raise_interrupt(signum, frame) -> None:
+    raise KeyboardInterrupt
+
+
+def generate(cfg: GenerationConfig) -> dict[str, Path]:
+    """Write every split; returns split -> dataset root. Ctrl-C / SIGTERM stop cleanly (resumable)."""
+    prepare_output(cfg)
+    seeds = {s: [episode_seed(cfg.seed, s, i) for i in range(n)] for s, n in cfg.episodes_per_split().items()}
+    all_seeds = [x for v in seeds.values() for x in v]
+    if len(set(all_seeds)) != len(all_seeds):
+        raise RuntimeError(f"Episode seed collision for seed={cfg.seed}; choose another seed.")
+    previous = signal.signal(signal.SIGTERM, _raise_interrupt)
+    progress = tqdm(total=len(all_seeds), desc="contactguard-sim", unit="episode")
+    simulator = _Simulator(cfg)
+    try:
+        for split in SPLITS:
+            _generate_split(cfg, split, seeds[split], progress, simulator)
+    finally:
+        simulator.close()
+        progress.close()
+        signal.signal(signal.SIGTERM, previous)
+    return {split: cfg.output_dir / split for split in SPLITS}
+
+
+def _generate_split(
+    cfg: GenerationConfig, split: str, seeds: list[int], progress: tqdm, simulator: _Simulator
+) -> None:
+    writer = SplitWriter(cfg, split)
+    done = writer.open()
+    progress.update(done)
+    if done >= len(seeds):
+        logger.info("%s: complete (%d episodes), skipped", split, done)
+        return
+    progress.set_postfix(split=split)
+    try:
+        for record in simulator.records(seeds[done:]):
+            writer.write(record)
+            progress.update(1)
+    except KeyboardInterrupt as err:
+        writer.close()
+        raise GenerationInterrupted(
+            f"Interrupted in split {split!r} after {len(writer.rows)}/{len(seeds)} episodes; every finished "
+            f"episode is saved. Rerun the same command with --resume=true to continue."
+        ) from err
+    writer.close()
+    logger.info("%s: %d episodes written to %s", split, len(writer.rows), writer.root)

@@ -1,0 +1,127 @@
+"""Report of a generated benchmark: outcome counts per split and pictures around closure."""
+
+from __future__ import annotations
+
+import json
+from collections import Counter
+from pathlib import Path
+
+import numpy as np
+
+from lerobot_contactguard.sim.constants import ATTEMPTS_FILE, FAILURE_KINDS
+
+PICTURE_OFFSETS = (-8, 0, 8, 16)
+"""Frames relative to closure shown in the pictures."""
+
+
+def read_attempts(root: Path) -> list[dict]:
+    """Rows of a dataset's ``meta/contactguard_attempts.jsonl``."""
+    path = Path(root) / ATTEMPTS_FILE
+    if not path.is_file():
+        raise FileNotFoundError(f"{path} not found: {root} is not a contactguard-sim dataset.")
+    return [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
+
+
+def split_summary(rows: list[dict]) -> dict:
+    """Counts of one split: episodes, successes, failures, per failure kind and per perturbation mode."""
+    kinds = Counter(row["failure_kind"] for row in rows if row["label"] == 1)
+    modes = Counter(row["perturbation_mode"] for row in rows)
+    failures = sum(row["label"] for row in rows)
+    return {
+        "attempts": len(rows),
+        "successes": len(rows) - failures,
+        "failures": failures,
+        "failure_rate": round(failures / len(rows), 3) if rows else None,
+        "failure_kinds": {kind: kinds.get(kind, 0) for kind in FAILURE_KINDS},
+        "perturbation_modes": dict(sorted(modes.items())),
+    }
+
+
+def _frame_images(dataset, episode: int, frame: int, cameras: list[str]) -> list[np.ndarray]:
+    """(H, W, 3) float images in [0, 1] of one dataset frame, one per camera."""
+    start = int(dataset.meta.episodes["dataset_from_index"][episode])
+    length = int(dataset.meta.episodes["length"][episode])
+    item = dataset[start + int(np.clip(frame, 0, length - 1))]
+    return [item[f"observation.images.{cam}"].permute(1, 2, 0).numpy() for cam in cameras]
+
+
+def closure_picture(root: Path, rows: list[dict], out_path: Path) -> dict[str, int] | None:
+    """PNG grid: one success and one failure, every camera, frames around closure; None without both."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    success = next((r for r in rows if r["label"] == 0), None)
+    failure = next((r for r in rows if r["label"] == 1), None)
+    if success is None or failure is None:
+        return None
+    dataset = LeRobotDataset(f"local/{Path(root).name}", root=root)
+    cameras = [k.removeprefix("observation.images.") for k in dataset.meta.camera_keys]
+    fig, axes = plt.subplots(
+        2 * len(cameras), len(PICTURE_OFFSETS), figsize=(2 * len(PICTURE_OFFSETS), 2 * 2 * len(cameras))
+    )
+    for block, row in enumerate((success, failure)):
+        title = "success" if row["label"] == 0 else f"failure: {row['failure_kind']}"
+        for col, offset in enumerate(PICTURE_OFFSETS):
+            images = _frame_images(dataset, row["episode_index"], row["closure_frame"] + offset, cameras)
+            for i, image in enumerate(images):
+                ax = axes[block * len(cameras) + i, col]
+                ax.imshow(image)
+                ax.set_xticks([])
+                ax.set_yticks([])
+                if col == 0:
+                    ax.set_ylabel(f"{title}\n{cameras[i]}", fontsize=7)
+                if block == 0 and i == 0:
+                    ax.set_title(f"closure {offset:+d}", fontsize=8)
+    fig.tight_layout()
+    out_path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out_path, dpi=100)
+    plt.close(fig)
+    return {"success_episode": success["episode_index"], "failure_episode": failure["episode_index"]}
+
+
+def write_report(output_dir: Path, splits: list[str], extra: dict | None = None) -> dict:
+    """Write ``report/report.json``, ``report/report.md`` and ``report/closure_<split>.png``."""
+    output_dir = Path(output_dir)
+    report_dir = output_dir / "report"
+    report: dict = {"output_dir": str(output_dir), "splits": {}, **(extra or {})}
+    for split in splits:
+        rows = read_attempts(output_dir / split)
+        entry = split_summary(rows)
+        picture = report_dir / f"closure_{split}.png"
+        shown = closure_picture(output_dir / split, rows, picture) if rows else None
+        entry["picture"] = picture.name if shown else None
+        entry["picture_episodes"] = shown
+        report["splits"][split] = entry
+    report_dir.mkdir(parents=True, exist_ok=True)
+    (report_dir / "report.json").write_text(json.dumps(report, indent=2))
+    (report_dir / "report.md").write_text(_markdown(report))
+    return report
+
+
+def _markdown(report: dict) -> str:
+    lines = ["# ContactGuard simulated grasp benchmark", "", f"Output: `{report['output_dir']}`", ""]
+    header = "| split | attempts | successes | failures | rate | " + " | ".join(FAILURE_KINDS) + " |"
+    lines += [header, "|" + "---|" * (5 + len(FAILURE_KINDS))]
+    for split, entry in report["splits"].items():
+        kinds = " | ".join(str(entry["failure_kinds"][k]) for k in FAILURE_KINDS)
+        lines.append(
+            f"| {split} | {entry['attempts']} | {entry['successes']} | {entry['failures']} | "
+            f"{entry['failure_rate']} | {kinds} |"
+        )
+    for key in ("generation_seconds", "frames", "frames_per_s"):
+        if key in report:
+            lines.append(f"\n{key}: {report[key]}")
+    for split, entry in report["splits"].items():
+        if entry["picture"]:
+            eps = entry["picture_episodes"]
+            lines += [
+                "",
+                f"## {split}: success (episode {eps['success_episode']}) and failure "
+                f"(episode {eps['failure_episode']}) around closure",
+                "",
+                f"![{split}]({entry['picture']})",
+            ]
+    return "\n".join(lines) + "\n"

@@ -1,0 +1,205 @@
+"""Configuration of the ContactGuard world model (policy type ``contactguard_wm``).
+
+The defaults are the paper's settings (``docs/architecture.md``, ``../shared/notes/method.md``).
+"""
+
+from dataclasses import dataclass, field
+from typing import Any
+
+from lerobot.configs import NormalizationMode, PreTrainedConfig
+from lerobot.optim import AdamWConfig, CosineDecayWithWarmupSchedulerConfig
+from lerobot.utils.constants import ACTION, OBS_STATE
+
+
+@PreTrainedConfig.register_subclass("contactguard_wm")
+@dataclass
+class ContactGuardWMConfig(PreTrainedConfig):
+    """JEPA-style latent world model: multi-view ViT encoder + action-conditioned causal predictor.
+
+    Sample layout (lerobot's delta indices, in frames relative to the sample's frame ``t``):
+    observations at ``t + (1-C) ... t + L`` (C context frames, then L targets), actions at ``t ... t+L-1``.
+    Action ``t + i`` drives frame ``t + i`` to ``t + i + 1``.
+
+    Attributes:
+        n_context: C, latents in the predictor's context window (frames). Default 3.
+        n_targets: L, one-step targets per training sample (frames). Default 5.
+        latent_dim: D, size of the latent z_t (features). Default 192.
+        encoder_name: timm backbone name, built with ``pretrained=False``. Default ``vit_tiny_patch16_224``.
+        image_size: side of the square image the encoder sees (pixels); inputs are resized to it. Default 224.
+        encoder_kwargs: extra keyword arguments for ``timm.create_model`` (e.g. ``{"depth": 2,
+            "patch_size": 8}`` to shrink the ViT). Default ``{}``.
+        camera_keys: visual features used as views, in this order; None: every visual input feature, in
+            dataset order. Default None.
+        use_state: feed ``observation.state`` into the predictor and predict the next state. Default False.
+        state_loss_weight: weight of the next-state MSE when ``use_state`` (unitless). Default 1.0.
+        depth: predictor Transformer blocks. Default 4.
+        heads: attention heads per block. Default 8.
+        head_dim: features per attention head. Default 64.
+        ffn_dim: hidden features of each block's feed-forward layer. Default 1024.
+        head_hidden_mult: hidden width of the projection head, in multiples of D. Default 4.
+        sigreg_weight: lambda, weight of SIGReg in the loss (unitless). Default 0.09.
+        sigreg_directions: M, random unit directions per SIGReg call. Default 512.
+        sigreg_knots: trapezoid knots over t in [0, sigreg_t_max]. Default 17.
+        sigreg_t_max: upper end of the SIGReg integration range (unitless). Default 3.0.
+        sigreg_seed: base seed of the SIGReg directions (same on every rank). Default 0.
+        optimizer_lr: AdamW learning rate (peak of the cosine schedule). Default 5e-5.
+        optimizer_weight_decay: AdamW weight decay. Default 1e-3.
+        optimizer_betas: AdamW betas. Default (0.9, 0.999).
+        optimizer_grad_clip_norm: gradient clipping max norm. Default 1.0.
+        scheduler_warmup_steps: linear warm-up (optimiser steps). Default 1000.
+        scheduler_decay_steps: cosine decay length (optimiser steps; shortened to the run). Default 100000.
+        scheduler_decay_lr: learning rate at the end of the cosine decay. Default 5e-7.
+        action_feature_names: names of the action dimensions (filled by lerobot's make_policy). Default None.
+    """
+
+    n_context: int = 3
+    n_targets: int = 5
+    latent_dim: int = 192
+
+    encoder_name: str = "vit_tiny_patch16_224"
+    image_size: int = 224
+    encoder_kwargs: dict[str, Any] = field(default_factory=dict)
+    camera_keys: list[str] | None = None
+
+    use_state: bool = False
+    state_loss_weight: float = 1.0
+
+    depth: int = 4
+    heads: int = 8
+    head_dim: int = 64
+    ffn_dim: int = 1024
+    head_hidden_mult: int = 4
+
+    sigreg_weight: float = 0.09
+    sigreg_directions: int = 512
+    sigreg_knots: int = 17
+    sigreg_t_max: float = 3.0
+    sigreg_seed: int = 0
+
+    optimizer_lr: float = 5e-5
+    optimizer_weight_decay: float = 1e-3
+    optimizer_betas: tuple[float, float] = (0.9, 0.999)
+    optimizer_grad_clip_norm: float = 1.0
+    scheduler_warmup_steps: int = 1000
+    scheduler_decay_steps: int = 100_000
+    scheduler_decay_lr: float = 5e-7
+
+    action_feature_names: list[str] | None = None
+
+    normalization_mapping: dict[str, NormalizationMode] = field(
+        default_factory=lambda: {
+            "VISUAL": NormalizationMode.IDENTITY,
+            "STATE": NormalizationMode.MEAN_STD,
+            "ACTION": NormalizationMode.MEAN_STD,
+        }
+    )
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        positive = {
+            "n_context": self.n_context,
+            "n_targets": self.n_targets,
+            "latent_dim": self.latent_dim,
+            "image_size": self.image_size,
+            "depth": self.depth,
+            "heads": self.heads,
+            "head_dim": self.head_dim,
+            "ffn_dim": self.ffn_dim,
+            "head_hidden_mult": self.head_hidden_mult,
+            "sigreg_directions": self.sigreg_directions,
+            "scheduler_decay_steps": self.scheduler_decay_steps,
+        }
+        for name, value in positive.items():
+            if not isinstance(value, int) or value < 1:
+                raise ValueError(f"`{name}` must be a positive integer, got {value!r}.")
+        if self.sigreg_knots < 2:
+            raise ValueError(f"`sigreg_knots` must be >= 2 (trapezoid rule), got {self.sigreg_knots}.")
+        nonneg = {
+            "sigreg_weight": self.sigreg_weight,
+            "sigreg_t_max": self.sigreg_t_max,
+            "state_loss_weight": self.state_loss_weight,
+            "optimizer_weight_decay": self.optimizer_weight_decay,
+            "optimizer_grad_clip_norm": self.optimizer_grad_clip_norm,
+            "scheduler_warmup_steps": self.scheduler_warmup_steps,
+            "scheduler_decay_lr": self.scheduler_decay_lr,
+        }
+        for name, value in nonneg.items():
+            if value < 0:
+                raise ValueError(f"`{name}` must be >= 0, got {value!r}.")
+        if self.sigreg_t_max <= 0:
+            raise ValueError(f"`sigreg_t_max` must be > 0, got {self.sigreg_t_max}.")
+        if self.optimizer_lr <= 0:
+            raise ValueError(f"`optimizer_lr` must be > 0, got {self.optimizer_lr}.")
+        if self.camera_keys is not None and len(self.camera_keys) == 0:
+            raise ValueError("`camera_keys` must name at least one view, or be None for all; got [].")
+        if not isinstance(self.encoder_kwargs, dict):
+            raise ValueError(f"`encoder_kwargs` must be a dict, got {self.encoder_kwargs!r}.")
+
+    # ----- lerobot's data contract -------------------------------------------------------------------
+    @property
+    def observation_delta_indices(self) -> list[int]:
+        """C context frames then L targets: frames t+1-C ... t+L."""
+        return list(range(1 - self.n_context, self.n_targets + 1))
+
+    @property
+    def action_delta_indices(self) -> list[int]:
+        """Actions t ... t+L-1; action t+i drives frame t+i -> t+i+1."""
+        return list(range(self.n_targets))
+
+    @property
+    def reward_delta_indices(self) -> None:
+        return None
+
+    @property
+    def n_frames(self) -> int:
+        """C + L observation frames per training sample."""
+        return self.n_context + self.n_targets
+
+    def get_optimizer_preset(self) -> AdamWConfig:
+        return AdamWConfig(
+            lr=self.optimizer_lr,
+            betas=self.optimizer_betas,
+            weight_decay=self.optimizer_weight_decay,
+            grad_clip_norm=self.optimizer_grad_clip_norm,
+        )
+
+    def get_scheduler_preset(self) -> CosineDecayWithWarmupSchedulerConfig:
+        return CosineDecayWithWarmupSchedulerConfig(
+            num_warmup_steps=self.scheduler_warmup_steps,
+            num_decay_steps=self.scheduler_decay_steps,
+            peak_lr=self.optimizer_lr,
+            decay_lr=self.scheduler_decay_lr,
+        )
+
+    # ----- features ------------------------------------------------------------------------------------
+    def resolved_camera_keys(self) -> list[str]:
+        """The views the encoder sees, in order (``camera_keys`` or every visual input feature)."""
+        available = list(self.image_features)
+        if self.camera_keys is None:
+            return available
+        unknown = [key for key in self.camera_keys if key not in available]
+        if unknown:
+            raise ValueError(
+                f"camera_keys {unknown} are not image features of the input; available: {available}."
+            )
+        return list(self.camera_keys)
+
+    def validate_features(self) -> None:
+        """Check that the input has image features, the chosen views exist, and an action feature."""
+        if not self.image_features:
+            found = {key: ft.type.name for key, ft in (self.input_features or {}).items()}
+            raise ValueError(
+                "contactguard_wm needs at least one image feature (FeatureType.VISUAL, e.g. "
+                f"'observation.images.top'); the input features are {found}."
+            )
+        self.resolved_camera_keys()
+        if self.action_feature is None:
+            raise ValueError(
+                f"contactguard_wm needs an '{ACTION}' output feature; output features are "
+                f"{list(self.output_features or {})}."
+            )
+        if self.use_state and self.robot_state_feature is None:
+            raise ValueError(
+                f"use_state=True needs an '{OBS_STATE}' input feature; input features are "
+                f"{list(self.input_features or {})}."
+            )

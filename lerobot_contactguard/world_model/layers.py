@@ -1,0 +1,139 @@
+"""Building blocks of the ContactGuard world model: encoder, action embedder, AdaLN-zero predictor."""
+
+from typing import Any
+
+import timm
+import torch
+import torch.nn.functional as F
+from einops import rearrange
+from torch import Tensor, nn
+
+
+class MultiViewEncoder(nn.Module):
+    """One timm backbone shared by all V views; view embeddings mean-pooled, then a linear map to D
+    followed by BatchNorm.
+
+    Inputs are float images in [0, 1] of any size; they are resized to ``image_size`` (bilinear,
+    antialiased) and standardised with the backbone's mean/std.
+    """
+
+    def __init__(self, encoder_name: str, image_size: int, latent_dim: int, encoder_kwargs: dict[str, Any]):
+        super().__init__()
+        self.image_size = image_size
+        self.backbone = timm.create_model(
+            encoder_name, pretrained=False, num_classes=0, img_size=image_size, **encoder_kwargs
+        )
+        self.proj = nn.Linear(self.backbone.num_features, latent_dim)
+        # BatchNorm on the latent (as LeWorldModel's projector): a from-scratch ViT maps all images to
+        # nearly the same embedding, and the MSE term would shrink that further before SIGReg's
+        # (vanishing near a point mass) gradient could spread it; BN (no affine: the MSE would shrink its
+        # scale) keeps every dimension at unit scale, and SIGReg shapes the joint distribution.
+        self.norm = nn.BatchNorm1d(latent_dim, affine=False)
+        cfg = self.backbone.pretrained_cfg
+        self.register_buffer("pixel_mean", torch.tensor(cfg.get("mean", (0.5,) * 3)).view(1, 3, 1, 1), False)
+        self.register_buffer("pixel_std", torch.tensor(cfg.get("std", (0.5,) * 3)).view(1, 3, 1, 1), False)
+
+    def forward(self, images: Tensor) -> Tensor:
+        """images: (N, V, 3, H, W) in [0, 1] -> (N, D)."""
+        n_views = images.shape[1]
+        x = rearrange(images, "n v c h w -> (n v) c h w")  # (N*V, 3, H, W)
+        if x.shape[-2:] != (self.image_size, self.image_size):
+            size = (self.image_size, self.image_size)
+            x = F.interpolate(x, size=size, mode="bilinear", antialias=True, align_corners=False)
+        x = (x - self.pixel_mean) / self.pixel_std
+        feats = self.backbone(x)  # (N*V, F)
+        feats = rearrange(feats, "(n v) f -> n v f", v=n_views).mean(dim=1)  # (N, F)
+        return self.norm(self.proj(feats))  # (N, D)
+
+
+class ActionEmbedder(nn.Module):
+    """Per-step action embedding: a 1x1 temporal convolution, then a 2-layer MLP."""
+
+    def __init__(self, action_dim: int, dim: int):
+        super().__init__()
+        self.conv = nn.Conv1d(action_dim, dim, kernel_size=1)
+        self.mlp = nn.Sequential(nn.Linear(dim, dim), nn.SiLU(), nn.Linear(dim, dim))
+
+    def forward(self, actions: Tensor) -> Tensor:
+        """actions: (B, K, A) -> (B, K, D)."""
+        x = self.conv(rearrange(actions, "b k a -> b a k"))  # (B, D, K)
+        return self.mlp(rearrange(x, "b d k -> b k d"))  # (B, K, D)
+
+
+class AdaLNZeroBlock(nn.Module):
+    """Pre-norm Transformer block with causal self-attention, modulated by a condition (AdaLN-zero).
+
+    The modulation (shift, scale, gate for attention and for the MLP) is a linear map of the condition,
+    zero-initialised so that every block starts as the identity. It is computed by ``modulation`` apart
+    from ``forward`` so that a rollout can compute it for all K actions in one batched call.
+    """
+
+    def __init__(self, dim: int, heads: int, head_dim: int, ffn_dim: int):
+        super().__init__()
+        self.heads = heads
+        self.norm1 = nn.LayerNorm(dim, elementwise_affine=False, eps=1e-6)
+        self.qkv = nn.Linear(dim, 3 * heads * head_dim)
+        self.out = nn.Linear(heads * head_dim, dim)
+        self.norm2 = nn.LayerNorm(dim, elementwise_affine=False, eps=1e-6)
+        self.mlp = nn.Sequential(
+            nn.Linear(dim, ffn_dim), nn.GELU(approximate="tanh"), nn.Linear(ffn_dim, dim)
+        )
+        self.ada = nn.Sequential(nn.SiLU(), nn.Linear(dim, 6 * dim))
+        nn.init.zeros_(self.ada[1].weight)
+        nn.init.zeros_(self.ada[1].bias)
+
+    def modulation(self, cond: Tensor) -> Tensor:
+        """cond: (N, D) -> (N, 6, D): shift/scale/gate for attention, then for the MLP."""
+        return rearrange(self.ada(cond), "n (six d) -> n six d", six=6)
+
+    def forward(self, x: Tensor, mod: Tensor, last_only: bool = False) -> Tensor:
+        """x: (N, C, D), mod: (N, 6, D) -> (N, C, D), or (N, 1, D) for the last token if ``last_only``.
+
+        ``last_only`` computes only the last position's output (all positions still serve as keys and
+        values); with causal attention it equals the last row of the full output.
+        """
+        shift1, scale1, gate1, shift2, scale2, gate2 = mod.unsqueeze(2).unbind(1)  # each (N, 1, D)
+        h = torch.addcmul(shift1, self.norm1(x), 1 + scale1)  # (N, C, D)
+        q, k, v = rearrange(self.qkv(h), "n c (three h e) -> three n h c e", three=3, h=self.heads)
+        if last_only:
+            x, q = x[:, -1:], q[:, :, -1:]  # (N, 1, D), (N, H, 1, E): the last query sees every key
+        attn = F.scaled_dot_product_attention(q, k, v, is_causal=not last_only)  # (N, H, C', E)
+        x = torch.addcmul(x, gate1, self.out(rearrange(attn, "n h c e -> n c (h e)")))
+        return torch.addcmul(x, gate2, self.mlp(torch.addcmul(shift2, self.norm2(x), 1 + scale2)))
+
+
+class Predictor(nn.Module):
+    """z_hat_{i+C} = P(z_{i:i+C-1}, u_i): C context latents, one action condition, the next latent.
+
+    Learned positional embeddings over the C window positions, ``depth`` causal AdaLN-zero blocks
+    conditioned on the action embedding, a final LayerNorm, then the 2-layer projection head
+    (hidden ``head_hidden_mult * D``) applied to the output at the last position.
+    """
+
+    def __init__(
+        self, dim: int, n_context: int, depth: int, heads: int, head_dim: int, ffn_dim: int, head_mult: int
+    ):
+        super().__init__()
+        self.pos = nn.Parameter(torch.zeros(1, n_context, dim))
+        nn.init.trunc_normal_(self.pos, std=0.02)
+        self.blocks = nn.ModuleList(AdaLNZeroBlock(dim, heads, head_dim, ffn_dim) for _ in range(depth))
+        self.norm = nn.LayerNorm(dim, eps=1e-6)
+        self.head = nn.Sequential(
+            nn.Linear(dim, head_mult * dim), nn.GELU(approximate="tanh"), nn.Linear(head_mult * dim, dim)
+        )
+
+    def modulation(self, cond: Tensor) -> Tensor:
+        """cond: (N, D) action embeddings -> (depth, N, 6, D) modulations of every block."""
+        return torch.stack([block.modulation(cond) for block in self.blocks])
+
+    def hidden(self, window: Tensor, mod: Tensor) -> Tensor:
+        """window: (N, C, D) tokens, mod: (depth, N, 6, D) -> (N, D) normalised last-position features."""
+        x = window + self.pos  # (N, C, D)
+        last = len(self.blocks) - 1
+        for i, block in enumerate(self.blocks):
+            x = block(x, mod[i], last_only=i == last)
+        return self.norm(x[:, -1])  # (N, D)
+
+    def forward(self, window: Tensor, cond: Tensor) -> Tensor:
+        """window: (N, C, D), cond: (N, D) -> predicted next latent (N, D)."""
+        return self.head(self.hidden(window, self.modulation(cond)))

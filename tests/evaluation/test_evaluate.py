@@ -1,0 +1,106 @@
+import dataclasses
+
+import numpy as np
+import pytest
+
+from lerobot_contactguard.evaluation.ablations import AblationConfig
+from lerobot_contactguard.evaluation.baselines import BaselineConfig
+from lerobot_contactguard.evaluation.cross_validation import CVConfig
+from lerobot_contactguard.evaluation.evaluate import EvaluationConfig, WorldModelVariant, evaluate_guard
+from lerobot_contactguard.evaluation.held_out import NotRun, Splits
+from lerobot_contactguard.probe import FailureProbe
+
+CFG = EvaluationConfig(
+    baselines=BaselineConfig(direct_linear=False, direct_mlp=False, rnd=False),
+    ablations=AblationConfig(enabled=False, counterfactual=False),
+    cv=CVConfig(enabled=False),
+)
+
+
+def _splits(attempt_factory, fingerprint, sizes=(40, 20, 30)):
+    out = {}
+    for seed, (name, n) in enumerate(zip(("train", "val", "test"), sizes, strict=True)):
+        rng = np.random.default_rng(seed)
+        context = rng.normal(size=(n, 3, 16))
+        labels = (context[:, -1, 0] > 0).astype(int)
+        out[name] = attempt_factory(context, rng.normal(size=(n, 5, 4)), labels, np.arange(n), fingerprint)
+    return Splits(**out)
+
+
+def _probe(wm, splits):
+    probe = FailureProbe().fit(splits.train.predicted_latent(wm), splits.train.labels)
+    probe.choose_threshold(splits.val.predicted_latent(wm), splits.val.labels)
+    return probe
+
+
+def test_attempts_encoded_by_another_world_model_are_refused(world_model_factory, attempt_factory):
+    wm = world_model_factory()
+    splits = _splits(attempt_factory, wm.fingerprint())
+    probe = _probe(wm, splits)
+    foreign = dataclasses.replace(splits, val=_splits(attempt_factory, "f" * 64).val)
+    with pytest.raises(ValueError, match="the val attempts were encoded by world model ffff"):
+        evaluate_guard(wm, probe, foreign, CFG)
+
+
+def test_a_test_split_of_one_class_is_refused(world_model_factory, attempt_factory):
+    wm = world_model_factory()
+    splits = _splits(attempt_factory, wm.fingerprint())
+    probe = _probe(wm, splits)
+    test = splits.test
+    one_class = dataclasses.replace(splits, test=dataclasses.replace(test, labels=np.ones_like(test.labels)))
+    with pytest.raises(ValueError, match="the test split: all 30 attempts are failures"):
+        evaluate_guard(wm, probe, one_class, CFG)
+
+
+def test_world_model_variants_run_on_their_own_encodings_or_report_why_not(
+    world_model_factory, attempt_factory
+):
+    wm, other = world_model_factory(seed=0), world_model_factory(seed=1)
+    splits = _splits(attempt_factory, wm.fingerprint())
+    probe = _probe(wm, splits)
+    other_splits = _splits(attempt_factory, other.fingerprint())  # same attempts, the other model's encodings
+    variants = [
+        WorldModelVariant("World model, single view", other, other_splits),
+        WorldModelVariant("World model + state", reason="no checkpoint given"),
+    ]
+    res = evaluate_guard(wm, probe, splits, CFG, variants)
+    names = [r.name for r in res.held_out]
+    assert names == ["ContactGuard", "Current latent", "World model, single view", "World model + state"]
+    assert isinstance(res.held_out[3], NotRun) and res.held_out[3].reason == "no checkpoint given"
+    assert 0.0 <= res.find("World model, single view").metrics.auc <= 1.0
+    shifted = dataclasses.replace(other_splits, test=other_splits.test.select(np.arange(1, 30)))
+    with pytest.raises(ValueError, match="its test attempts differ"):
+        evaluate_guard(
+            wm, probe, splits, CFG, [WorldModelVariant("World model, single view", other, shifted)]
+        )
+
+
+def test_the_guard_is_scored_with_its_saved_tau(world_model_factory, attempt_factory):
+    wm = world_model_factory()
+    splits = _splits(attempt_factory, wm.fingerprint())
+    probe = _probe(wm, splits)
+    probe.tau = 0.123
+    res = evaluate_guard(wm, probe, splits, CFG, variants=[])
+    guard = res.find("ContactGuard")
+    assert guard.metrics.tau == 0.123
+    assert guard.metrics.tp + guard.metrics.fp == int(
+        np.sum(probe.predict_proba(splits.test.predicted_latent(wm)) > 0.123)
+    )
+
+
+def test_what_cannot_run_is_reported_not_raised(world_model_factory, attempt_factory):
+    wm = world_model_factory()
+    splits = _splits(attempt_factory, wm.fingerprint())
+    probe = _probe(wm, splits)
+    one_episode = dataclasses.replace(splits.test, episode_index=np.zeros(30, dtype=np.int64))
+    cfg = dataclasses.replace(
+        CFG,
+        ablations=AblationConfig(variants=["shuffled", "zero"], counterfactual=False),
+        cv=CVConfig(n_folds=60),
+    )
+    res = evaluate_guard(wm, probe, dataclasses.replace(splits, test=one_episode), cfg, variants=[])
+    assert (
+        isinstance(res.ablations["shuffled"], NotRun) and "at most half" in res.ablations["shuffled"].reason
+    )
+    assert 0.0 <= res.ablations["zero"].metrics.auc <= 1.0
+    assert res.cv == [] and any("cross-validation not run: 60 folds" in note for note in res.notes)

@@ -1,0 +1,42 @@
+import numpy as np
+import pytest
+from sklearn.metrics import roc_auc_score
+
+from lerobot_contactguard.evaluation.held_out import ThresholdConfig, fit_threshold_score
+from lerobot_contactguard.probe import FailureProbe
+
+
+def test_fit_on_train_threshold_on_val_score_test(latent_splits):
+    x = {s: v[0] for s, v in latent_splits.items()}
+    y = {s: v[1] for s, v in latent_splits.items()}
+    probe = FailureProbe()
+    scores, tau = fit_threshold_score(probe, x, y, ThresholdConfig())
+    assert scores.shape == (60,) and roc_auc_score(y["test"], scores) > 0.9
+    assert tau == probe.tau
+    # the threshold is the validation split's, not the test split's
+    assert tau == FailureProbe().fit(x["train"], y["train"]).choose_threshold(x["val"], y["val"])
+
+
+def test_far_threshold_respects_its_budget_on_validation(latent_splits):
+    x = {s: v[0] for s, v in latent_splits.items()}
+    y = {s: v[1] for s, v in latent_splits.items()}
+    probe = FailureProbe()
+    fit_threshold_score(probe, x, y, ThresholdConfig("far", 0.05))
+    val_p = probe.predict_proba(x["val"])
+    assert np.mean(val_p[y["val"] == 0] > probe.tau) <= 0.05
+
+
+def test_a_single_class_validation_split_is_named(latent_splits):
+    x = {s: v[0] for s, v in latent_splits.items()}
+    y = {s: v[1] for s, v in latent_splits.items()}
+    y["val"] = np.zeros_like(y["val"])
+    with pytest.raises(ValueError, match="validation split: all 40 attempts are successes"):
+        fit_threshold_score(FailureProbe(), x, y, ThresholdConfig())
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "match"), [({"method": "median"}, "median"), ({"target_far": 1.5}, "1.5")]
+)
+def test_threshold_config_names_the_bad_value(kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        ThresholdConfig(**kwargs)

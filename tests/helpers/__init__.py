@@ -1,0 +1,1 @@
+"""Shared test helpers (plain functions, importable by any test package)."""

@@ -1,0 +1,117 @@
+"""contactguard-compose and lerobot-eval --policy.path=<composed dir>, as subprocesses, on a tiny real ACT and a
+tiny real guard (gym-aloha's transfer-cube task, top camera, the ALOHA joint names)."""
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import torch
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from guarded.builders import TOP, make_robot_dataset, save_base_policy, tiny_act, tiny_guard
+
+from lerobot_contactguard.attempts.trigger import GripperTrigger
+from lerobot_contactguard.guarded import GuardedPolicy
+from lerobot_contactguard.guarded.modeling_contactguard_guarded import compose_guarded
+from lerobot_contactguard.sim.constants import JOINT_NAMES
+
+ALOHA_NAMES = list(JOINT_NAMES)
+BIN = Path(sys.executable).parent
+ENV = os.environ | {
+    "HF_HUB_OFFLINE": "1",
+    "OMP_NUM_THREADS": "1",
+    "MUJOCO_GL": "egl",
+    "PYTHONUNBUFFERED": "1",
+}
+
+
+def cli(*args: str, timeout: int = 300) -> subprocess.CompletedProcess:
+    return subprocess.run(
+        [str(BIN / args[0]), *args[1:]], capture_output=True, text=True, env=ENV, timeout=timeout, check=False
+    )
+
+
+@pytest.fixture(scope="module")
+def parts(tmp_path_factory):
+    """A saved ACT (ALOHA names, 'top' camera) and two saved guards: one judging its actions with the top
+    camera (probe: always fail), one needing a wrist camera the ACT does not have."""
+    root = tmp_path_factory.mktemp("compose")
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    dataset = make_robot_dataset(
+        root / "ds", ALOHA_NAMES, {"top": (48, 64)}, n_frames=20, fps=50, gripper_open=1.0, joint_step=0.01
+    )
+    act = tiny_act(dataset, chunk_size=20, n_action_steps=20)
+    base = save_base_policy(act, root / "base")
+    (base / "train_config.json").write_text(json.dumps({"dataset": {"root": str(dataset.root)}}))
+    trigger = GripperTrigger.from_preset("aloha_sim", ALOHA_NAMES)
+    stats = dataset.meta.stats
+    guard = tiny_guard(ALOHA_NAMES, [TOP], stats, "fail", trigger, fps=50).save_pretrained(root / "guard")
+    wrist = tiny_guard(ALOHA_NAMES, [TOP, "observation.images.left_wrist"], stats, "fail", trigger, fps=50)
+    torch.set_num_threads(threads)
+    return {"root": root, "base": base, "guard": guard, "wrist_guard": wrist.save_pretrained(root / "wrist")}
+
+
+@pytest.fixture(scope="module")
+def composed(parts):
+    """contactguard-compose run once as a user runs it: hold 6 ticks after a veto, then re-plan."""
+    out = parts["root"] / "guarded"
+    done = cli(
+        "contactguard-compose", f"--base_policy.path={parts['base']}", f"--guard.path={parts['guard']}",
+        f"--output_dir={out}", "--abort=hold", "--hold_steps=6",
+    )  # fmt: skip
+    assert done.returncode == 0, done.stderr
+    return out
+
+
+def test_compose_writes_a_directory_lerobot_loads(parts, composed):
+    for name in ("config.json", "policy_preprocessor.json", "policy_postprocessor.json", "base_policy/config.json",
+                 "base_policy/model.safetensors", "guard/guard.json", "guard/world_model/model.safetensors"):  # fmt: skip
+        assert (composed / name).is_file(), name
+    config = json.loads((composed / "config.json").read_text())
+    base_config = json.loads((parts["base"] / "config.json").read_text())
+    assert (
+        config["type"] == "contactguard_guarded" and config["abort"] == "hold" and config["hold_steps"] == 6
+    )
+    assert config["input_features"] == base_config["input_features"]
+    assert config["action_feature_names"] == ALOHA_NAMES  # from the base policy's training dataset
+    policy = GuardedPolicy.from_pretrained(composed)  # what lerobot's make_policy calls (strict base load)
+    assert policy.base.config.type == "act" and policy.action_names == ALOHA_NAMES
+    assert json.loads((composed / "base_policy" / "config.json").read_text())["type"] == "act"
+
+
+def test_compose_refuses_an_existing_directory_and_a_guard_the_policy_cannot_feed(parts, composed):
+    with pytest.raises(FileExistsError, match="exists"):
+        compose_guarded(parts["base"], parts["guard"], composed)
+    bad = parts["root"] / "bad"
+    with pytest.raises(ValueError, match=r"lacks camera\(s\) \['observation.images.left_wrist'\]"):
+        compose_guarded(parts["base"], parts["wrist_guard"], bad)
+    assert not bad.exists()
+    policy = compose_guarded(parts["base"], parts["guard"], bad, abort="pause_resume", pause_s=0.5)
+    assert policy.pause_ticks == 25  # 0.5 s at the guard's 50 fps
+    assert GuardedPolicy.from_pretrained(bad).config.abort == "pause_resume"
+
+
+@pytest.mark.slow
+def test_lerobot_eval_runs_the_composed_guarded_act(parts, composed):
+    eval_dir = parts["root"] / "eval"
+    log = eval_dir / "contactguard_decisions.jsonl"
+    done = cli(
+        "lerobot-eval", f"--policy.path={composed}", "--env.type=aloha", "--env.task=AlohaTransferCube-v0",
+        "--env.episode_length=12", "--eval.n_episodes=2", "--eval.batch_size=1", "--policy.device=cpu",
+        f"--policy.decision_log={log}", f"--output_dir={eval_dir}", timeout=480,
+    )  # fmt: skip
+    assert done.returncode == 0, done.stderr[-4000:]
+    info = json.loads((eval_dir / "eval_info.json").read_text())
+    assert info["overall"]["n_episodes"] == 2
+    lines = [json.loads(line) for line in log.read_text().splitlines()]
+    decisions = [r for r in lines if r["record"] == "decision"]
+    assert decisions and {r["verdict"] for r in decisions} == {"abort"}  # the always-fail probe vetoes
+    assert {r["outcome"] for r in decisions} == {"hold"}
+    summary = [r for r in lines if r["record"] == "summary"]
+    assert summary and summary[-1]["decisions"] == len(decisions)
+    assert "ContactGuard summary:" in done.stderr and f"{len(decisions)} decisions" in done.stderr

@@ -1,0 +1,190 @@
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from lerobot.configs.types import FeatureType, PolicyFeature
+from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+from lerobot_contactguard.attempts.extract import extract_attempts
+from lerobot_contactguard.attempts.labels import LabelConfig, label_attempts
+from lerobot_contactguard.attempts.trigger import GripperTrigger
+from lerobot_contactguard.features import AttemptFeatures
+from lerobot_contactguard.guard import ContactGuard
+from lerobot_contactguard.probe import FailureProbe
+from lerobot_contactguard.scripts import contactguard_eval
+from lerobot_contactguard.world_model import ContactGuardWMConfig, ContactGuardWMPolicy
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # tests/: shared test helpers
+from attempts.grasp_data import PIPER_NAMES, make_grasp_dataset
+from helpers.datasets import make_dataset
+
+K_PRE, HORIZON, FPS = 15, 30, 15
+LABELS = LabelConfig(source="episode_field")
+
+
+def _episodes(n: int, seed: int) -> list[dict]:
+    """n episodes, two closures each (frames 30 and 65), held or not at random, both outcomes present."""
+    held = np.random.default_rng(seed).random((n, 2)) < 0.5
+    held[0], held[1] = (True, False), (False, True)
+    return [{"n_frames": 100, "closures": [(30, bool(a)), (65, bool(b))]} for a, b in held]
+
+
+def _world_model(dataset) -> ContactGuardWMPolicy:
+    torch.manual_seed(0)
+    cfg = ContactGuardWMConfig(
+        input_features={
+            f"observation.images.{c}": PolicyFeature(FeatureType.VISUAL, (3, 24, 32))
+            for c in ("top", "wrist")
+        },
+        output_features={"action": PolicyFeature(FeatureType.ACTION, (7,))},
+        action_feature_names=PIPER_NAMES,
+        image_size=32,
+        latent_dim=16,
+        depth=1,
+        heads=2,
+        head_dim=8,
+        ffn_dim=32,
+        encoder_kwargs={"depth": 1, "embed_dim": 32, "num_heads": 2},
+        sigreg_directions=8,
+        device="cpu",
+    )
+    return ContactGuardWMPolicy(cfg, dataset_stats=dataset.meta.stats).eval()
+
+
+def _features(wm, dataset, trigger) -> AttemptFeatures:
+    attempts, _ = extract_attempts(dataset, trigger, K_PRE, wm.config.n_context, HORIZON)
+    return AttemptFeatures.from_dataset(
+        wm, dataset, label_attempts(attempts, dataset, LABELS, trigger), horizon=HORIZON
+    )
+
+
+@pytest.fixture(scope="module")
+def guard_and_data(tmp_path_factory):
+    """Train / val / test grasp datasets and a guard directory fit on train + val, as contactguard-fit writes."""
+    tmp = tmp_path_factory.mktemp("eval")
+    roots = {}
+    for i, (split, n) in enumerate((("train", 8), ("val", 5), ("test", 6))):
+        make_grasp_dataset(tmp / split, _episodes(n, seed=i), fps=FPS, seed=i)
+        roots[split] = tmp / split
+    datasets = {s: LeRobotDataset(f"local/{s}", root=r) for s, r in roots.items()}
+    wm = _world_model(datasets["train"])
+    trigger = GripperTrigger.from_preset("piper", PIPER_NAMES)
+    train, val = (_features(wm, datasets[s], trigger) for s in ("train", "val"))
+    probe = FailureProbe(
+        metadata={"world_model_fingerprint": wm.fingerprint(), "k_pre": K_PRE, "horizon": HORIZON}
+    )
+    probe.fit(train.predicted_latent(wm), train.labels)
+    probe.choose_threshold(val.predicted_latent(wm), val.labels)
+    ContactGuard(wm, probe, trigger, k_pre=K_PRE, horizon=HORIZON, fps=FPS).save_pretrained(tmp / "guard")
+    return tmp / "guard", roots, probe.tau
+
+
+def _argv(guard, roots, out, *extra):
+    return [
+        f"--guard={guard}",
+        f"--test=[{roots['test']}]",
+        f"--train=[{roots['train']}]",
+        f"--val=[{roots['val']}]",
+        "--labels.source=episode_field",
+        f"--output_dir={out}",
+        "--baselines.mlp_cheap=true",
+        "--baselines.rnd_config.epochs=20",
+        "--cv.seeds=[0,1]",
+        "--cv.n_folds=3",
+        "--cv.n_bootstrap=100",
+        *extra,
+    ]
+
+
+def test_eval_writes_every_table_of_the_report(guard_and_data, tmp_path, monkeypatch):
+    guard, roots, tau = guard_and_data
+    monkeypatch.setattr(sys, "argv", ["contactguard-eval", *_argv(guard, roots, tmp_path / "out")])
+    contactguard_eval.main()
+    out = tmp_path / "out"
+    assert {p.name for p in out.iterdir()} == {
+        "metrics.json",
+        "report.md",
+        "roc.png",
+        "p_fail_hist.png",
+        "ablations.png",
+    }
+    metrics = json.loads((out / "metrics.json").read_text())
+    rows = {r["name"]: r for r in metrics["held_out"]}
+    ran = [n for n, r in rows.items() if r["status"] == "ok"]
+    assert ran == [
+        "ContactGuard",
+        "Current latent",
+        "Direct-linear",
+        "Direct-MLP small",
+        "Direct-MLP large",
+        "RND (success-only)",
+    ]
+    assert rows["ContactGuard"]["tau"] == pytest.approx(tau)  # the guard is evaluated as saved, not refit
+    assert "no checkpoint given" in rows["World model, single view"]["reason"]
+    assert rows["World model + state"]["status"] == "not run"
+    for name in ran:
+        r = rows[name]
+        assert 0.0 <= r["auc"] <= 1.0
+        assert r["tp"] + r["fn"] == r["n_failures"] == metrics["counts"]["test"]["failures"]
+        assert r["fp"] / (r["fp"] + r["tn"]) == pytest.approx(r["false_abort_rate"])
+    assert set(metrics["ablations"]) == {"shuffled", "zero", "mean"}
+    assert metrics["counterfactual_swap"]["Current latent"]["mean_delta"] == 0.0
+    cv = {r["name"]: r for r in metrics["cross_validation"]}
+    assert set(cv) == {"ContactGuard", "Current latent", "Direct-linear", "RND (success-only)"}
+    assert all(len(r["seed_aucs"]) == 2 for r in cv.values())
+    ci = metrics["bootstrap_vs_reference"]["ContactGuard"]
+    assert ci["low"] <= ci["difference"] <= ci["high"] and ci["reference"] == "Current latent"
+    report = (out / "report.md").read_text()
+    assert (
+        "| Direct-linear |" in report
+        and "not run: no checkpoint given" in report
+        and "![roc](roc.png)" in report
+    )
+
+
+def test_without_train_and_val_only_the_frozen_guard_runs(guard_and_data, tmp_path):
+    guard, roots, _ = guard_and_data
+    cfg = contactguard_eval.EvalConfig(
+        guard=guard,
+        test=[roots["test"]],
+        labels=LABELS,
+        output_dir=tmp_path,
+        cv=contactguard_eval.CVConfig(enabled=False),
+    )
+    res = contactguard_eval.run(cfg)
+    assert [r.name for r in res.run()] == ["ContactGuard"]
+    assert "needs train and validation" in next(r.reason for r in res.held_out if r.name == "Current latent")
+    assert set(res.ablations) == {"shuffled", "zero", "mean"}  # the frozen guard's ablations need only test
+
+
+def test_a_dataset_without_closures_is_a_clear_error(guard_and_data, tmp_path, monkeypatch):
+    guard, _, _ = guard_and_data
+    empty = make_grasp_dataset(tmp_path / "empty", [{"n_frames": 40, "closures": []}], fps=FPS)
+    argv = [
+        "contactguard-eval",
+        f"--guard={guard}",
+        f"--test=[{Path(empty.root)}]",
+        f"--output_dir={tmp_path / 'o'}",
+    ]
+    monkeypatch.setattr(sys, "argv", argv)
+    with pytest.raises(SystemExit, match="no grasp attempts found"):
+        contactguard_eval.main()
+
+
+def test_train_without_val_is_refused(guard_and_data, tmp_path):
+    guard, roots, _ = guard_and_data
+    with pytest.raises(ValueError, match="both --train and --val"):
+        contactguard_eval.EvalConfig(guard=guard, test=[roots["test"]], train=[roots["train"]])
+
+
+def test_a_dataset_with_other_actions_is_refused(guard_and_data, tmp_path):
+    guard, _, _ = guard_and_data
+    other = make_dataset(tmp_path / "other", action_dim=5)
+    cfg = contactguard_eval.EvalConfig(
+        guard=guard, test=[Path(other.root)], labels=LABELS, output_dir=tmp_path / "o"
+    )
+    with pytest.raises(ValueError, match="the world model was trained on"):
+        contactguard_eval.run(cfg)

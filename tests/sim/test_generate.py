@@ -1,0 +1,176 @@
+"""Generated datasets, read back through lerobot's LeRobotDataset: schema, labels, determinism, resume."""
+
+from __future__ import annotations
+
+import os
+import signal
+from pathlib import Path
+
+import pytest
+import torch
+from conftest import BENCHMARK_EPISODES, BENCHMARK_SEED, TINY_PX, load_split
+
+from lerobot_contactguard.sim.constants import (
+    CAMERA_NAMES,
+    FAILURE_KINDS,
+    GRIPPER_ACTION_INDICES,
+    GRIPPER_CLOSE_THRESHOLD,
+    JOINT_NAMES,
+)
+from lerobot_contactguard.sim.generate import (
+    SPLITS,
+    GenerationConfig,
+    GenerationInterrupted,
+    SplitWriter,
+    generate,
+)
+from lerobot_contactguard.sim.perturbations import Perturbation
+from lerobot_contactguard.sim.report import read_attempts
+from lerobot_contactguard.sim.scene import SceneConfig
+
+
+def _episode_columns(dataset, key: str) -> list[torch.Tensor]:
+    """Per-episode stacked values of one non-image column: list of (T, ...) tensors."""
+    column = torch.stack(list(dataset.hf_dataset[key]))
+    episodes = torch.tensor(dataset.hf_dataset["episode_index"])
+    return [column[episodes == e] for e in range(dataset.num_episodes)]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("split", SPLITS)
+def test_split_schema_and_frames(benchmark_root: Path, split: str):
+    dataset = load_split(benchmark_root, split)
+    assert dataset.fps == 25
+    assert dataset.num_episodes == BENCHMARK_EPISODES[split]
+    assert dataset.meta.robot_type == "contactguard_aloha_sim"
+    features = dataset.meta.features
+    for cam in CAMERA_NAMES:
+        assert features[f"observation.images.{cam}"]["dtype"] == "image"
+        assert tuple(features[f"observation.images.{cam}"]["shape"]) == (TINY_PX, TINY_PX, 3)
+    for key in ("observation.state", "action"):
+        assert features[key]["names"] == list(JOINT_NAMES)
+        assert tuple(features[key]["shape"]) == (14,)
+    item = dataset[len(dataset) // 2]
+    for cam in CAMERA_NAMES:
+        image = item[f"observation.images.{cam}"]
+        assert image.shape == (3, TINY_PX, TINY_PX)
+        assert 0.0 <= image.min() < image.max() <= 1.0
+    assert item["observation.state"].shape == (14,)
+    assert item["action"].shape == (14,)
+    timestamps = _episode_columns(dataset, "timestamp")[0]  # (T,) s
+    assert torch.allclose(timestamps[1] - timestamps[0], torch.tensor(1 / 25))
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("split", SPLITS)
+def test_labels_and_attempt_metadata(benchmark_root: Path, split: str):
+    dataset = load_split(benchmark_root, split)
+    rows = read_attempts(benchmark_root / split)
+    assert [r["episode_index"] for r in rows] == list(range(dataset.num_episodes))
+    actions = _episode_columns(dataset, "action")
+    success = _episode_columns(dataset, "episode_success")
+    for row, action, ok in zip(rows, actions, success, strict=True):
+        closed = action[:, list(GRIPPER_ACTION_INDICES)] < GRIPPER_CLOSE_THRESHOLD  # (T, 2)
+        crossing = (closed[1:] & ~closed[:-1]).any(dim=1)  # (T - 1,) open -> closed between frames
+        assert not closed[0].any()  # both grippers start open
+        assert row["closure_frame"] == int(torch.nonzero(crossing)[0]) + 1  # first crossing, stored actions
+        assert row["attempt_index"] == 0
+        assert torch.all(ok == 1 - row["label"])  # per-frame flag agrees with the attempt label
+        assert (row["failure_kind"] is None) == (row["label"] == 0)
+        assert row["failure_kind"] is None or row["failure_kind"] in FAILURE_KINDS
+        assert Perturbation.from_dict(row["perturbation"]).to_dict() == row["perturbation"]
+        assert row["closure_frame"] >= 15 and len(action) - row["closure_frame"] >= 25
+
+
+@pytest.mark.slow
+def test_both_outcomes_and_disjoint_seeds(benchmark_root: Path):
+    rows = {split: read_attempts(benchmark_root / split) for split in SPLITS}
+    labels = {r["label"] for split_rows in rows.values() for r in split_rows}
+    assert labels == {0, 1}
+    seeds = [{r["seed"] for r in split_rows} for split_rows in rows.values()]
+    assert sum(len(s) for s in seeds) == len(set().union(*seeds))
+
+
+def _small_config(output_dir: Path, workers: int, seed: int = BENCHMARK_SEED) -> GenerationConfig:
+    return GenerationConfig(
+        output_dir=output_dir,
+        world_model_episodes=BENCHMARK_EPISODES["world_model"],
+        probe_train_episodes=0,
+        probe_val_episodes=0,
+        probe_test_episodes=0,
+        seed=seed,
+        workers=workers,
+        scene=SceneConfig(image_height=TINY_PX, image_width=TINY_PX),
+    )
+
+
+def _assert_same_split(root_a: Path, root_b: Path):
+    a, b = load_split(root_a, "world_model"), load_split(root_b, "world_model")
+    assert len(a) == len(b)
+    for key in ("action", "observation.state", "episode_success"):
+        assert torch.equal(torch.stack(list(a.hf_dataset[key])), torch.stack(list(b.hf_dataset[key])))
+    for idx in (0, len(a) // 2, len(a) - 1):
+        for cam in CAMERA_NAMES:
+            assert torch.equal(a[idx][f"observation.images.{cam}"], b[idx][f"observation.images.{cam}"])
+    assert read_attempts(root_a / "world_model") == read_attempts(root_b / "world_model")
+
+
+@pytest.mark.slow
+def test_same_seed_same_dataset_with_two_workers(benchmark_root: Path, tmp_path: Path):
+    """Two worker processes reproduce the single-process fixture exactly."""
+    generate(_small_config(tmp_path / "two_workers", workers=2))
+    _assert_same_split(benchmark_root, tmp_path / "two_workers")
+
+
+def test_refuses_to_overwrite_existing_output(benchmark_root: Path):
+    info = benchmark_root / "world_model" / "meta" / "info.json"
+    before = (info.stat().st_mtime_ns, info.read_bytes())
+    with pytest.raises(FileExistsError, match=r"already exists.*refusing to overwrite"):
+        generate(_small_config(benchmark_root, workers=1))
+    assert (info.stat().st_mtime_ns, info.read_bytes()) == before
+
+
+@pytest.mark.slow
+def test_interrupt_keeps_finished_episodes_and_resume_completes(
+    benchmark_root: Path, tmp_path: Path, monkeypatch
+):
+    """A SIGTERM after the first episode stops cleanly; resume yields the uninterrupted dataset."""
+    real_write = SplitWriter.write
+
+    def write_then_terminate(self, record):
+        real_write(self, record)
+        os.kill(os.getpid(), signal.SIGTERM)
+
+    out = tmp_path / "interrupted"
+    monkeypatch.setattr(SplitWriter, "write", write_then_terminate)
+    with pytest.raises(GenerationInterrupted, match=r"after 1/2 episodes.*--resume=true"):
+        generate(_small_config(out, workers=1))
+    monkeypatch.setattr(SplitWriter, "write", real_write)
+    assert load_split(out, "world_model").num_episodes == 1
+
+    with pytest.raises(FileExistsError):
+        generate(_small_config(out, workers=1))
+    with pytest.raises(ValueError, match="different config"):
+        generate(GenerationConfig(**{**vars(_small_config(out, 1, seed=7)), "resume": True}))
+    generate(GenerationConfig(**{**vars(_small_config(out, workers=1)), "resume": True}))
+    _assert_same_split(benchmark_root, out)
+
+
+def test_episode_seeds_differ_by_split_and_index():
+    from lerobot_contactguard.sim.generate import episode_seed
+
+    seeds = [episode_seed(0, split, i) for split in SPLITS for i in range(50)]
+    assert len(set(seeds)) == len(seeds)
+    assert episode_seed(0, "probe_val", 3) == episode_seed(0, "probe_val", 3)
+    assert episode_seed(1, "probe_val", 3) != episode_seed(0, "probe_val", 3)
+
+
+def test_generation_config_rejects_bad_values(tmp_path: Path):
+    with pytest.raises(ValueError, match="probe_val_episodes=-1"):
+        GenerationConfig(output_dir=tmp_path, probe_val_episodes=-1)
+    with pytest.raises(ValueError, match="workers=0"):
+        GenerationConfig(output_dir=tmp_path, workers=0)
+    with pytest.raises(ValueError, match="contradict"):
+        GenerationConfig(output_dir=tmp_path, overwrite=True, resume=True)
+    with pytest.raises(FileNotFoundError, match="nothing to resume"):
+        generate(GenerationConfig(output_dir=tmp_path / "missing", resume=True))

@@ -1,0 +1,120 @@
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from lerobot.datasets.lerobot_dataset import LeRobotDataset
+from lerobot.policies.factory import make_policy
+
+from lerobot_contactguard.attempts import GripperTrigger, LabelConfig, extract_attempts, label_attempts
+from lerobot_contactguard.features import UNLABELLED, AttemptFeatures
+from lerobot_contactguard.world_model.configuration_contactguard_wm import ContactGuardWMConfig
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[0]))  # tests/: shared test helpers
+from attempts.grasp_data import make_grasp_dataset, piper_root_or_skip
+
+TINY = {"depth": 1, "patch_size": 8, "embed_dim": 48, "num_heads": 2}
+K = 10
+
+
+def tiny_world_model(meta, **overrides):
+    torch.manual_seed(0)
+    cfg = ContactGuardWMConfig(
+        image_size=32, encoder_kwargs=TINY, latent_dim=16, depth=1, heads=2, head_dim=8, ffn_dim=32,
+        device="cpu", push_to_hub=False, **overrides,
+    )  # fmt: skip
+    model = make_policy(cfg, ds_meta=meta).eval()
+    with torch.no_grad():  # AdaLN-zero starts action-blind: perturb so actions matter, as after training
+        for param in model.parameters():
+            param.add_(0.05 * torch.randn_like(param))
+    return model
+
+
+@pytest.fixture(scope="module")
+def setup(tmp_path_factory):
+    episodes = [
+        {"n_frames": 60, "closures": [(20, False), (45, True)]},
+        {"n_frames": 50, "closures": [(25, True)]},
+    ]
+    dataset = make_grasp_dataset(tmp_path_factory.mktemp("feat") / "ds", episodes)
+    trigger = GripperTrigger.from_preset("piper", dataset.meta.names["action"])
+    attempts, _ = extract_attempts(dataset, trigger, k_pre=5, n_context=3, horizon=K)
+    attempts = label_attempts(attempts, dataset, LabelConfig(source="weak"), trigger)
+    return dataset, attempts, tiny_world_model(dataset.meta)
+
+
+def test_shapes_labels_and_metadata(setup):
+    dataset, attempts, wm = setup
+    feats = AttemptFeatures.from_dataset(wm, dataset, attempts, batch_size=2, horizon=K)
+    assert feats.context.shape == (3, 3, 16) and feats.actions.shape == (3, K, 7)
+    assert feats.labels.tolist() == [1, 0, 0] and feats.weak.all()
+    assert feats.episode_index.tolist() == [0, 0, 1] and feats.anchor_frame.tolist() == [15, 40, 20]
+    assert feats.metadata["world_model_fingerprint"] == wm.fingerprint()
+    assert feats.state is None
+
+
+def test_context_is_the_encoded_history_and_actions_are_normalised(setup):
+    dataset, attempts, wm = setup
+    feats = AttemptFeatures.from_dataset(wm, dataset, attempts, batch_size=8, horizon=K)
+    att = attempts[1]  # episode 0, anchor 40: frames 38, 39, 40
+    items = [dataset[38 + i] for i in range(3)]
+    obs = {k: torch.stack([it[k] for it in items])[None] for k in wm.camera_keys}  # (1, 3, 3, H, W)
+    with torch.no_grad():
+        expected = wm.encode_observation(obs)[0].numpy()  # (3, D)
+    np.testing.assert_allclose(feats.context[1], expected, atol=1e-5)
+    raw = np.stack([dataset[att.anchor_frame + k]["action"].numpy() for k in range(K)])
+    stats = dataset.meta.stats["action"]
+    np.testing.assert_allclose(
+        feats.actions[1], (raw - stats["mean"]) / (stats["std"] + 1e-8), rtol=1e-4, atol=1e-4
+    )
+
+
+def test_current_and_predicted_latents(setup):
+    dataset, attempts, wm = setup
+    feats = AttemptFeatures.from_dataset(wm, dataset, attempts, horizon=K)
+    np.testing.assert_array_equal(feats.current_latent(), feats.context[:, -1])
+    with torch.no_grad():
+        direct = wm.rollout(torch.from_numpy(feats.context), torch.from_numpy(feats.actions))[:, -1].numpy()
+    np.testing.assert_allclose(feats.predicted_latent(wm, batch_size=2), direct, atol=1e-5)
+    zero = feats.predicted_latent(wm, actions=np.zeros_like(feats.actions))
+    assert not np.allclose(zero, direct)
+
+
+def test_save_load_select(setup, tmp_path):
+    dataset, attempts, wm = setup
+    feats = AttemptFeatures.from_dataset(wm, dataset, attempts, horizon=K)
+    feats.failure_kind[0] = "miss"
+    loaded = AttemptFeatures.load(feats.save(tmp_path / "f"))
+    np.testing.assert_array_equal(loaded.context, feats.context)
+    assert loaded.failure_kind.tolist() == ["miss", "", ""] and loaded.metadata == feats.metadata
+    sub = loaded.select(loaded.labels == 0)
+    assert len(sub) == 2 and sub.episode_index.tolist() == [0, 1]
+
+
+def test_unlabelled_and_state(setup):
+    dataset, attempts, _ = setup
+    wm = tiny_world_model(dataset.meta, use_state=True)
+    unlabelled = [a.__class__(**{**a.to_dict(), "label": None}) for a in attempts]
+    feats = AttemptFeatures.from_dataset(wm, dataset, unlabelled, horizon=K)
+    assert (feats.labels == UNLABELLED).all() and len(feats.labelled()) == 0
+    assert feats.state.shape == (3, 3, 7)
+    assert feats.predicted_latent(wm).shape == (3, 16)
+
+
+def test_bad_inputs(setup):
+    dataset, attempts, wm = setup
+    with pytest.raises(ValueError, match="No grasp attempts"):
+        AttemptFeatures.from_dataset(wm, dataset, [], horizon=K)
+    with pytest.raises(ValueError, match=r"needs frames 18\.\.59"):
+        AttemptFeatures.from_dataset(wm, dataset, attempts[2:], horizon=40)
+
+
+def test_piper_recording_video_frames():
+    dataset = LeRobotDataset("local/piper_pick_pen", root=piper_root_or_skip())
+    trigger = GripperTrigger.from_preset("piper", dataset.meta.names["action"])
+    attempts, _ = extract_attempts(dataset, trigger, k_pre=15, n_context=3, horizon=30)
+    wm = tiny_world_model(dataset.meta)
+    feats = AttemptFeatures.from_dataset(wm, dataset, attempts, horizon=30)
+    assert feats.context.shape == (2, 3, 16) and np.isfinite(feats.context).all()
+    assert not np.allclose(feats.context[0], feats.context[1])

@@ -1,0 +1,112 @@
+import json
+
+import numpy as np
+import pytest
+from sklearn.linear_model import LogisticRegression
+from sklearn.metrics import roc_auc_score
+from sklearn.preprocessing import StandardScaler
+
+from lerobot_contactguard.probe import PROBE_META, PROBE_WEIGHTS, FailureProbe, ProbeConfig, select_threshold
+
+
+def separable(n=60, d=4, shift=1.5, seed=0):
+    rng = np.random.default_rng(seed)
+    y = np.arange(n) % 2
+    X = rng.normal(size=(n, d)) * [1.0, 10.0, 0.1, 1.0][:d] + [5.0, -3.0, 0.0, 2.0][:d]
+    X[:, 0] += shift * y
+    return X, y
+
+
+@pytest.mark.filterwarnings("ignore:.C. was deprecated")
+def test_fit_matches_sklearn_pipeline_on_train_statistics():
+    X, y = separable()
+    probe = FailureProbe().fit(X, y)
+    scaler = StandardScaler().fit(X)
+    ref = LogisticRegression(C=1.0, class_weight="balanced", max_iter=1000).fit(scaler.transform(X), y)
+    np.testing.assert_allclose(probe.mean, X.mean(axis=0))
+    np.testing.assert_allclose(probe.scale, X.std(axis=0))
+    X_new = X + 100.0  # other splits never move the standardisation
+    np.testing.assert_allclose(
+        probe.predict_proba(X_new), ref.predict_proba(scaler.transform(X_new))[:, 1], rtol=1e-6
+    )
+    probe.choose_threshold(X_new, y)
+    np.testing.assert_allclose(probe.mean, X.mean(axis=0))
+
+
+def test_class_balance_matters():
+    X, y = separable(n=80)
+    y = np.where(np.arange(80) < 70, 0, y)  # few failures
+    balanced = FailureProbe().fit(X, y).predict_proba(X).mean()
+    plain = FailureProbe(ProbeConfig(class_weight="none")).fit(X, y).predict_proba(X).mean()
+    assert balanced > plain
+
+
+def test_youden_on_a_known_roc():
+    y = np.array([0, 0, 0, 0, 1, 1, 1, 1])
+    p = np.array([0.1, 0.2, 0.3, 0.6, 0.4, 0.7, 0.8, 0.9])
+    # J at score >= 0.7: TPR 3/4 - FPR 0 = 0.75 (best); at >= 0.4: 1 - 1/4 = 0.75 too, roc_curve's first max wins
+    tau = select_threshold(y, p, "youden")
+    assert 0.6 < tau < 0.7
+    assert ((p > tau) == np.array([0, 0, 0, 0, 0, 1, 1, 1], bool)).all()
+
+
+def test_far_target_on_a_known_roc():
+    y = np.array([0, 0, 0, 0, 0, 1, 1, 1, 1, 1])
+    p = np.array([0.05, 0.1, 0.2, 0.5, 0.9, 0.3, 0.6, 0.7, 0.8, 0.95])
+    tau = select_threshold(y, p, "far", target_far=0.2)  # one false abort allowed out of five
+    assert 0.5 < tau < 0.6  # >= 0.6 flags 4/5 failures and one success (0.9)
+    pred = p > tau
+    assert pred[y == 0].mean() <= 0.2 and pred[y == 1].mean() == 0.8
+    assert select_threshold(y, p, "far", target_far=0.0) >= 0.9  # no false abort: only 0.95 flagged
+
+
+def test_choose_threshold_reports_validation_far():
+    X, y = separable(n=80, shift=1.0)
+    X_val, y_val = separable(n=60, shift=1.0, seed=1)
+    probe = FailureProbe().fit(X, y)
+    probe.choose_threshold(X_val, y_val, method="far", target_far=0.1)
+    m = probe.val_metrics
+    assert probe.threshold_method == "far" and m["target_far"] == 0.1
+    assert m["far"] <= 0.1 and m["fp"] + m["tn"] == (y_val == 0).sum()
+    assert m["auc"] == pytest.approx(roc_auc_score(y_val, probe.predict_proba(X_val)))
+    assert probe.predict(X_val).sum() == m["tp"] + m["fp"]
+
+
+def test_save_load_round_trip_and_fingerprint(tmp_path):
+    X, y = separable()
+    probe = FailureProbe(
+        metadata={"world_model_fingerprint": "abc123", "feature": "predicted", "k_pre": 15}
+    ).fit(X, y)
+    probe.choose_threshold(X, y)
+    probe.save(tmp_path / "p")
+    assert (tmp_path / "p" / PROBE_WEIGHTS).is_file()
+    meta = json.loads((tmp_path / "p" / PROBE_META).read_text())
+    assert meta["world_model_fingerprint"] == "abc123" and meta["tau"] == probe.tau and meta["k_pre"] == 15
+    loaded = FailureProbe.load(tmp_path / "p", expected_fingerprint="abc123")
+    np.testing.assert_allclose(loaded.predict_proba(X), probe.predict_proba(X), rtol=1e-5)
+    assert loaded.tau == probe.tau and loaded.metadata["feature"] == "predicted"
+    with pytest.raises(ValueError, match=r"'abc123'.*'def456'"):
+        FailureProbe.load(tmp_path / "p", expected_fingerprint="def456")
+
+
+@pytest.mark.parametrize("labels", [np.zeros(10), np.ones(10)])
+def test_single_class_is_refused(labels):
+    X = np.random.default_rng(0).normal(size=(10, 3))
+    with pytest.raises(ValueError, match="single class"):
+        FailureProbe().fit(X, labels)
+
+
+def test_bad_inputs():
+    X, y = separable()
+    with pytest.raises(ValueError, match="no labelled attempts"):
+        FailureProbe().fit(X[:0], y[:0])
+    with pytest.raises(ValueError, match=r"\(N, D\)"):
+        FailureProbe().fit(X, y[:5])
+    with pytest.raises(RuntimeError, match="not fitted"):
+        FailureProbe().predict_proba(X)
+    with pytest.raises(ValueError, match=r"\(N, 4\)"):
+        FailureProbe().fit(X, y).predict_proba(X[:, :2])
+    with pytest.raises(ValueError, match="threshold"):
+        ProbeConfig(threshold="median")
+    with pytest.raises(FileNotFoundError, match=r"probe\.safetensors"):
+        FailureProbe.load("/nonexistent")

@@ -1,0 +1,67 @@
+"""ContactGuardWMConfig: the paper's defaults, lerobot's data contract, validation, plugin discovery."""
+
+import os
+import subprocess
+import sys
+
+import pytest
+from lerobot.optim import AdamWConfig, CosineDecayWithWarmupSchedulerConfig
+
+from lerobot_contactguard.world_model import ContactGuardWMConfig
+
+
+def test_defaults_are_the_papers_settings():
+    cfg = ContactGuardWMConfig(device="cpu")
+    assert (cfg.n_context, cfg.n_targets, cfg.latent_dim) == (3, 5, 192)
+    assert (cfg.encoder_name, cfg.image_size, cfg.use_state) == ("vit_tiny_patch16_224", 224, False)
+    assert (cfg.depth, cfg.heads, cfg.head_dim, cfg.ffn_dim, cfg.head_hidden_mult) == (4, 8, 64, 1024, 4)
+    assert (cfg.sigreg_weight, cfg.sigreg_directions, cfg.sigreg_knots) == (0.09, 512, 17)
+    optimizer = cfg.get_optimizer_preset()
+    assert isinstance(optimizer, AdamWConfig)
+    assert (optimizer.lr, optimizer.weight_decay, optimizer.grad_clip_norm) == (5e-5, 1e-3, 1.0)
+    scheduler = cfg.get_scheduler_preset()
+    assert isinstance(scheduler, CosineDecayWithWarmupSchedulerConfig)
+    assert scheduler.peak_lr == 5e-5
+
+
+def test_delta_indices_give_context_then_targets():
+    cfg = ContactGuardWMConfig(device="cpu", n_context=3, n_targets=5)
+    assert cfg.observation_delta_indices == [-2, -1, 0, 1, 2, 3, 4, 5]
+    assert cfg.action_delta_indices == [0, 1, 2, 3, 4]
+    assert cfg.reward_delta_indices is None
+
+
+@pytest.mark.parametrize(
+    ("field", "value", "message"),
+    [
+        ("n_context", 0, "`n_context` must be a positive integer, got 0"),
+        ("latent_dim", -4, "`latent_dim` must be a positive integer, got -4"),
+        ("sigreg_knots", 1, "`sigreg_knots` must be >= 2 (trapezoid rule), got 1"),
+        ("sigreg_weight", -0.1, "`sigreg_weight` must be >= 0, got -0.1"),
+        ("optimizer_lr", 0.0, "`optimizer_lr` must be > 0, got 0.0"),
+        ("camera_keys", [], "`camera_keys` must name at least one view"),
+    ],
+)
+def test_bad_values_are_rejected_by_name(field, value, message):
+    with pytest.raises(ValueError, match=message.replace("(", r"\(").replace(")", r"\)")):
+        ContactGuardWMConfig(device="cpu", **{field: value})
+
+
+def test_lerobot_plugin_discovery_registers_contactguard_wm():
+    """lerobot's own register_third_party_plugins imports the installed distribution and registers the type."""
+    code = (
+        "import sys\n"
+        "from lerobot.configs.policies import PreTrainedConfig\n"
+        "from lerobot.utils.import_utils import register_third_party_plugins\n"
+        "assert 'contactguard_wm' not in PreTrainedConfig.get_known_choices()\n"
+        "register_third_party_plugins()\n"
+        "assert 'lerobot_policy_contactguard' in sys.modules\n"
+        "from lerobot.policies.factory import get_policy_class, make_policy_config\n"
+        "print(get_policy_class('contactguard_wm').__name__, type(make_policy_config('contactguard_wm')).__name__)\n"
+    )
+    env = {**os.environ, "HF_HUB_OFFLINE": "1"}
+    result = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=120
+    )
+    assert result.returncode == 0, result.stderr[-2000:]
+    assert result.stdout.split()[-2:] == ["ContactGuardWMPolicy", "ContactGuardWMConfig"]

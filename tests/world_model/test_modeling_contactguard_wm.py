@@ -1,0 +1,220 @@
+"""ContactGuardWMPolicy built as lerobot-train builds it, on a real LeRobotDataset in tmp_path."""
+
+import pytest
+import torch
+from conftest import TINY_POLICY
+from helpers.datasets import make_dataset
+from helpers.world_model import batch_of, build_world_model
+
+C, L = 3, 5
+
+
+def _randomise_adaln(policy) -> None:
+    """Leave AdaLN-zero's identity start so that the action visibly conditions every prediction."""
+    gen = torch.Generator().manual_seed(0)
+    with torch.no_grad():
+        for block in policy.predictor.blocks:
+            block.ada[1].weight.copy_(0.05 * torch.randn(block.ada[1].weight.shape, generator=gen))
+
+
+@pytest.fixture(scope="module")
+def built(tiny_dataset_root):
+    torch.manual_seed(0)
+    policy, preprocessor, dataset = build_world_model(tiny_dataset_root, **TINY_POLICY)
+    _randomise_adaln(policy)
+    return policy.eval(), preprocessor, dataset
+
+
+@pytest.fixture
+def batch(built):
+    _, preprocessor, dataset = built
+    return batch_of(dataset, preprocessor, [4, 10, 30, 45])  # all targets inside their episodes
+
+
+def test_resolved_views_and_action(built):
+    policy, _, _ = built
+    assert policy.camera_keys == [f"observation.images.{c}" for c in ("top", "left_wrist", "right_wrist")]
+    assert policy.action_dim == 14
+    assert policy.config.action_feature_names == [f"joint_{i}.pos" for i in range(14)]
+
+
+def test_first_rollout_step_equals_the_teacher_forced_prediction(built, batch):
+    policy, _, _ = built
+    with torch.no_grad():
+        z = policy.encode(policy.stack_views(batch))  # (B, C+L, D)
+        teacher, _ = policy.predict_teacher_forced(z, batch["action"])  # (B, L, D)
+        for i in range(L):
+            rolled = policy.rollout(z[:, i : i + C], batch["action"][:, i:])  # (B, L-i, D)
+            torch.testing.assert_close(rolled[:, 0], teacher[:, i], rtol=1e-5, atol=1e-6)
+            torch.testing.assert_close(
+                policy.predict_next(z[:, i : i + C], batch["action"][:, i]), teacher[:, i]
+            )
+        rolled = policy.rollout(z[:, :C], batch["action"])
+        # later steps see predictions, not real latents: they differ from teacher forcing
+        assert not torch.allclose(rolled[:, 1:], teacher[:, 1:], atol=1e-6)
+
+
+def test_rollout_slides_its_own_predictions_into_the_context(built, batch):
+    policy, _, _ = built
+    with torch.no_grad():
+        context = policy.encode(policy.stack_views(batch))[:, :C]
+        actions = batch["action"][:, :4]
+        rolled = policy.rollout(context, actions)  # (B, 4, D)
+        window = context
+        for k in range(4):
+            step = policy.predict_next(window, actions[:, k])
+            torch.testing.assert_close(rolled[:, k], step, rtol=1e-5, atol=1e-6)
+            window = torch.cat([window[:, 1:], step[:, None]], dim=1)
+        other = policy.rollout(context, actions.flip(0))
+        assert not torch.allclose(other, rolled)  # the actions drive the rollout
+
+
+def test_a_later_frame_never_changes_an_earlier_prediction(built, batch):
+    policy, _, _ = built
+    with torch.no_grad():
+        z = policy.encode(policy.stack_views(batch))
+        base, _ = policy.predict_teacher_forced(z, batch["action"])
+        for j in range(C + L - 1):  # perturb window frame j
+            z2 = z.clone()
+            z2[:, j] += torch.randn_like(z2[:, j])
+            pred, _ = policy.predict_teacher_forced(z2, batch["action"])
+            for i in range(L):  # target i is frame i+C, predicted from frames i .. i+C-1
+                changed = not torch.allclose(pred[:, i], base[:, i])
+                assert changed == (i <= j <= i + C - 1), (i, j)
+
+
+def test_padded_targets_and_actions_carry_no_loss(built, tiny_dataset_root):
+    policy, preprocessor, dataset = built
+    batch = batch_of(dataset, preprocessor, [21])  # frames 19..26 of a 24-frame episode: targets 2..4 padded
+    assert batch["observation.images.top_is_pad"][0].tolist() == [False] * 5 + [True] * 3
+    with torch.no_grad():
+        _, info = policy(batch)
+        padded = {k: v.clone() if torch.is_tensor(v) else v for k, v in batch.items()}
+        for key in policy.camera_keys:
+            padded[key][:, 5:] = torch.rand_like(padded[key][:, 5:])  # padded target frames
+        assert policy(padded)[1]["loss_pred"] == pytest.approx(info["loss_pred"], rel=1e-6)
+        padded["action_is_pad"][:, 1] = True  # target 1 (frame 4) loses its action: no loss either
+        for key in policy.camera_keys:
+            padded[key][:, 4] = torch.rand_like(padded[key][:, 4])
+        masked = policy(padded)[1]
+        unmasked = {**padded, "action_is_pad": batch["action_is_pad"]}
+        assert masked["valid_targets"] == pytest.approx(1 / 5)
+        assert policy(unmasked)[1]["loss_pred"] != pytest.approx(masked["loss_pred"], rel=1e-4)
+
+
+def test_short_training_lowers_prediction_loss_and_keeps_the_latent_spread(tiny_dataset_root):
+    """SIGReg's statistic scales with the batch (N * integral): at batch 16 instead of the paper's 64 its
+    weight is raised so that collapsing costs what it costs in the paper's setting."""
+    torch.manual_seed(0)
+    policy, preprocessor, dataset = build_world_model(
+        tiny_dataset_root, **TINY_POLICY, optimizer_lr=2e-3, sigreg_weight=0.5
+    )
+    optimizer = policy.config.get_optimizer_preset().build(policy.parameters())
+    loader = torch.utils.data.DataLoader(dataset, batch_size=16, shuffle=True, drop_last=True)
+    batches = [preprocessor(raw) for raw in loader]  # decode once, train 6 epochs of 4 batches
+    losses, stds = [], []
+    policy.train()
+    for _ in range(6):
+        for batch in batches:
+            loss, info = policy(batch)
+            optimizer.zero_grad()
+            loss.backward()
+            torch.nn.utils.clip_grad_norm_(policy.parameters(), 1.0)
+            optimizer.step()
+            losses.append(info["loss_pred"])
+            stds.append(info["latent_std"])
+    first, last = sum(losses[:4]) / 4, sum(losses[-4:]) / 4
+    assert last < 0.5 * first, losses
+    # A collapsing encoder shrinks its features below BatchNorm's eps, and the latent's std falls with
+    # them (sigreg_weight=0.09 at this batch size: about 0.2); here it must stay near unit scale.
+    assert sum(stds[-4:]) / 4 > 0.6, stds
+    with torch.no_grad():
+        z = policy.encode(policy.stack_views(batches[0]))  # (B, C+L, D)
+    per_dim_std = z.flatten(0, 1).std(dim=0)  # (D,)
+    assert (per_dim_std > 0.3).float().mean() > 0.9, per_dim_std
+
+
+def test_with_state_predicts_the_next_state(tiny_dataset_root):
+    torch.manual_seed(0)
+    policy, preprocessor, dataset = build_world_model(tiny_dataset_root, **TINY_POLICY, use_state=True)
+    batch = batch_of(dataset, preprocessor, [4, 30])
+    loss, info = policy(batch)
+    assert "loss_state" in info and loss.requires_grad
+    with torch.no_grad():
+        z = policy.encode(policy.stack_views(batch))
+        state = batch["observation.state"][:, :C]
+        latents, states = policy.rollout(z[:, :C], batch["action"], state=state, return_state=True)
+    assert latents.shape == (2, L, 192) and states.shape == (2, L, 14)
+    with pytest.raises(ValueError, match=r"uses state \(use_state=True\): pass `state`"):
+        policy.rollout(z[:, :C], batch["action"])
+
+
+# ----- bad input ---------------------------------------------------------------------------------------
+
+
+def test_dataset_without_images_is_rejected_naming_its_features(tmp_path):
+    make_dataset(tmp_path / "noimg", n_episodes=1, n_frames=8, with_images=False)
+    with pytest.raises(ValueError, match=r"at least one image feature.*'observation.state': 'STATE'"):
+        build_world_model(tmp_path / "noimg", **TINY_POLICY)
+
+
+def test_unknown_view_name_lists_the_available_ones(tiny_dataset_root):
+    with pytest.raises(
+        ValueError, match=r"\['observation.images.front'\].*available: \['observation.images.top'"
+    ):
+        build_world_model(tiny_dataset_root, **TINY_POLICY, camera_keys=["observation.images.front"])
+
+
+def test_a_view_subset_is_used_in_the_given_order(tiny_dataset_root):
+    keys = ["observation.images.right_wrist", "observation.images.top"]
+    policy, _, _ = build_world_model(tiny_dataset_root, **TINY_POLICY, camera_keys=keys)
+    assert policy.camera_keys == keys
+
+
+def test_context_longer_than_the_episodes_is_rejected(tmp_path):
+    make_dataset(tmp_path / "short", n_episodes=2, n_frames=3)
+    with pytest.raises(
+        ValueError, match=r"n_context=3 needs episodes of at least 4 frames.*longest episode has 3"
+    ):
+        build_world_model(tmp_path / "short", **TINY_POLICY)
+
+
+def test_batch_with_too_few_frames_names_key_and_expected_count(built, batch):
+    policy, _, _ = built
+    batch["observation.images.top"] = batch["observation.images.top"][:, :6]
+    with pytest.raises(ValueError, match=r"batch\['observation.images.top'\].*expected 8 frames"):
+        policy(batch)
+
+
+def test_action_of_the_wrong_size_names_expected_and_got(built, batch):
+    policy, _, _ = built
+    batch["action"] = batch["action"][..., :13]
+    with pytest.raises(ValueError, match=r"action dimension 13; expected 14"):
+        policy(batch)
+    with pytest.raises(ValueError, match=r"actions must be \(B, K, A\) with A=14, got \(4, 5, 13\)"):
+        policy.rollout(torch.zeros(4, C, 192), batch["action"])
+    with pytest.raises(ValueError, match=r"context must be \(B, C=3, D=192\), got \(4, 2, 192\)"):
+        policy.rollout(torch.zeros(4, 2, 192), torch.zeros(4, 5, 14))
+
+
+@pytest.mark.parametrize("key", ["observation.images.left_wrist", "action"])
+def test_nan_in_a_batch_names_the_key(built, batch, key):
+    policy, _, _ = built
+    batch[key].view(-1)[7] = float("nan")
+    with pytest.raises(ValueError, match=rf"batch\['{key}'\] contains NaN"):
+        policy(batch)
+
+
+def test_missing_camera_in_an_observation_is_named(built):
+    policy, _, _ = built
+    obs = {"observation.images.top": torch.rand(1, 3, 32, 32)}
+    with pytest.raises(KeyError, match=r"lacks camera keys \['observation.images.left_wrist'"):
+        policy.encode_observation(obs)
+
+
+def test_it_is_not_a_control_policy(built, batch):
+    policy, _, _ = built
+    with pytest.raises(NotImplementedError, match="contactguard_wm is a world model, not a control policy"):
+        policy.select_action(batch)
+    with pytest.raises(NotImplementedError, match="not a control policy"):
+        policy.predict_action_chunk(batch)

@@ -1,0 +1,125 @@
+"""`lerobot-train --policy.type=contactguard_wm` through the CLI, then strict reloads of its checkpoint."""
+
+import json
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import torch
+from conftest import PIPER_DATASET, REPO_ROOT
+from lerobot.configs.policies import PreTrainedConfig
+from safetensors.torch import load_file, save_file
+
+from lerobot_contactguard.world_model import ContactGuardWMPolicy, load_world_model
+
+pytestmark = pytest.mark.slow
+TINY_FLAGS = [
+    "--policy.image_size=32",
+    '--policy.encoder_kwargs={"depth": 1, "patch_size": 8}',
+    "--policy.depth=1",
+    "--policy.sigreg_directions=64",
+    "--batch_size=4",
+    "--log_freq=1",
+    "--save_freq=1000",
+    "--wandb.enable=false",
+]
+
+
+def lerobot_train(dataset_root: Path, output_dir: Path, steps: int, *extra: str) -> str:
+    cli = Path(sys.executable).with_name("lerobot-train")
+    cmd = [
+        str(cli),
+        "--policy.type=contactguard_wm",
+        "--dataset.repo_id=local/x",
+        f"--dataset.root={dataset_root}",
+        "--policy.push_to_hub=false",
+        f"--output_dir={output_dir}",
+        "--num_workers=0",
+        f"--steps={steps}",
+        "--policy.device=cpu",
+        *TINY_FLAGS,
+        *extra,
+    ]
+    env = {**os.environ, "HF_HUB_OFFLINE": "1", "OMP_NUM_THREADS": "1"}
+    result = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=600, cwd=REPO_ROOT)
+    assert result.returncode == 0, result.stderr[-4000:]
+    return result.stdout + result.stderr
+
+
+def _probe_inputs(policy: ContactGuardWMPolicy, size: tuple[int, int]) -> tuple[dict, torch.Tensor]:
+    gen = torch.Generator().manual_seed(0)
+    obs = {key: torch.rand(2, 3, 3, *size, generator=gen) for key in policy.camera_keys}  # (B, T=C, 3, H, W)
+    actions = torch.randn(2, 6, policy.action_dim, generator=gen)
+    return obs, actions
+
+
+def _latents_and_rollout(policy, obs, actions) -> tuple[torch.Tensor, torch.Tensor]:
+    with torch.no_grad():
+        z = policy.encode_observation(obs)  # (B, C, D)
+        return z, policy.rollout(z, actions)
+
+
+def test_lerobot_train_cli_three_cameras_then_strict_reload(tiny_dataset_root, tmp_path):
+    out = tmp_path / "run"
+    log = lerobot_train(tiny_dataset_root, out, 3)
+    assert "loss_pred" in log and "loss_sigreg" in log  # the policy's sub-losses reach lerobot's logger
+    ckpt = out / "checkpoints" / "last" / "pretrained_model"
+    config = json.loads((ckpt / "config.json").read_text())
+    assert config["type"] == "contactguard_wm" and config["n_context"] == 3
+    assert config["action_feature_names"] == [f"joint_{i}.pos" for i in range(14)]
+
+    loaded = load_world_model(out)  # the run directory resolves to checkpoints/last
+    strict = ContactGuardWMPolicy.from_pretrained(ckpt, strict=True)
+    cfg = PreTrainedConfig.from_pretrained(ckpt)
+    assert len(loaded.camera_keys) == 3 and loaded.action_dim == 14 and not loaded.training
+    weights = load_file(ckpt / "model.safetensors")
+    stats = json.loads((tiny_dataset_root / "meta" / "stats.json").read_text())
+    torch.testing.assert_close(weights["action_mean"], torch.tensor(stats["action"]["mean"]))
+
+    obs, actions = _probe_inputs(loaded, (24, 40))
+    z1, r1 = _latents_and_rollout(loaded, obs, actions)
+    z2, r2 = _latents_and_rollout(strict, obs, actions)
+    assert torch.equal(z1, z2) and torch.equal(r1, r2)
+    assert loaded.fingerprint() == strict.fingerprint()
+
+    again = tmp_path / "again"
+    loaded.save_pretrained(again)
+    reloaded = load_world_model(again)
+    z3, r3 = _latents_and_rollout(reloaded, obs, actions)
+    assert torch.equal(z1, z3) and torch.equal(r1, r3)
+    assert reloaded.fingerprint() == loaded.fingerprint()
+
+    fresh = ContactGuardWMPolicy(cfg).eval()  # same architecture, untrained: different latents
+    assert not torch.allclose(_latents_and_rollout(fresh, obs, actions)[0], z1)
+    assert fresh.fingerprint() != loaded.fingerprint()
+
+
+def test_strict_load_refuses_a_checkpoint_missing_weights(tiny_dataset_root, tmp_path):
+    out = tmp_path / "run"
+    lerobot_train(tiny_dataset_root, out, 1)
+    ckpt = out / "checkpoints" / "last" / "pretrained_model"
+    weights = load_file(ckpt / "model.safetensors")
+    weights.pop("action_std")
+    save_file(weights, ckpt / "model.safetensors")
+    with pytest.raises(RuntimeError, match="action_std"):
+        load_world_model(ckpt)
+    with pytest.raises(FileNotFoundError, match=r"expected config\.json and model\.safetensors"):
+        load_world_model(tmp_path)
+
+
+@pytest.mark.skipif(not PIPER_DATASET.is_dir(), reason=f"{PIPER_DATASET} is absent")
+def test_lerobot_train_on_the_real_piper_recording(tmp_path):
+    dataset = tmp_path / "piper_pick_pen"
+    shutil.copytree(PIPER_DATASET, dataset)  # lerobot may write beside a dataset: keep ../shared untouched
+    out = tmp_path / "run"
+    lerobot_train(dataset, out, 2)
+    policy = load_world_model(out)
+    assert policy.camera_keys == ["observation.images.top", "observation.images.wrist"]
+    assert policy.action_dim == 7
+    assert policy.config.action_feature_names[-1] == "gripper.pos"
+    obs, actions = _probe_inputs(policy, (240, 424))
+    z, rolled = _latents_and_rollout(policy, obs, actions)
+    assert z.shape == (2, 3, 192) and rolled.shape == (2, 6, 192) and torch.isfinite(rolled).all()
