@@ -21,17 +21,23 @@ DONE_MARKER = ".done"
 
 @dataclass(frozen=True)
 class Step:
-    """One pipeline step: a name, the command that does it, and what it leaves behind.
+    """One pipeline step: a name, what does it, and a line for the progress log.
 
     Attributes:
         name: short step name; also the name of its output folder under the demo's output directory.
-        command: builds the argv from the step's output folder.
+        command: builds the argv of a command-line tool from the step's (not yet existing) output folder.
+        function: or, for a step that is no command of its own, a function of the output folder.
         description: one line for the progress log.
     """
 
     name: str
-    command: Callable[[Path], list[str]]
     description: str
+    command: Callable[[Path], list[str]] | None = None
+    function: Callable[[Path], None] | None = None
+
+    def __post_init__(self) -> None:
+        if (self.command is None) == (self.function is None):
+            raise ValueError(f"step '{self.name}' needs exactly one of `command` and `function`.")
 
 
 @dataclass
@@ -71,23 +77,36 @@ def run_step(step: Step, root: Path, env: dict[str, str], redo: bool) -> StepRes
     out = root / step.name
     marker = out / DONE_MARKER
     if marker.exists() and not redo:
-        logging.info("[%s] already done (%s); skipping. Pass --redo=%s to run it again.", step.name, out, step.name)
+        logging.info(
+            "[%s] already done (%s); skipping. Pass --redo=%s to run it again.", step.name, out, step.name
+        )
         return StepResult(step.name, ran=False, seconds=0.0, output_dir=out)
+    if out.exists():  # an unfinished or redone run: keep it for the user, never delete it
+        kept = out.with_name(f"{out.name}.previous-{time.strftime('%Y%m%d-%H%M%S')}")
+        out.rename(kept)
+        logging.warning("[%s] moved the earlier unfinished output to %s", step.name, kept)
     log_file = root / "logs" / f"{step.name}.log"
     log_file.parent.mkdir(parents=True, exist_ok=True)
-    argv = step.command(out)
-    logging.info("[%s] %s\n  $ %s", step.name, step.description, " ".join(argv))
     start = time.perf_counter()
-    process = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, env=env)
-    _stream(process, log_file)
-    if process.wait() != 0:
-        raise RuntimeError(
-            f"step '{step.name}' failed with exit code {process.returncode}; its log is {log_file}. "
-            "Fix the cause and rerun: finished steps are not redone."
-        )
+    if step.function is not None:
+        logging.info("[%s] %s", step.name, step.description)
+        out.mkdir(parents=True)
+        step.function(out)
+    else:
+        argv = step.command(out)
+        logging.info("[%s] %s\n  $ %s", step.name, step.description, " ".join(argv))
+        process = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, env=env)
+        _stream(process, log_file)
+        if process.wait() != 0:
+            raise RuntimeError(
+                f"step '{step.name}' failed with exit code {process.returncode}; its log is {log_file}. "
+                "Fix the cause and rerun: finished steps are not redone."
+            )
     out.mkdir(parents=True, exist_ok=True)
     marker.write_text(f"{time.strftime('%Y-%m-%dT%H:%M:%S')}\n")
-    return StepResult(step.name, ran=True, seconds=time.perf_counter() - start, output_dir=out, log_file=log_file)
+    return StepResult(
+        step.name, ran=True, seconds=time.perf_counter() - start, output_dir=out, log_file=log_file
+    )
 
 
 def demo_environment() -> dict[str, str]:
@@ -97,3 +116,284 @@ def demo_environment() -> dict[str, str]:
     env.setdefault("MUJOCO_GL", "egl")
     env.setdefault("PYTHONUNBUFFERED", "1")
     return env
+
+
+@dataclass
+class DemoConfig:
+    """Options of ``contactguard-demo``.
+
+    Attributes:
+        output_dir: where every step writes its folder, the logs and ``report.md``. Default ``outputs/demo``.
+        world_model_config: the ``lerobot-train --config_path`` file. Default: the repository's
+            ``configs/contactguard_wm_cpu.json``.
+        train_steps: training steps of each world model; None keeps the config's. Default None.
+        variants: also train the single-view and with-state world models for the baselines. Default True.
+        closed_loop_episodes: seeded episodes of the closed-loop comparison. Default 20.
+        sim_args: extra ``contactguard-sim`` flags (e.g. ``["--probe_test_episodes=30"]``). Default none.
+        redo: steps to run again although they finished (their old output is kept aside). Default none.
+    """
+
+    output_dir: Path = Path("outputs/demo")
+    world_model_config: Path | None = None
+    train_steps: int | None = None
+    variants: bool = True
+    closed_loop_episodes: int = 20
+    sim_args: list[str] = field(default_factory=list)
+    redo: list[str] = field(default_factory=list)
+
+    def __post_init__(self) -> None:
+        self.output_dir = Path(self.output_dir)
+        if self.world_model_config is None:
+            self.world_model_config = (
+                Path(__file__).resolve().parents[1] / "configs" / "contactguard_wm_cpu.json"
+            )
+        self.world_model_config = Path(self.world_model_config)
+        if not self.world_model_config.is_file():
+            raise FileNotFoundError(
+                f"world_model_config {self.world_model_config} does not exist; pass "
+                "--world_model_config=path/to/contactguard_wm_cpu.json (it is in the repository's configs/)."
+            )
+        if self.train_steps is not None and self.train_steps < 1:
+            raise ValueError(f"train_steps={self.train_steps} must be >= 1.")
+        if self.closed_loop_episodes < 1:
+            raise ValueError(f"closed_loop_episodes={self.closed_loop_episodes} must be >= 1.")
+        unknown = sorted(set(self.redo) - set(STEP_NAMES))
+        if unknown:
+            raise ValueError(f"redo names unknown steps {unknown}; the steps are {list(STEP_NAMES)}.")
+
+
+STEP_NAMES = (
+    "simulate",
+    "train_world_model",
+    "train_single_view",
+    "train_with_state",
+    "attempts",
+    "fit",
+    "evaluate",
+    "closed_loop",
+    "package",
+)
+WORLD_MODEL = "checkpoints/last/pretrained_model"
+
+
+def _train(cfg: DemoConfig, *extra: str) -> Callable[[Path], list[str]]:
+    data = cfg.output_dir / "simulate" / "world_model"
+    steps = [] if cfg.train_steps is None else [f"--steps={cfg.train_steps}"]
+    return lambda out: [
+        console_script("lerobot-train"),
+        f"--config_path={cfg.world_model_config}",
+        "--dataset.repo_id=local/contactguard_sim_world_model",
+        f"--dataset.root={data}",
+        f"--output_dir={out}",
+        "--policy.push_to_hub=false",
+        *steps,
+        *extra,
+    ]
+
+
+def build_steps(cfg: DemoConfig) -> list[Step]:
+    """The pipeline, in order; each step reads only what earlier steps wrote under ``cfg.output_dir``."""
+    root = cfg.output_dir
+    data = root / "simulate"
+    guard_dir = root / "fit"
+    splits = {f"--{s}.root={data / f'probe_{s}'}" for s in ("train", "val")}
+    variants = []
+    if cfg.variants:
+        variants = [
+            f"--variants.single_view={root / 'train_single_view' / WORLD_MODEL}",
+            f"--variants.with_state={root / 'train_with_state' / WORLD_MODEL}",
+        ]
+    steps = [
+        Step(
+            "simulate",
+            "generate the simulated grasp benchmark (world-model and labelled probe splits)",
+            command=lambda out: [console_script("contactguard-sim"), f"--output_dir={out}", *cfg.sim_args],
+        ),
+        Step(
+            "train_world_model",
+            "train the contactguard_wm world model with lerobot-train",
+            command=_train(cfg),
+        ),
+    ]
+    if cfg.variants:
+        steps += [
+            Step(
+                "train_single_view",
+                "train the single-view world model (baseline)",
+                command=_train(cfg, "--policy.camera_keys=[observation.images.top]"),
+            ),
+            Step(
+                "train_with_state",
+                "train the world model with proprioceptive state (baseline)",
+                command=_train(cfg, "--policy.use_state=true"),
+            ),
+        ]
+    steps += [
+        Step(
+            "attempts",
+            "list the grasp attempts of the held-out test split",
+            command=lambda out: [
+                console_script("contactguard-attempts"),
+                f"--dataset.root={data / 'probe_test'}",
+                "--trigger.preset=aloha_sim",
+                "--labels.source=sim",
+                f"--output={out / 'attempts.json'}",
+            ],
+        ),
+        Step(
+            "fit",
+            "fit the failure probe and tau, write the guard directory",
+            command=lambda out: [
+                console_script("contactguard-fit"),
+                f"--world_model={root / 'train_world_model' / WORLD_MODEL}",
+                *sorted(splits),
+                "--labels.source=sim",
+                "--trigger.preset=aloha_sim",
+                "--task=pick up the cube (simulated ALOHA)",
+                f"--output_dir={out}",
+            ],
+        ),
+        Step(
+            "evaluate",
+            "offline metrics, baselines, ablations and cross-validation on held-out attempts",
+            command=lambda out: [
+                console_script("contactguard-eval"),
+                f"--guard={guard_dir}",
+                f"--test=[{data / 'probe_test'}]",
+                f"--train=[{data / 'probe_train'}]",
+                f"--val=[{data / 'probe_val'}]",
+                "--labels.source=sim",
+                *variants,
+                f"--output_dir={out}",
+            ],
+        ),
+        Step(
+            "closed_loop",
+            "the scripted policy with and without the guard in closed loop",
+            command=lambda out: [
+                console_script("contactguard-closed-loop"),
+                f"--guard_dir={guard_dir}",
+                f"--n_episodes={cfg.closed_loop_episodes}",
+                f"--output_dir={out}",
+            ],
+        ),
+        Step(
+            "package",
+            "the Hub-ready guard with its results on the model card",
+            function=lambda out: package_guard(guard_dir, root / "evaluate", root / "closed_loop", out),
+        ),
+    ]
+    return steps
+
+
+def package_guard(guard_dir: Path, eval_dir: Path, closed_loop_dir: Path, out: Path) -> None:
+    """Load the fitted guard, put the offline and closed-loop numbers on its card, save it to ``out``."""
+    import json
+
+    from lerobot_contactguard.guard import ContactGuard
+
+    guard = ContactGuard.from_pretrained(guard_dir)
+    metrics = json.loads((eval_dir / "metrics.json").read_text())
+    closed = json.loads((closed_loop_dir / "closed_loop.json").read_text())
+    guard.metadata.offline_metrics = headline_offline_metrics(metrics)
+    guard.metadata.closed_loop = headline_closed_loop(closed)
+    guard.save_pretrained(out)
+
+
+def headline_offline_metrics(metrics: dict) -> dict[str, float]:
+    """The guard's held-out numbers and the ablation AUCs from contactguard-eval's ``metrics.json``."""
+    guard_row = next(r for r in metrics["held_out"] if r["name"] == metrics["guard"])
+    keys = ("auc", "balanced_accuracy", "precision", "recall", "false_abort_rate")
+    out = {f"test_{k}": float(guard_row[k]) for k in keys if guard_row.get(k) is not None}
+    out |= {f"auc_{k.lower()}": float(v) for k, v in metrics["ablation_aucs"].items() if v is not None}
+    return out
+
+
+def headline_closed_loop(closed: dict) -> dict[str, float]:
+    """Every numeric closed-loop metric, as ``<abort mode>.<metric>``."""
+    return {
+        f"{mode}.{key}": float(value)
+        for mode, values in closed["metrics"].items()
+        for key, value in values.items()
+        if isinstance(value, int | float) and not isinstance(value, bool) and value == value
+    }
+
+
+def _embed(markdown_file: Path, root: Path) -> list[str]:
+    """A sub-report's lines, headings one level down, image and file links re-rooted at ``root``."""
+    import re
+
+    if not markdown_file.is_file():
+        return [f"_{markdown_file} is missing: its step did not run._", ""]
+    rel = markdown_file.parent.relative_to(root)
+    text = markdown_file.read_text()
+    text = re.sub(r"^(#+) ", r"#\1 ", text, flags=re.MULTILINE)
+    text = re.sub(r"\]\((?!https?://|/)([^)]+)\)", lambda m: f"]({rel / m.group(1)})", text)
+    return [*text.splitlines(), ""]
+
+
+def _last_training_line(log_file: Path) -> str:
+    """lerobot-train's last progress line (step, loss, ...) from a step log, or a note that there is none."""
+    if not log_file.is_file():
+        return "no training log"
+    lines = [line for line in log_file.read_text(errors="replace").splitlines() if "loss:" in line]
+    return lines[-1].strip() if lines else "no loss line in the training log"
+
+
+def write_report(cfg: DemoConfig, results: list[StepResult]) -> Path:
+    """``<output_dir>/report.md``: the steps and their times, then each step's own report."""
+    import platform
+
+    root = cfg.output_dir
+    cpu = f"{os.cpu_count()} CPU cores, {platform.machine()}, {platform.system()}"
+    lines = [
+        "# ContactGuard on the simulated grasp benchmark",
+        "",
+        f"Made by `contactguard-demo --output_dir={root}` on {time.strftime('%Y-%m-%d %H:%M')} ({cpu}).",
+        "",
+        "| step | ran now | seconds | output |",
+        "|---|---|---|---|",
+        *(
+            f"| {r.name} | {'yes' if r.ran else 'no (done before)'} | {r.seconds:.0f} | `{r.output_dir}` |"
+            for r in results
+        ),
+        "",
+        "## The simulated benchmark",
+        "",
+        *_embed(root / "simulate" / "report" / "report.md", root),
+        "## World models (lerobot-train)",
+        "",
+        *(
+            f"- `{name}`: {_last_training_line(root / 'logs' / f'{name}.log')}"
+            for name in ("train_world_model", "train_single_view", "train_with_state")
+            if (root / name).exists()
+        ),
+        "",
+        "## Offline evaluation on held-out attempts",
+        "",
+        *_embed(root / "evaluate" / "report.md", root),
+        "## Closed loop",
+        "",
+        *_embed(root / "closed_loop" / "closed_loop.md", root),
+        "## The guard, ready for the Hub",
+        "",
+        f"`{root / 'package'}` holds the guard with its model card (`README.md`). Load it with "
+        f'`ContactGuard.from_pretrained("{root / "package"}")`, publish it with `.push_to_hub("org/name")`.',
+        "",
+    ]
+    path = root / "report.md"
+    path.write_text("\n".join(lines))
+    return path
+
+
+def run_demo(cfg: DemoConfig) -> Path:
+    """Run every step (skipping finished ones) and write the report; returns its path."""
+    from tqdm import tqdm
+
+    cfg.output_dir.mkdir(parents=True, exist_ok=True)
+    env = demo_environment()
+    steps = build_steps(cfg)
+    results = []
+    for step in tqdm(steps, desc="contactguard-demo", unit="step"):
+        results.append(run_step(step, cfg.output_dir, env, redo=step.name in cfg.redo))
+    return write_report(cfg, results)

@@ -28,6 +28,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import numpy as np
+import torch
 from matplotlib.figure import Figure
 from tqdm import tqdm
 
@@ -72,6 +73,8 @@ class ClosedLoopConfig:
         max_episode_s: simulated time after which an episode is stopped (s). Default 20.
         device: torch device of the guard. Default ``cpu``.
         latency_budget_ms: the guard's latency budget (ms); None keeps the saved one. Default None.
+        num_threads: torch CPU threads (``torch.set_num_threads``); None leaves torch's default. On a busy
+            CPU one thread is often much faster. Default None.
         scene: the scene (use the image size and action repeat of the guard's training data).
         policy: the scripted policy's timing and geometry.
         outcome: how grasps are judged.
@@ -90,6 +93,7 @@ class ClosedLoopConfig:
     max_episode_s: float = 20.0
     device: str = "cpu"
     latency_budget_ms: float | None = None
+    num_threads: int | None = None
     scene: SceneConfig = field(default_factory=SceneConfig)
     policy: ScriptedPickConfig = field(default_factory=ScriptedPickConfig)
     outcome: OutcomeConfig = field(default_factory=OutcomeConfig)
@@ -103,6 +107,8 @@ class ClosedLoopConfig:
             raise ValueError(
                 f"abort_modes={self.abort_modes} must be distinct values of {list(ABORT_MODES)}, at least one."
             )
+        if self.num_threads is not None and self.num_threads < 1:
+            raise ValueError(f"num_threads={self.num_threads} must be >= 1 or None.")
         for name in ("n_episodes", "hold_steps", "replan_attempts"):
             if not isinstance(getattr(self, name), int) or getattr(self, name) < 1:
                 raise ValueError(f"{name}={getattr(self, name)!r} must be an integer >= 1.")
@@ -227,8 +233,9 @@ class ClosedLoopRunner:
         return _Episode(index, seed, abort_mode, cube, state.astype(np.float32))
 
     def _observe(self, ep: _Episode) -> None:
+        frames = self.scene.render()
         start = time.perf_counter()
-        self.guard.observe(self.scene.render())
+        self.guard.observe(frames)
         elapsed = (time.perf_counter() - start) * 1e3
         ep.encode_ms_sum += elapsed
         ep.encode_ms_max = max(ep.encode_ms_max, elapsed)
@@ -533,6 +540,8 @@ def run_closed_loop(config: ClosedLoopConfig, guard: ContactGuard | None = None)
     ``guard`` defaults to ``ContactGuard.from_pretrained(config.guard_dir)``. Writes ``closed_loop.json``,
     ``closed_loop.md``, ``closed_loop.png`` and ``decisions.jsonl`` (replaced if present) in ``output_dir``.
     """
+    if config.num_threads is not None:
+        torch.set_num_threads(config.num_threads)
     if guard is None:
         if config.guard_dir is None:
             raise ValueError("guard_dir is required: a guard directory (contactguard-fit) or a Hub repo id.")

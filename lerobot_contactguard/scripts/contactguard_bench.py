@@ -6,7 +6,7 @@
 Rows come from the functions in ``BENCHMARKS`` (each takes the config, returns a list of row dicts);
 add a function there to add rows. Training throughput is the model's forward + backward + AdamW step
 on synthetic batches (data loading excluded), in windows/s (one window = C context latents -> one
-target; a sample holds L of them). Rollout latency: encode C frames of the views, roll out K steps,
+target; a sample holds L of them). Rollout latency: encode the newest frame's views, roll out K steps,
 both, with the per-step eager loop (``predict_next`` K times) against ``rollout`` (batched action
 embedding and AdaLN modulation for all K, then the loop under ``torch.inference_mode``).
 """
@@ -164,7 +164,7 @@ def _eager_rollout(
 
 
 def bench_rollout(cfg: BenchConfig) -> list[dict]:
-    """Latency of encode (C frames x V views at rollout_image_size), rollout (K steps) and both, B = 1."""
+    """Latency of encode (the newest frame's V views at rollout_image_size), rollout (K steps), both; B = 1."""
     policy_cfg = _policy_config(Path(cfg.train_configs["paper"]), cfg)
     policy = ContactGuardWMPolicy(policy_cfg).eval()
     gen = torch.Generator().manual_seed(cfg.seed)
@@ -172,14 +172,15 @@ def bench_rollout(cfg: BenchConfig) -> list[dict]:
         for block in policy.predictor.blocks:  # AdaLN-zero starts as identity: time a trained-like block
             block.ada[1].weight.normal_(0.0, 0.02, generator=gen)
     size, c = cfg.rollout_image_size, policy_cfg.n_context
-    obs = {key: torch.rand(1, c, 3, size, size, generator=gen) for key in policy.camera_keys}
+    obs = {key: torch.rand(1, 3, size, size, generator=gen) for key in policy.camera_keys}  # newest frame
     rows = []
     for mode in ("eager", "fast"):
         guard = torch.no_grad if mode == "eager" else torch.inference_mode
         roll = _eager_rollout if mode == "eager" else ContactGuardWMPolicy.rollout
         with guard():
             encode_ms = _timed(lambda: policy.encode_observation(obs), max(3, cfg.repeats // 4))
-            context = policy.encode_observation(obs)  # (1, C, D)
+            # the guard caches the older C-1 latents: only the newest frame is encoded per check
+            context = policy.encode_observation(obs)[:, None].expand(1, c, -1)  # (1, C, D)
             for horizon in cfg.horizons:
                 actions = torch.randn(1, horizon, cfg.action_dim, generator=gen)
                 rollout_ms = _timed(lambda a=actions, c=context, r=roll: r(policy, c, a), cfg.repeats)

@@ -88,11 +88,11 @@ def _default_mode_weights() -> dict[str, float]:
     return {
         "nominal": 0.36,
         "lateral": 0.1,
-        "along": 0.06,
-        "height": 0.1,
-        "timing": 0.12,
-        "shake": 0.12,
-        "weak": 0.14,
+        "along": 0.05,
+        "height": 0.09,
+        "timing": 0.1,
+        "shake": 0.08,
+        "weak": 0.22,
     }
 
 

@@ -23,7 +23,8 @@ def read_attempts(root: Path) -> list[dict]:
 
 
 def split_summary(rows: list[dict]) -> dict:
-    """Counts of one split: episodes, successes, failures, per failure kind and per perturbation mode."""
+    """Counts of one split: episodes, successes, failures, per failure kind and per perturbation mode,
+    and the range of closure frames."""
     kinds = Counter(row["failure_kind"] for row in rows if row["label"] == 1)
     modes = Counter(row["perturbation_mode"] for row in rows)
     failures = sum(row["label"] for row in rows)
@@ -34,7 +35,14 @@ def split_summary(rows: list[dict]) -> dict:
         "failure_rate": round(failures / len(rows), 3) if rows else None,
         "failure_kinds": {kind: kinds.get(kind, 0) for kind in FAILURE_KINDS},
         "perturbation_modes": dict(sorted(modes.items())),
+        "closure_frame": _min_median_max([row["closure_frame"] for row in rows]),
     }
+
+
+def _min_median_max(values: list[int]) -> dict[str, float] | None:
+    if not values:
+        return None
+    return {"min": int(min(values)), "median": float(np.median(values)), "max": int(max(values))}
 
 
 def _frame_images(dataset, episode: int, frame: int, cameras: list[str]) -> list[np.ndarray]:

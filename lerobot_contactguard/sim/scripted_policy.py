@@ -34,6 +34,8 @@ class ScriptedPickConfig:
         settle_s: pause with the gripper closed before lifting (s). Default 0.16.
         lift_s: lift duration (s). Default 0.5.
         hold_s: hold in the air, where the outcome is judged (s). Default 0.6.
+        min_after_closure_s: the hold is extended so that at least this much follows the closure, also
+            for late closures (room for a 1 s world-model rollout after the anchor) (s). Default 1.2.
         pregrasp_height: grasp point height above the grasp pose at the end of the approach (m). Default 0.08.
         grasp_height: nominal grasp point height above the cube centre (m). Default 0.004.
         lift_height: how far the grasp point rises during the lift (m). Default 0.10.
@@ -47,6 +49,7 @@ class ScriptedPickConfig:
     settle_s: float = 0.16
     lift_s: float = 0.5
     hold_s: float = 0.6
+    min_after_closure_s: float = 1.2
     pregrasp_height: float = 0.08
     grasp_height: float = 0.004
     lift_height: float = 0.10
@@ -56,7 +59,15 @@ class ScriptedPickConfig:
             raise ValueError(f"chunk_size={self.chunk_size} frames is out of range; expected 1..1000.")
         if self.blend_frames < 0:
             raise ValueError(f"blend_frames={self.blend_frames} must be >= 0.")
-        for name in ("approach_s", "descend_s", "close_s", "settle_s", "lift_s", "hold_s"):
+        for name in (
+            "approach_s",
+            "descend_s",
+            "close_s",
+            "settle_s",
+            "lift_s",
+            "hold_s",
+            "min_after_closure_s",
+        ):
             if getattr(self, name) <= 0:
                 raise ValueError(f"{name}={getattr(self, name)} s must be > 0.")
         if self.pregrasp_height <= 0 or self.lift_height <= 0:
@@ -110,10 +121,13 @@ class ScriptedPickPolicy:
         n_close, n_settle = self._frames(cfg.close_s), self._frames(cfg.settle_s)
         dwell = np.repeat(descend[-1:], n_close + n_settle, axis=0)
         lift = self._segment(grasp, lifted, rot, descend[-1], self._frames(cfg.lift_s))
-        hold = np.repeat(lift[-1:], self._frames(cfg.hold_s), axis=0)
-        arm = np.concatenate([approach, descend, dwell, lift, hold])  # (T, 6)
-
         close_start = len(approach) + len(descend) + pert.close_shift
+        n_before_hold = len(approach) + len(descend) + len(dwell) + len(lift)
+        n_hold = max(
+            self._frames(cfg.hold_s), close_start + self._frames(cfg.min_after_closure_s) - n_before_hold
+        )
+        hold = np.repeat(lift[-1:], n_hold, axis=0)
+        arm = np.concatenate([approach, descend, dwell, lift, hold])  # (T, 6)
         gripper = self._gripper_profile(len(arm), close_start, n_close, pert.grip)  # (T,)
         rng = np.random.default_rng(seed)
         arm = arm + self._smooth_noise(rng, len(arm), pert.noise)

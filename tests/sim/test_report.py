@@ -41,13 +41,14 @@ def test_report_counts_and_pictures(benchmark_root: Path):
 
 def test_split_summary_counts():
     rows = [
-        {"label": 0, "failure_kind": None, "perturbation_mode": "nominal"},
-        {"label": 1, "failure_kind": "slip", "perturbation_mode": "weak"},
-        {"label": 1, "failure_kind": "miss", "perturbation_mode": "timing"},
+        {"label": 0, "failure_kind": None, "perturbation_mode": "nominal", "closure_frame": 36},
+        {"label": 1, "failure_kind": "slip", "perturbation_mode": "weak", "closure_frame": 35},
+        {"label": 1, "failure_kind": "miss", "perturbation_mode": "timing", "closure_frame": 21},
     ]
     summary = split_summary(rows)
     assert summary["failures"] == 2 and summary["successes"] == 1
     assert summary["failure_kinds"] == {"miss": 1, "edge_pinch": 0, "pushed_away": 0, "slip": 1}
     assert summary["failure_rate"] == pytest.approx(0.667)
+    assert summary["closure_frame"] == {"min": 21, "median": 35.0, "max": 36}
     with pytest.raises(FileNotFoundError, match="not a contactguard-sim dataset"):
         read_attempts(Path("/nonexistent"))

@@ -65,3 +65,25 @@ def test_lerobot_plugin_discovery_registers_contactguard_wm():
     )
     assert result.returncode == 0, result.stderr[-2000:]
     assert result.stdout.split()[-2:] == ["ContactGuardWMPolicy", "ContactGuardWMConfig"]
+
+
+@pytest.mark.parametrize("name", ["contactguard_wm_paper.json", "contactguard_wm_cpu.json"])
+def test_configs_parse_as_lerobot_train_configs(name):
+    """configs/*.json are `lerobot-train --config_path` files: lerobot's own parser reads them."""
+    import draccus
+    from conftest import REPO_ROOT
+    from lerobot.configs.train import TrainPipelineConfig
+
+    with draccus.config_type("json"):
+        cfg = draccus.parse(
+            TrainPipelineConfig, str(REPO_ROOT / "configs" / name), args=["--policy.device=cpu"]
+        )
+    assert isinstance(cfg.policy, ContactGuardWMConfig)
+    assert cfg.policy.push_to_hub is False and cfg.policy.n_context == 3 and cfg.policy.n_targets == 5
+    if "paper" in name:  # the paper's file states the paper's defaults
+        defaults = ContactGuardWMConfig(device="cpu")
+        for field in ("image_size", "depth", "ffn_dim", "sigreg_weight", "sigreg_directions", "optimizer_lr"):
+            assert getattr(cfg.policy, field) == getattr(defaults, field), field
+        assert cfg.batch_size == 64
+    else:
+        assert cfg.num_workers == 0 and cfg.policy.image_size < 224

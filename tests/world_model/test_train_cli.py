@@ -96,16 +96,10 @@ def test_lerobot_train_cli_three_cameras_then_strict_reload(tiny_dataset_root, t
     assert not torch.allclose(_latents_and_rollout(fresh, obs, actions)[0], z1)
     assert fresh.fingerprint() != loaded.fingerprint()
 
-
-def test_strict_load_refuses_a_checkpoint_missing_weights(tiny_dataset_root, tmp_path):
-    out = tmp_path / "run"
-    lerobot_train(tiny_dataset_root, out, 1)
-    ckpt = out / "checkpoints" / "last" / "pretrained_model"
-    weights = load_file(ckpt / "model.safetensors")
-    weights.pop("action_std")
-    save_file(weights, ckpt / "model.safetensors")
+    weights.pop("action_std")  # a checkpoint missing a weight is refused, not silently re-initialised
+    save_file(weights, again / "model.safetensors")
     with pytest.raises(RuntimeError, match="action_std"):
-        load_world_model(ckpt)
+        load_world_model(again)
     with pytest.raises(FileNotFoundError, match=r"expected config\.json and model\.safetensors"):
         load_world_model(tmp_path)
 
