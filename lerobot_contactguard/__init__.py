@@ -1,11 +1,13 @@
 """ContactGuard: a pre-contact execution monitor for chunked LeRobot policies.
 
 Importing the package registers its lerobot types: the policy types ``contactguard_wm`` (the world model)
-and ``contactguard_guarded`` (a guarded policy). The public classes load lazily, so lerobot's plugin
+and ``contactguard_guarded`` (a guarded policy), the simulated robot ``contactguard_aloha_sim`` and the
+simulated env ``contactguard_aloha``. The public classes load lazily, so lerobot's plugin
 discovery, which imports this package in every CLI, does not pay for them.
 """
 
 from . import guarded, world_model  # noqa: F401  (register the lerobot policy types)
+from .sim import config_robot, env  # noqa: F401  (register robot "contactguard_aloha_sim", env "contactguard_aloha")
 
 __version__ = "0.1.0"
 

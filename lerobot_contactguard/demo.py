@@ -127,7 +127,8 @@ class DemoConfig:
         world_model_config: the ``lerobot-train --config_path`` file. Default: the repository's
             ``configs/contactguard_wm_cpu.json``.
         train_steps: training steps of each world model; None keeps the config's. Default None.
-        variants: also train the single-view and with-state world models for the baselines. Default True.
+        variants: also train the single-view and with-state world models for those two baselines (each as
+            long as the main one). Default False: without them their rows say "not run".
         closed_loop_episodes: seeded episodes of the closed-loop comparison. Default 20.
         sim_args: extra ``contactguard-sim`` flags (e.g. ``["--probe_test_episodes=30"]``). Default none.
         redo: steps to run again although they finished (their old output is kept aside). Default none.
@@ -136,7 +137,7 @@ class DemoConfig:
     output_dir: Path = Path("outputs/demo")
     world_model_config: Path | None = None
     train_steps: int | None = None
-    variants: bool = True
+    variants: bool = False
     closed_loop_episodes: int = 20
     sim_args: list[str] = field(default_factory=list)
     redo: list[str] = field(default_factory=list)

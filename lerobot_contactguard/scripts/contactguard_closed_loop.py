@@ -10,6 +10,7 @@ Writes closed_loop.json, closed_loop.md, closed_loop.png and decisions.jsonl in 
 import logging
 
 import draccus
+from draccus.utils import ParsingError
 
 from lerobot_contactguard.evaluation.closed_loop import ClosedLoopConfig, run_closed_loop
 
@@ -21,6 +22,8 @@ def main() -> None:
     try:
         cfg = draccus.parse(config_class=ClosedLoopConfig)
         report = run_closed_loop(cfg)
+    except ParsingError as err:  # draccus wraps the config's own ValueError
+        raise SystemExit(f"contactguard-closed-loop: error: {err.__cause__ or err}") from err
     except (ValueError, KeyError, FileNotFoundError) as err:
         raise SystemExit(f"contactguard-closed-loop: error: {err}") from err
     print(report.to_markdown())

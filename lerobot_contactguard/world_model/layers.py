@@ -1,6 +1,6 @@
 """Building blocks of the ContactGuard world model: encoder, action embedder, AdaLN-zero predictor."""
 
-from typing import Any
+from typing import Any, NamedTuple
 
 import timm
 import torch
@@ -137,3 +137,94 @@ class Predictor(nn.Module):
     def forward(self, window: Tensor, cond: Tensor) -> Tensor:
         """window: (N, C, D), cond: (N, D) -> predicted next latent (N, D)."""
         return self.head(self.hidden(window, self.modulation(cond)))
+
+    # ----- rollout (inference) path: the same math as ``hidden``/``head``, fewer ops per step ----------
+    def rollout_weights(self, dtype: torch.dtype | None = None) -> "RolloutWeights":
+        """The tensors a rollout step reads, flattened out of the modules (no copy when ``dtype`` is None
+        or the parameters' own dtype; a cast copy otherwise)."""
+
+        def cast(t: Tensor | None) -> Tensor | None:
+            return t if t is None or dtype is None or t.dtype == dtype else t.detach().to(dtype)
+
+        blocks = tuple(
+            tuple(
+                cast(t)
+                for t in (
+                    b.qkv.weight,
+                    b.qkv.bias,
+                    b.out.weight,
+                    b.out.bias,
+                    b.mlp[0].weight,
+                    b.mlp[0].bias,
+                    b.mlp[2].weight,
+                    b.mlp[2].bias,
+                )
+            )
+            for b in self.blocks
+        )
+        head = tuple(
+            cast(t)
+            for t in (
+                self.norm.weight,
+                self.norm.bias,
+                self.head[0].weight,
+                self.head[0].bias,
+                self.head[2].weight,
+                self.head[2].bias,
+            )
+        )
+        return RolloutWeights(cast(self.pos), blocks, head, self.blocks[0].heads, self.norm.eps)
+
+    @staticmethod
+    def rollout_modulation(mod: Tensor) -> Tensor:
+        """(depth, N, 6, D) modulations -> (depth, 6, N, 1, D) with the two scales replaced by 1 + scale,
+        ready for :meth:`rollout_step` (elementwise the same numbers ``AdaLNZeroBlock.forward`` uses)."""
+        mod = mod.unsqueeze(3).transpose(1, 2)  # (depth, 6, N, 1, D)
+        one = torch.zeros(6, 1, 1, 1, dtype=mod.dtype, device=mod.device)
+        one[[1, 4]] = 1.0
+        return (mod + one).contiguous()  # x + 0 is exact; 1 + scale as in forward
+
+    @staticmethod
+    def rollout_hidden(window: Tensor, mod: Tensor, w: "RolloutWeights") -> Tensor:
+        """``hidden(window, mod)`` without module calls or einops.
+
+        window (N, C, D) tokens, mod (depth, 6, N, 1, D) from :meth:`rollout_modulation` -> (N, D).
+        In the parameters' dtype it is bit-for-bit the module path; in another ``w`` dtype it is that
+        dtype's arithmetic.
+        """
+        n, c, d = window.shape
+        x = window + w.pos  # (N, C, D)
+        last = len(w.blocks) - 1
+        for i, (qkv_w, qkv_b, out_w, out_b, fc1_w, fc1_b, fc2_w, fc2_b) in enumerate(w.blocks):
+            shift1, scale1, gate1, shift2, scale2, gate2 = mod[i]  # each (N, 1, D), scales are 1 + scale
+            h = torch.addcmul(shift1, F.layer_norm(x, (d,), eps=1e-6), scale1)
+            qkv = F.linear(h, qkv_w, qkv_b).view(n, c, 3, w.heads, -1).permute(2, 0, 3, 1, 4)
+            q, k, v = qkv.unbind(0)  # (N, H, C, E)
+            if i == last:  # only the last position's output is needed; every position is a key/value
+                x, q = x[:, -1:], q[:, :, -1:]
+            attn = F.scaled_dot_product_attention(q, k, v, is_causal=i != last)  # (N, H, C', E)
+            x = torch.addcmul(
+                x, gate1, F.linear(attn.transpose(1, 2).reshape(n, x.shape[1], -1), out_w, out_b)
+            )
+            h = torch.addcmul(shift2, F.layer_norm(x, (d,), eps=1e-6), scale2)
+            x = torch.addcmul(
+                x, gate2, F.linear(F.gelu(F.linear(h, fc1_w, fc1_b), approximate="tanh"), fc2_w, fc2_b)
+            )
+        norm_w, norm_b = w.head[:2]
+        return F.layer_norm(x[:, -1], (d,), norm_w, norm_b, w.eps)  # (N, D)
+
+    @staticmethod
+    def rollout_head(h: Tensor, w: "RolloutWeights") -> Tensor:
+        """``head(h)``: (N, D) hidden features -> (N, D) predicted latent."""
+        head1_w, head1_b, head2_w, head2_b = w.head[2:]
+        return F.linear(F.gelu(F.linear(h, head1_w, head1_b), approximate="tanh"), head2_w, head2_b)
+
+
+class RolloutWeights(NamedTuple):
+    """The predictor's tensors as a rollout step reads them (see ``Predictor.rollout_weights``)."""
+
+    pos: Tensor  # (1, C, D)
+    blocks: tuple[tuple[Tensor, ...], ...]  # per block: qkv w/b, out w/b, fc1 w/b, fc2 w/b
+    head: tuple[Tensor, ...]  # final LayerNorm w/b, head fc1 w/b, head fc2 w/b
+    heads: int
+    eps: float

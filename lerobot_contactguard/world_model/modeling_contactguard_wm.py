@@ -222,36 +222,76 @@ class ContactGuardWMPolicy(PreTrainedPolicy):
         return self._step(context, state, self.predictor.modulation(cond))[0]
 
     def rollout(
-        self, context: Tensor, actions: Tensor, state: Tensor | None = None, return_state: bool = False
+        self,
+        context: Tensor,
+        actions: Tensor,
+        state: Tensor | None = None,
+        return_state: bool = False,
+        dtype: torch.dtype | None = None,
     ) -> Tensor | tuple[Tensor, Tensor]:
         """Autoregressive K-step rollout with a sliding context of C latents.
 
         context (B, C, D), actions (B, K, A) normalised -> (B, K, D); ``[:, k]`` follows ``actions[:, k]``.
         The action embeddings and every block's AdaLN modulation are computed for all K actions in one
-        batched call before the loop. With ``use_state`` pass ``state`` (B, C, S); predicted states are fed
-        back, and ``return_state`` also returns them (B, K, S).
+        batched call before the loop; the loop then runs ``Predictor.rollout_step`` (the predictor's math
+        on its flattened weights, without module calls or einops). With ``use_state`` pass ``state``
+        (B, C, S); predicted states are fed back, and ``return_state`` also returns them (B, K, S).
+
+        ``dtype``: None (default) computes in the weights' dtype (float32) and is exact: bit-for-bit
+        ``predict_next`` applied K times. ``torch.bfloat16`` runs the predictor's blocks and head in
+        bfloat16 (weights cast once and cached until they change; action embedding, modulation and the
+        state embedder/head stay float32): an approximation whose error grows along the rollout (a few
+        percent of the latent's norm on average at K=30 for the paper's predictor, up to ~20% for the
+        worst sequence; a probe's P(fail) moved by up to ~0.13); on a 2-core AVX-512/AMX CPU at B=1 it is
+        also slower than float32 (bfloat16 GEMMs with 3 rows do not reach AMX). Outputs are float32.
         """
         self._check_context(context, actions, action_axes=3)
+        pred = self.predictor
+        weights = self._rollout_weights(dtype)
+        step_dtype = weights.pos.dtype
         batch, horizon = actions.shape[:2]
-        cond = rearrange(self.action_embedder(actions), "b k d -> (b k) d")  # (B*K, D)
-        mods = rearrange(
-            self.predictor.modulation(cond), "l (b k) s d -> k l b s d", b=batch
-        )  # (K, depth, B, 6, D)
+        cond = self.action_embedder(actions).reshape(batch * horizon, -1)  # (B*K, D), b-major
+        mods = pred.rollout_modulation(pred.modulation(cond))  # (depth, 6, B*K, 1, D)
+        mods = mods.unflatten(2, (batch, horizon)).permute(3, 0, 1, 2, 4, 5)  # (K, depth, 6, B, 1, D)
+        mods = mods.to(step_dtype).contiguous()
+        use_state, cast = self.config.use_state, step_dtype != context.dtype
+        if use_state and state is None:
+            raise ValueError("this world model uses state (use_state=True): pass `state` (B, C, S).")
         window, states = context, state
         latents, next_states = [], []
         for k in range(horizon):
-            z_next, s_next = self._step(window, states, mods[k])  # (B, D), (B, S) | None
-            latents.append(z_next)
-            window = torch.cat([window[:, 1:], z_next.unsqueeze(1)], dim=1)  # (B, C, D)
-            if s_next is not None:
+            tokens = window + self.state_embedder(states) if use_state else window  # (B, C, D)
+            h = pred.rollout_hidden(tokens.to(step_dtype) if cast else tokens, mods[k], weights)  # (B, D)
+            z_next = pred.rollout_head(h, weights)  # (B, D)
+            if cast:
+                h, z_next = h.to(context.dtype), z_next.to(context.dtype)
+            if use_state:
+                s_next = self.state_head(h)  # (B, S)
                 next_states.append(s_next)
                 states = torch.cat([states[:, 1:], s_next.unsqueeze(1)], dim=1)  # (B, C, S)
+            latents.append(z_next)
+            window = torch.cat([window[:, 1:], z_next.unsqueeze(1)], dim=1)  # (B, C, D)
         z = torch.stack(latents, dim=1)  # (B, K, D)
         if return_state:
-            if not self.config.use_state:
+            if not use_state:
                 raise ValueError("return_state=True needs a world model with use_state=True.")
             return z, torch.stack(next_states, dim=1)
         return z
+
+    def _rollout_weights(self, dtype: torch.dtype | None):
+        """The predictor's weights for ``rollout``: the parameters themselves in their own dtype; otherwise
+        a cast copy, cached and rebuilt when a parameter changes (moved, reloaded or updated in place)."""
+        if dtype is None or dtype == self.predictor.pos.dtype:
+            return self.predictor.rollout_weights()
+        if dtype not in (torch.bfloat16, torch.float16):
+            raise ValueError(f"rollout dtype must be None, torch.bfloat16 or torch.float16, got {dtype}.")
+        key = (dtype, tuple((p.data_ptr(), p._version, p.device) for p in self.predictor.parameters()))
+        cached = self.__dict__.get("_rollout_cache")
+        if cached is None or cached[0] != key:
+            with torch.inference_mode(False), torch.no_grad():  # plain tensors, usable in any mode
+                cached = (key, self.predictor.rollout_weights(dtype))
+            self.__dict__["_rollout_cache"] = cached
+        return cached[1]
 
     def predict_teacher_forced(
         self, z: Tensor, actions: Tensor, state: Tensor | None = None

@@ -200,10 +200,9 @@ def test_a_long_run_keeps_memory_and_latency_flat_and_logs_every_decision(tmp_pa
     loop = ClosedLoopRunner(config(max_episode_s=12.0, hold_steps=1), guard, log)
     seen = []
     guard.on_decision = lambda d: seen.append(d.verdict) if d.verdict in ("pass", "abort") else None
-    loop.run(0, "hold")  # warm-up: allocator pools, lazy imports, the records buffer
     tracemalloc.start()
     memory, medians, ticks, n_scored = [], [], 0, 0
-    for index in range(1, 8):
+    for index in range(7):  # episode 0 warms up allocator pools, lazy imports, the records buffer
         result = loop.run(index, "hold")
         ticks, n_scored = ticks + result.ticks, n_scored + len(result.latencies_ms)
         medians.append(float(np.median(result.latencies_ms)))
@@ -212,11 +211,11 @@ def test_a_long_run_keeps_memory_and_latency_flat_and_logs_every_decision(tmp_pa
     tracemalloc.stop()
     log.close()
     assert ticks == 7 * loop.max_ticks == 2100 and n_scored >= 1800
-    assert memory[-1] - memory[1] < 64 * 1024, memory  # bytes held after episodes 2 and 7
-    assert medians[-1] < 2.0 * medians[0] + 2.0, medians  # ms per decision, first vs last episode
+    assert memory[-1] - memory[1] < 64 * 1024, memory  # bytes held after episodes 1 and 6
+    assert medians[-1] < 2.0 * medians[1] + 2.0, medians  # ms per decision, episode 1 vs 6
     records = [json.loads(line) for line in (tmp_path / "decisions.jsonl").read_text().splitlines()]
     decisions = [r for r in records if r["record"] == "decision"]
     assert len(decisions) == len(seen) == log.decisions and records[-1]["decisions"] == len(seen)
-    assert sum(r["episode"] >= 1 for r in decisions) == n_scored
-    last = [r["tick"] for r in decisions if r["episode"] == 7]
+    assert len(decisions) == n_scored
+    last = [r["tick"] for r in decisions if r["episode"] == 6]
     assert last == sorted(set(last)) and len(last) == len(result.latencies_ms)

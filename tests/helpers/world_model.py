@@ -10,6 +10,14 @@ from lerobot.policies.factory import make_policy, make_pre_post_processors
 
 from lerobot_contactguard.world_model import ContactGuardWMConfig, ContactGuardWMPolicy
 
+# A ViT small enough for CPU tests: 32 px images, 8 px patches, one block.
+TINY_POLICY = {
+    "image_size": 32,
+    "encoder_kwargs": {"depth": 1, "patch_size": 8},
+    "depth": 2,
+    "sigreg_directions": 64,
+}
+
 
 def build_world_model(
     root: str | Path, repo_id: str = "local/contactguard_test", **config: Any

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 import torch
-from conftest import BENCHMARK_EPISODES, BENCHMARK_SEED, TINY_PX, load_split
+from helpers.sim import BENCHMARK_EPISODES, BENCHMARK_SEED, TINY_PX, load_split
 
 from lerobot_contactguard.sim.constants import (
     CAMERA_NAMES,

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import TINY_PX
+from helpers.sim import TINY_PX
 from lerobot.robots.utils import make_robot_from_config
 from lerobot.utils.feature_utils import hw_to_dataset_features
 

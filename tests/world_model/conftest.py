@@ -12,16 +12,6 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from helpers.datasets import make_dataset
 
-# A ViT small enough for CPU tests: 32 px images, 8 px patches, one block.
-TINY_POLICY = {
-    "image_size": 32,
-    "encoder_kwargs": {"depth": 1, "patch_size": 8},
-    "depth": 2,
-    "sigreg_directions": 64,
-}
-REPO_ROOT = Path(__file__).resolve().parents[2]
-PIPER_DATASET = REPO_ROOT.parent / "shared" / "data" / "piper_pick_pen"
-
 
 @pytest.fixture(scope="session")
 def tiny_dataset_root(tmp_path_factory) -> Path:

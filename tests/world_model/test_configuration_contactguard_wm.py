@@ -71,7 +71,7 @@ def test_lerobot_plugin_discovery_registers_contactguard_wm():
 def test_configs_parse_as_lerobot_train_configs(name):
     """configs/*.json are `lerobot-train --config_path` files: lerobot's own parser reads them."""
     import draccus
-    from conftest import REPO_ROOT
+    from helpers.paths import REPO_ROOT
     from lerobot.configs.train import TrainPipelineConfig
 
     with draccus.config_type("json"):

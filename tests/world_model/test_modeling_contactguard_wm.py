@@ -2,9 +2,8 @@
 
 import pytest
 import torch
-from conftest import TINY_POLICY
 from helpers.datasets import make_dataset
-from helpers.world_model import batch_of, build_world_model
+from helpers.world_model import TINY_POLICY, batch_of, build_world_model
 
 C, L = 3, 5
 
@@ -218,3 +217,117 @@ def test_it_is_not_a_control_policy(built, batch):
         policy.select_action(batch)
     with pytest.raises(NotImplementedError, match="not a control policy"):
         policy.predict_action_chunk(batch)
+
+
+# ----- rollout fast path -------------------------------------------------------------------------------------
+def _module_rollout(policy, context, actions, state=None):
+    """The rollout through the modules (``Predictor.hidden``/``head``, ``_step``): the float32 reference."""
+    batch, horizon = actions.shape[:2]
+    cond = policy.action_embedder(actions).flatten(0, 1)  # (B*K, D)
+    mods = policy.predictor.modulation(cond).unflatten(1, (batch, horizon))  # (depth, B, K, 6, D)
+    window, states, latents, next_states = context, state, [], []
+    for k in range(horizon):
+        z_next, s_next = policy._step(window, states, mods[:, :, k])
+        latents.append(z_next)
+        window = torch.cat([window[:, 1:], z_next[:, None]], dim=1)
+        if s_next is not None:
+            next_states.append(s_next)
+            states = torch.cat([states[:, 1:], s_next[:, None]], dim=1)
+    z = torch.stack(latents, dim=1)
+    return (z, torch.stack(next_states, dim=1)) if state is not None else z
+
+
+def _paper_predictor_policy(seed: int = 0):
+    """The paper's predictor (D=192, 4 blocks, 8 x 64 heads, FFN 1024) behind a tiny encoder."""
+    from helpers.tiny_guard import tiny_world_model  # noqa: F401  (helpers on the path)
+    from lerobot.configs.types import FeatureType, PolicyFeature
+
+    from lerobot_contactguard.world_model import ContactGuardWMConfig, ContactGuardWMPolicy
+
+    config = ContactGuardWMConfig(
+        image_size=32,
+        encoder_kwargs={"depth": 1, "patch_size": 8},
+        sigreg_directions=8,
+        device="cpu",
+        input_features={"observation.images.top": PolicyFeature(FeatureType.VISUAL, (3, 32, 32))},
+        output_features={"action": PolicyFeature(FeatureType.ACTION, (14,))},
+    )
+    torch.manual_seed(seed)
+    policy = ContactGuardWMPolicy(config)
+    with torch.no_grad():
+        for block in policy.predictor.blocks:  # trained-like modulation
+            block.ada[1].weight.normal_(0.0, 0.02)
+    return policy.eval()
+
+
+@pytest.mark.parametrize("batch_size", [1, 4])
+def test_float32_rollout_is_the_module_path_bit_for_bit(batch_size):
+    policy = _paper_predictor_policy()
+    gen = torch.Generator().manual_seed(1)
+    context = torch.randn(batch_size, 3, 192, generator=gen)
+    actions = torch.randn(batch_size, 30, 14, generator=gen)
+    with torch.inference_mode():
+        assert torch.equal(policy.rollout(context, actions), _module_rollout(policy, context, actions))
+    with torch.no_grad():  # and outside inference mode, explicitly asking for float32
+        fast = policy.rollout(context, actions, dtype=torch.float32)
+        assert torch.equal(fast, _module_rollout(policy, context, actions))
+
+
+def test_float32_rollout_with_state_is_the_module_path_bit_for_bit():
+    from helpers.tiny_guard import tiny_world_model
+
+    policy = tiny_world_model(use_state=True)
+    gen = torch.Generator().manual_seed(2)
+    context, state = torch.randn(3, 3, 16, generator=gen), torch.randn(3, 3, 14, generator=gen)
+    actions = torch.randn(3, 12, 14, generator=gen)
+    with torch.inference_mode():
+        z, s = policy.rollout(context, actions, state, return_state=True)
+        z_ref, s_ref = _module_rollout(policy, context, actions, state)
+    assert torch.equal(z, z_ref) and torch.equal(s, s_ref)
+
+
+def test_bfloat16_rollout_stays_close_to_float32_in_latents_and_p_fail():
+    """The approximate bfloat16 option at the paper's predictor size and K=30: the error grows along the
+    rollout (bfloat16 residual stream, fed back K times): a few percent of the latent's norm on average,
+    under 35% for the worst of 64 sequences at K=30; a fitted probe's P(fail) moves by 0.05 at the median, under 0.25 at worst (measured: 0.13)."""
+    import numpy as np
+
+    from lerobot_contactguard.probe import FailureProbe
+
+    policy = _paper_predictor_policy()
+    gen = torch.Generator().manual_seed(3)
+    n = 64
+    context = torch.randn(n, 3, 192, generator=gen)
+    actions = torch.randn(n, 30, 14, generator=gen)
+    with torch.inference_mode():
+        exact = policy.rollout(context, actions)
+        approx = policy.rollout(context, actions, dtype=torch.bfloat16)
+    assert approx.dtype == torch.float32 and approx.shape == exact.shape
+    relative = (approx - exact).norm(dim=-1) / exact.norm(dim=-1)  # (N, K)
+    assert relative[:, 0].max() < 0.02, relative[:, 0].max()  # one step: bfloat16 rounding only
+    assert relative.mean() < 0.08, relative.mean()
+    assert relative.max() < 0.35, relative.max()
+    assert not torch.equal(approx, exact)  # it is an approximation, not the float32 path
+    # a probe fit on the float32 end latents to separate two halves of the action sequences
+    labels = (actions[:, :, 0].mean(1) > actions[:, :, 0].mean()).numpy().astype(int)
+    probe = FailureProbe().fit(exact[:, -1].double().numpy(), labels)
+    p_exact = probe.predict_proba(exact[:, -1].double().numpy())
+    p_approx = probe.predict_proba(approx[:, -1].double().numpy())
+    gap = np.abs(p_exact - p_approx)
+    assert np.median(gap) < 0.05 and gap.max() < 0.25, (np.median(gap), gap.max())
+
+
+def test_bfloat16_weights_are_recast_when_the_parameters_change():
+    policy = _paper_predictor_policy()
+    gen = torch.Generator().manual_seed(4)
+    context, actions = torch.randn(1, 3, 192, generator=gen), torch.randn(1, 5, 14, generator=gen)
+    with torch.inference_mode():
+        before = policy.rollout(context, actions, dtype=torch.bfloat16)
+        assert torch.equal(before, policy.rollout(context, actions, dtype=torch.bfloat16))  # cached
+    with torch.no_grad():
+        policy.predictor.head[2].bias.add_(1.0)
+    with torch.inference_mode():
+        after = policy.rollout(context, actions, dtype=torch.bfloat16)
+    assert (after - before).mean() > 0.5
+    with pytest.raises(ValueError, match="rollout dtype"):
+        policy.rollout(context, actions, dtype=torch.float64)

@@ -1,8 +1,7 @@
 """The processors are lerobot's standard steps, and normalise exactly as the policy's own buffers do."""
 
 import torch
-from conftest import TINY_POLICY
-from helpers.world_model import build_world_model
+from helpers.world_model import TINY_POLICY, build_world_model
 
 
 def test_standard_steps_and_normalisation_match_the_policy(tiny_dataset_root, tiny_dataset):

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 import torch
-from conftest import PIPER_DATASET, REPO_ROOT
+from helpers.paths import PIPER_DATASET, REPO_ROOT
 from lerobot.configs.policies import PreTrainedConfig
 from safetensors.torch import load_file, save_file
 

@@ -1,0 +1,120 @@
+"""``contactguard-bench`` through its CLI with a tiny model: every benchmark writes its rows, all positive.
+
+No timing assertions: the numbers depend on the machine and its load.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import sys
+from pathlib import Path
+
+import pytest
+
+os.environ.setdefault("HF_HUB_OFFLINE", "1")
+
+from lerobot_contactguard.scripts import contactguard_bench
+
+TINY_TRAIN_CONFIG = {
+    "dataset": {"repo_id": "local/contactguard_sim", "root": None},
+    "policy": {
+        "type": "contactguard_wm",
+        "device": "cpu",
+        "n_context": 3,
+        "n_targets": 2,
+        "latent_dim": 16,
+        "image_size": 32,
+        "encoder_kwargs": {"patch_size": 8, "depth": 1, "embed_dim": 32, "num_heads": 2},
+        "depth": 2,
+        "heads": 2,
+        "head_dim": 8,
+        "ffn_dim": 32,
+        "head_hidden_mult": 2,
+        "sigreg_directions": 8,
+        "push_to_hub": False,
+    },
+    "batch_size": 2,
+    "steps": 1,
+    "wandb": {"enable": False},
+}
+HORIZONS = [2, 5]
+
+
+def _run_cli(monkeypatch, capsys, args: list[str]) -> str:
+    monkeypatch.setattr(sys, "argv", ["contactguard-bench", *args])
+    contactguard_bench.main()
+    return capsys.readouterr().out
+
+
+def _positive(row: dict, keys: list[str]) -> None:
+    for key in keys:
+        assert isinstance(row[key], int | float) and row[key] > 0, (key, row)
+
+
+def test_tiny_bench_writes_every_row_with_positive_numbers(tmp_path: Path, monkeypatch, capsys):
+    config = tmp_path / "tiny.json"
+    config.write_text(json.dumps(TINY_TRAIN_CONFIG))
+    output = tmp_path / "bench" / "tiny.json"
+    stdout = _run_cli(
+        monkeypatch,
+        capsys,
+        [
+            f"--output={output}",
+            f"--train_configs={{tiny: {config}}}",
+            f"--rollout_config={config}",
+            "--only=[train,rollout,guard]",
+            f"--horizons={HORIZONS}".replace(" ", ""),
+            "--rollout_image_size=32",
+            "--camera_size=32",
+            "--train_steps=1",
+            "--repeats=1",
+            "--threads=1",
+            "--guard_horizon=6",
+            "--guard_k_pre=4",
+        ],
+    )
+    result = json.loads(output.read_text())
+    rows = result["rows"]
+    assert result["machine"]["threads"] == 1
+    assert len(result["machine"]["load_average_before"]) == 3
+
+    train = [row for row in rows if row["benchmark"] == "train"]
+    assert [row["config"] for row in train] == ["tiny"]
+    _positive(train[0], ["batch_size", "step_ms", "windows_per_s", "frames_per_s"])
+
+    rollout = [row for row in rows if row["benchmark"] == "rollout"]
+    modes = ["eager", "rollout", "rollout_bf16"]
+    assert [(row["mode"], row["K"]) for row in rollout] == [(m, k) for m in modes for k in HORIZONS]
+    for row in rollout:
+        _positive(row, ["encode_ms", "rollout_ms", "total_ms"])
+        assert row["exact"] == (row["dtype"] == "float32")
+
+    guard = [row for row in rows if row["benchmark"] == "guard"]
+    assert len(guard) == 1 and guard[0]["K"] == 6 and guard[0]["views"] == 3
+    _positive(guard[0], ["encode_ms", "decision_ms", "total_ms"])
+
+    assert not [row for row in rows if row["benchmark"] == "sim"]  # not selected
+    for kind in ("train", "rollout", "guard"):
+        assert kind in stdout  # the table names every benchmark that ran
+
+
+def test_sim_benchmark_row(tmp_path: Path, monkeypatch, capsys):
+    pytest.importorskip("mujoco")
+    output = tmp_path / "sim.json"
+    _run_cli(
+        monkeypatch,
+        capsys,
+        [f"--output={output}", "--only=[sim]", "--sim_episodes=1", "--sim_workers=1", "--sim_image_size=32"],
+    )
+    (row,) = json.loads(output.read_text())["rows"]
+    assert row["benchmark"] == "sim"
+    _positive(row, ["frames", "seconds", "frames_per_s", "episodes_per_s"])
+
+
+def test_unknown_benchmark_name_is_rejected(monkeypatch):
+    monkeypatch.setattr(sys, "argv", ["contactguard-bench", "--only=[rollout,warp]"])
+    with pytest.raises(Exception) as error:  # draccus wraps the config's ValueError
+        contactguard_bench.main()
+    cause = error.value if isinstance(error.value, ValueError) else error.value.__cause__
+    assert "unknown benchmark(s) ['warp']" in str(cause)
