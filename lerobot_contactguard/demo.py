@@ -7,8 +7,10 @@ step that finished leaves ``<output_dir>/<step>/.done``; a rerun skips it unless
 
 from __future__ import annotations
 
+import json
 import logging
 import os
+import re
 import subprocess
 import sys
 import time
@@ -72,6 +74,14 @@ def _stream(process: subprocess.Popen, log_file: Path) -> None:
             log.write(chunk)
 
 
+def _marker_seconds(marker: Path) -> float:
+    """How long a finished step took, as its done marker recorded it (0 for a marker without it)."""
+    try:
+        return float(json.loads(marker.read_text())["seconds"])
+    except (ValueError, KeyError, TypeError):
+        return 0.0
+
+
 def run_step(step: Step, root: Path, env: dict[str, str], redo: bool) -> StepResult:
     """Run ``step`` under ``root`` unless its done marker exists (and ``redo`` is false)."""
     out = root / step.name
@@ -80,7 +90,7 @@ def run_step(step: Step, root: Path, env: dict[str, str], redo: bool) -> StepRes
         logging.info(
             "[%s] already done (%s); skipping. Pass --redo=%s to run it again.", step.name, out, step.name
         )
-        return StepResult(step.name, ran=False, seconds=0.0, output_dir=out)
+        return StepResult(step.name, ran=False, seconds=_marker_seconds(marker), output_dir=out)
     if out.exists():  # an unfinished or redone run: keep it for the user, never delete it
         kept = out.with_name(f"{out.name}.previous-{time.strftime('%Y%m%d-%H%M%S')}")
         out.rename(kept)
@@ -103,10 +113,11 @@ def run_step(step: Step, root: Path, env: dict[str, str], redo: bool) -> StepRes
                 "Fix the cause and rerun: finished steps are not redone."
             )
     out.mkdir(parents=True, exist_ok=True)
-    marker.write_text(f"{time.strftime('%Y-%m-%dT%H:%M:%S')}\n")
-    return StepResult(
-        step.name, ran=True, seconds=time.perf_counter() - start, output_dir=out, log_file=log_file
+    seconds = time.perf_counter() - start
+    marker.write_text(
+        json.dumps({"finished": time.strftime("%Y-%m-%dT%H:%M:%S"), "seconds": round(seconds, 1)})
     )
+    return StepResult(step.name, ran=True, seconds=seconds, output_dir=out, log_file=log_file)
 
 
 def demo_environment() -> dict[str, str]:
@@ -201,8 +212,8 @@ def build_steps(cfg: DemoConfig) -> list[Step]:
     variants = []
     if cfg.variants:
         variants = [
-            f"--variants.single_view={root / 'train_single_view' / WORLD_MODEL}",
-            f"--variants.with_state={root / 'train_with_state' / WORLD_MODEL}",
+            f"--baselines.single_view_world_model={root / 'train_single_view' / WORLD_MODEL}",
+            f"--baselines.state_world_model={root / 'train_with_state' / WORLD_MODEL}",
         ]
     steps = [
         Step(
@@ -289,8 +300,6 @@ def build_steps(cfg: DemoConfig) -> list[Step]:
 
 def package_guard(guard_dir: Path, eval_dir: Path, closed_loop_dir: Path, out: Path) -> None:
     """Load the fitted guard, put the offline and closed-loop numbers on its card, save it to ``out``."""
-    import json
-
     from lerobot_contactguard.guard import ContactGuard
 
     guard = ContactGuard.from_pretrained(guard_dir)
@@ -321,14 +330,12 @@ def headline_closed_loop(closed: dict) -> dict[str, float]:
 
 
 def _embed(markdown_file: Path, root: Path) -> list[str]:
-    """A sub-report's lines, headings one level down, image and file links re-rooted at ``root``."""
-    import re
-
+    """A sub-report's lines, headings two levels down, image and file links re-rooted at ``root``."""
     if not markdown_file.is_file():
         return [f"_{markdown_file} is missing: its step did not run._", ""]
     rel = markdown_file.parent.relative_to(root)
     text = markdown_file.read_text()
-    text = re.sub(r"^(#+) ", r"#\1 ", text, flags=re.MULTILINE)
+    text = re.sub(r"^(#+) ", r"##\1 ", text, flags=re.MULTILINE)
     text = re.sub(r"\]\((?!https?://|/)([^)]+)\)", lambda m: f"]({rel / m.group(1)})", text)
     return [*text.splitlines(), ""]
 
@@ -337,8 +344,13 @@ def _last_training_line(log_file: Path) -> str:
     """lerobot-train's last progress line (step, loss, ...) from a step log, or a note that there is none."""
     if not log_file.is_file():
         return "no training log"
-    lines = [line for line in log_file.read_text(errors="replace").splitlines() if "loss:" in line]
-    return lines[-1].strip() if lines else "no loss line in the training log"
+    text = log_file.read_text(errors="replace")
+    lines = [
+        line[line.index("step:") :]
+        for line in re.split(r"[\r\n]", text)
+        if "step:" in line and "loss:" in line
+    ]
+    return f"`{lines[-1].strip()}`" if lines else "no loss line in the training log"
 
 
 def write_report(cfg: DemoConfig, results: list[StepResult]) -> Path:

@@ -1,0 +1,64 @@
+"""The demo pipeline's step runner: finished steps are skipped, redone ones keep their old output, failures
+name their log; and the pipeline is wired to console scripts that are installed."""
+
+import sys
+from pathlib import Path
+
+import pytest
+
+from lerobot_contactguard.demo import DONE_MARKER, DemoConfig, Step, build_steps, demo_environment, run_step
+
+
+def _writer(text: str) -> Step:
+    code = f"import pathlib, sys; p = pathlib.Path(sys.argv[1]); p.mkdir(parents=True); (p / 'out.txt').write_text({text!r})"
+    return Step("write", "write a file", command=lambda out: [sys.executable, "-c", code, str(out)])
+
+
+def test_a_finished_step_is_skipped_and_a_redone_one_keeps_the_old_output(tmp_path):
+    env = demo_environment()
+    first = run_step(_writer("first"), tmp_path, env, redo=False)
+    assert first.ran and (tmp_path / "write" / DONE_MARKER).is_file()
+    assert (tmp_path / "logs" / "write.log").is_file()
+
+    again = run_step(_writer("second"), tmp_path, env, redo=False)
+    assert not again.ran and again.seconds == round(first.seconds, 1)
+    assert (tmp_path / "write" / "out.txt").read_text() == "first"
+
+    redone = run_step(_writer("second"), tmp_path, env, redo=True)
+    assert redone.ran
+    assert (tmp_path / "write" / "out.txt").read_text() == "second"
+    kept = [p for p in tmp_path.iterdir() if p.name.startswith("write.previous-")]
+    assert len(kept) == 1 and (kept[0] / "out.txt").read_text() == "first"
+
+
+def test_a_failing_step_names_its_log_and_leaves_no_marker(tmp_path):
+    step = Step("broken", "fail", command=lambda out: [sys.executable, "-c", "raise SystemExit(3)"])
+    with pytest.raises(RuntimeError, match=r"broken.*exit code 3.*broken\.log"):
+        run_step(step, tmp_path, demo_environment(), redo=False)
+    assert not (tmp_path / "broken" / DONE_MARKER).exists()
+
+
+def test_the_pipeline_runs_installed_commands_in_order(tmp_path):
+    steps = build_steps(DemoConfig(output_dir=tmp_path, variants=True))
+    names = [s.name for s in steps]
+    assert names == [
+        "simulate", "train_world_model", "train_single_view", "train_with_state",
+        "attempts", "fit", "evaluate", "closed_loop", "package",
+    ]  # fmt: skip
+    for step in steps:
+        if step.command is not None:
+            argv = step.command(tmp_path / step.name)
+            assert Path(argv[0]).is_file(), f"{step.name}: {argv[0]} is not installed"
+    evaluate = next(s for s in steps if s.name == "evaluate").command(tmp_path / "evaluate")
+    assert any(a.startswith("--baselines.single_view_world_model=") for a in evaluate)
+    without = [s.name for s in build_steps(DemoConfig(output_dir=tmp_path))]
+    assert "train_single_view" not in without and "train_with_state" not in without
+
+
+def test_bad_options_are_named(tmp_path):
+    with pytest.raises(ValueError, match="nope"):
+        DemoConfig(output_dir=tmp_path, redo=["nope"])
+    with pytest.raises(FileNotFoundError, match=r"missing\.json"):
+        DemoConfig(output_dir=tmp_path, world_model_config=tmp_path / "missing.json")
+    with pytest.raises(ValueError, match="train_steps=0"):
+        DemoConfig(output_dir=tmp_path, train_steps=0)
