@@ -3,8 +3,8 @@
 SHELL := /bin/bash
 VENV ?= .venv
 PY := $(VENV)/bin/python
-# lerobot 0.6 needs Python 3.12: take it from pyenv when present, else python3.12 on PATH.
-PYTHON312 ?= $(shell (pyenv prefix 3.12.1 2>/dev/null || pyenv prefix 3.12 2>/dev/null) | head -n1 | sed 's|$$|/bin/python|' | grep -v '^/bin/python$$' || command -v python3.12)
+# lerobot 0.6 needs Python 3.12: the first of pyenv's 3.12, ~/.pyenv/versions/3.12*, python3.12 that runs.
+PYTHON312 ?= $(shell for p in "$$(pyenv prefix 3.12.1 2>/dev/null)/bin/python" $(HOME)/.pyenv/versions/3.12*/bin/python "$$(command -v python3.12)"; do "$$p" -c 'import sys; assert sys.version_info[:2] == (3, 12)' 2>/dev/null && { echo "$$p"; break; }; done)
 DEMO_DIR ?= outputs/demo
 
 .PHONY: setup test demo lint bench clean-venv
