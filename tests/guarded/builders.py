@@ -10,6 +10,7 @@ from pathlib import Path
 
 import numpy as np
 import torch
+from helpers.tiny_guard import TINY_SIZES
 from lerobot.configs.types import FeatureType, PolicyFeature
 from lerobot.datasets.lerobot_dataset import LeRobotDataset
 from lerobot.policies import make_policy, make_pre_post_processors
@@ -26,7 +27,7 @@ from lerobot_contactguard.world_model import ContactGuardWMConfig, ContactGuardW
 PIPER_NAMES = list(PIPER.action_names)
 TOP = "observation.images.top"
 WM_IMAGE = 32
-LATENT = 16
+LATENT = TINY_SIZES["latent_dim"]
 
 
 def make_robot_dataset(
@@ -139,15 +140,8 @@ def tiny_world_model(
     """A real contactguard_wm (32-px views, one-block ViT, D=16) with the dataset's action stats."""
     config = ContactGuardWMConfig(
         n_context=3,
-        latent_dim=LATENT,
         image_size=WM_IMAGE,
-        encoder_kwargs={"depth": 1, "patch_size": 8, "embed_dim": 32, "num_heads": 2},
-        depth=1,
-        heads=2,
-        head_dim=8,
-        ffn_dim=32,
-        head_hidden_mult=2,
-        sigreg_directions=8,
+        **TINY_SIZES,
         device="cpu",
         push_to_hub=False,
         input_features={

@@ -10,7 +10,7 @@ import torch
 from lerobot.configs.types import FeatureType, PolicyFeature
 from torch import nn
 
-from helpers.tiny_guard import ACTION_MEAN, ACTION_NAMES, ACTION_STD, IMAGE, aloha_trigger, chunk
+from helpers.tiny_guard import ACTION_MEAN, ACTION_NAMES, ACTION_STD, IMAGE, TINY_SIZES, aloha_trigger, chunk
 from lerobot_contactguard.guard import ContactGuard
 from lerobot_contactguard.probe import FailureProbe
 from lerobot_contactguard.sim.constants import SIM_FPS
@@ -25,15 +25,8 @@ SCENE = SceneConfig(image_height=16, image_width=16, cameras=("top",))
 def top_camera_world_model(seed: int = 0) -> ContactGuardWMPolicy:
     """A real contactguard_wm (1-block ViT, D=16) over the sim's top camera and its 14 actions."""
     config = ContactGuardWMConfig(
-        latent_dim=16,
         image_size=IMAGE,
-        encoder_kwargs={"depth": 1, "patch_size": 8, "embed_dim": 32, "num_heads": 2},
-        depth=1,
-        heads=2,
-        head_dim=8,
-        ffn_dim=32,
-        head_hidden_mult=2,
-        sigreg_directions=8,
+        **TINY_SIZES,
         device="cpu",
         input_features={CAMERA: PolicyFeature(FeatureType.VISUAL, (3, IMAGE, IMAGE))},
         output_features={"action": PolicyFeature(FeatureType.ACTION, (len(ACTION_NAMES),))},

@@ -26,6 +26,17 @@ ACTION_MEAN = np.linspace(-0.5, 0.5, 14)
 ACTION_STD = np.linspace(0.2, 1.0, 14)
 IMAGE = 32
 FPS = 50
+TINY_SIZES = {
+    "latent_dim": 16,
+    "encoder_kwargs": {"depth": 1, "patch_size": 8, "embed_dim": 32, "num_heads": 2},
+    "depth": 1,
+    "heads": 2,
+    "head_dim": 8,
+    "ffn_dim": 32,
+    "head_hidden_mult": 2,
+    "sigreg_directions": 8,
+}
+"""A contactguard_wm small enough to build and run in milliseconds (1-block ViT, D=16)."""
 
 
 def tiny_world_model(seed: int = 0, n_context: int = 3, use_state: bool = False) -> ContactGuardWMPolicy:
@@ -37,15 +48,8 @@ def tiny_world_model(seed: int = 0, n_context: int = 3, use_state: bool = False)
         inputs["observation.state"] = PolicyFeature(FeatureType.STATE, (len(ACTION_NAMES),))
     config = ContactGuardWMConfig(
         n_context=n_context,
-        latent_dim=16,
         image_size=IMAGE,
-        encoder_kwargs={"depth": 1, "patch_size": 8, "embed_dim": 32, "num_heads": 2},
-        depth=1,
-        heads=2,
-        head_dim=8,
-        ffn_dim=32,
-        head_hidden_mult=2,
-        sigreg_directions=8,
+        **TINY_SIZES,
         use_state=use_state,
         device="cpu",
         input_features=inputs,
