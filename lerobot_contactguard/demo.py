@@ -188,19 +188,36 @@ STEP_NAMES = (
 WORLD_MODEL = "checkpoints/last/pretrained_model"
 
 
-def _train(cfg: DemoConfig, *extra: str) -> Callable[[Path], list[str]]:
+def variant_config(cfg: DemoConfig, name: str, policy: dict) -> Path:
+    """``<output_dir>/configs/<name>.json``: the world-model config with ``policy`` fields replaced.
+
+    Overrides go into a config file rather than onto the command line: next to ``--config_path``, draccus
+    does not parse list-valued flags such as ``--policy.camera_keys=[...]``."""
+    config = json.loads(Path(cfg.world_model_config).read_text())
+    config["policy"].update(policy)
+    path = cfg.output_dir / "configs" / f"{name}.json"
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(config, indent=4) + "\n")
+    return path
+
+
+def _train(cfg: DemoConfig, name: str, policy: dict | None = None) -> Callable[[Path], list[str]]:
     data = cfg.output_dir / "simulate" / "world_model"
     steps = [] if cfg.train_steps is None else [f"--steps={cfg.train_steps}"]
-    return lambda out: [
-        console_script("lerobot-train"),
-        f"--config_path={cfg.world_model_config}",
-        "--dataset.repo_id=local/contactguard_sim_world_model",
-        f"--dataset.root={data}",
-        f"--output_dir={out}",
-        "--policy.push_to_hub=false",
-        *steps,
-        *extra,
-    ]
+
+    def command(out: Path) -> list[str]:
+        config = variant_config(cfg, name, policy) if policy else cfg.world_model_config
+        return [
+            console_script("lerobot-train"),
+            f"--config_path={config}",
+            "--dataset.repo_id=local/contactguard_sim_world_model",
+            f"--dataset.root={data}",
+            f"--output_dir={out}",
+            "--policy.push_to_hub=false",
+            *steps,
+        ]
+
+    return command
 
 
 def build_steps(cfg: DemoConfig) -> list[Step]:
@@ -224,7 +241,7 @@ def build_steps(cfg: DemoConfig) -> list[Step]:
         Step(
             "train_world_model",
             "train the contactguard_wm world model with lerobot-train",
-            command=_train(cfg),
+            command=_train(cfg, "train_world_model"),
         ),
     ]
     if cfg.variants:
@@ -232,12 +249,12 @@ def build_steps(cfg: DemoConfig) -> list[Step]:
             Step(
                 "train_single_view",
                 "train the single-view world model (baseline)",
-                command=_train(cfg, "--policy.camera_keys=[observation.images.top]"),
+                command=_train(cfg, "train_single_view", {"camera_keys": ["observation.images.top"]}),
             ),
             Step(
                 "train_with_state",
                 "train the world model with proprioceptive state (baseline)",
-                command=_train(cfg, "--policy.use_state=true"),
+                command=_train(cfg, "train_with_state", {"use_state": True}),
             ),
         ]
     steps += [

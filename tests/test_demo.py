@@ -1,6 +1,7 @@
 """The demo pipeline's step runner: finished steps are skipped, redone ones keep their old output, failures
 name their log; and the pipeline is wired to console scripts that are installed."""
 
+import json
 import sys
 from pathlib import Path
 
@@ -49,6 +50,16 @@ def test_the_pipeline_runs_installed_commands_in_order(tmp_path):
         if step.command is not None:
             argv = step.command(tmp_path / step.name)
             assert Path(argv[0]).is_file(), f"{step.name}: {argv[0]} is not installed"
+    base = json.loads(DemoConfig(output_dir=tmp_path).world_model_config.read_text())
+    for name, override in (
+        ("train_single_view", {"camera_keys": ["observation.images.top"]}),
+        ("train_with_state", {"use_state": True}),
+    ):
+        argv = next(s for s in steps if s.name == name).command(tmp_path / name)
+        config_path = next(a.split("=", 1)[1] for a in argv if a.startswith("--config_path="))
+        variant = json.loads(Path(config_path).read_text())
+        assert variant == {**base, "policy": {**base["policy"], **override}}, name
+        assert not any(a.startswith("--policy.camera_keys") for a in argv)
     evaluate = next(s for s in steps if s.name == "evaluate").command(tmp_path / "evaluate")
     assert any(a.startswith("--baselines.single_view_world_model=") for a in evaluate)
     without = [s.name for s in build_steps(DemoConfig(output_dir=tmp_path))]

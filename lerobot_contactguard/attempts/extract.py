@@ -48,19 +48,21 @@ class DatasetSource:
 
     Attributes:
         root: dataset folder (with meta/info.json).
-        repo_id: repo id recorded with it (only a name here; nothing is downloaded). Default ``local/dataset``.
+        repo_id: the dataset's Hub repo id, recorded in the guard's model card (only a name here; nothing is
+            downloaded); None: the card names no dataset. Default None.
         episodes: episode indices to use; None = all.
     """
 
     root: Path | None = None
-    repo_id: str = "local/dataset"
+    repo_id: str | None = None
     episodes: list[int] | None = None
 
     def load(self) -> LeRobotDataset:
         """The dataset, read from ``root`` (offline)."""
         if self.root is None or not (Path(self.root) / "meta" / "info.json").is_file():
             raise FileNotFoundError(f"No LeRobot dataset at root={self.root} (expected meta/info.json).")
-        return LeRobotDataset(self.repo_id, root=Path(self.root), episodes=self.episodes)
+        repo_id = self.repo_id or f"local/{Path(self.root).name}"
+        return LeRobotDataset(repo_id, root=Path(self.root), episodes=self.episodes)
 
 
 class SkippedClosure(NamedTuple):

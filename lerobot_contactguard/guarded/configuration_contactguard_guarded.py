@@ -6,7 +6,7 @@ A composed directory (``contactguard-compose``) holds this config as ``config.js
 """
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 
 from lerobot.configs import PreTrainedConfig
 from lerobot.optim import AdamWConfig
@@ -17,13 +17,12 @@ BASE_POLICY_DIR = "base_policy"
 GUARD_DIR = "guard"
 
 
-@PreTrainedConfig.register_subclass("contactguard_guarded")
 @dataclass
-class ContactGuardGuardedConfig(PreTrainedConfig):
-    """What the guarded policy does when ContactGuard vetoes a chunk, and where it logs its decisions.
+class GuardedOptions:
+    """What a guarded policy does when ContactGuard vetoes a chunk, and where it logs its decisions.
 
-    ``input_features`` / ``output_features`` are the base policy's (the composed directory is loaded with the
-    base policy's processors). Actions below are in robot units (what the base policy's postprocessor gives).
+    The deployment fields of ``ContactGuardGuardedConfig``, also the options of ``contactguard-compose``.
+    Actions below are in robot units (what the base policy's postprocessor gives).
 
     Attributes:
         abort: what a veto does. ``hold``: keep the current pose (the last executed action) with the
@@ -50,8 +49,6 @@ class ContactGuardGuardedConfig(PreTrainedConfig):
             one (lerobot-eval) the policy holds until the episode ends. Default True.
         decision_log: JSON-lines file of the decisions (pass / abort / fail-safe); None:
             ``outputs/contactguard/decisions_<time>.jsonl`` in the working directory. Default None.
-        action_feature_names: the base policy's action names in order (lerobot-rollout orders robot actions
-            by them); filled by contactguard-compose. Default None.
     """
 
     abort: str = "hold"
@@ -64,10 +61,12 @@ class ContactGuardGuardedConfig(PreTrainedConfig):
     fail_safe_verdict: str | None = None
     stop_ends_rollout: bool = True
     decision_log: str | None = None
-    action_feature_names: list[str] | None = None
 
     def __post_init__(self) -> None:
-        super().__post_init__()
+        self.validate_options()
+
+    def validate_options(self) -> None:
+        """Checks every deployment field; the message names the bad value."""
         if self.abort not in ABORT_MODES:
             raise ValueError(f"`abort` must be one of {ABORT_MODES}, got {self.abort!r}.")
         for name in ("hold_steps", "replan_attempts"):
@@ -91,6 +90,30 @@ class ContactGuardGuardedConfig(PreTrainedConfig):
                 raise ValueError(
                     f"`robot_preset` must be one of {sorted(ROBOT_PRESETS)} or None, got {self.robot_preset!r}."
                 )
+
+    def options(self) -> dict:
+        """The deployment fields as keyword arguments (``compose_guarded(**options)``)."""
+        return {f.name: getattr(self, f.name) for f in fields(GuardedOptions)}
+
+
+@PreTrainedConfig.register_subclass("contactguard_guarded")
+@dataclass
+class ContactGuardGuardedConfig(PreTrainedConfig, GuardedOptions):
+    """A chunked base policy + ContactGuard, with the deployment fields of :class:`GuardedOptions`.
+
+    ``input_features`` / ``output_features`` are the base policy's (the composed directory is loaded with the
+    base policy's processors).
+
+    Attributes:
+        action_feature_names: the base policy's action names in order (lerobot-rollout orders robot actions
+            by them); filled by contactguard-compose. Default None.
+    """
+
+    action_feature_names: list[str] | None = None
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        self.validate_options()
 
     # ----- lerobot's data contract: a guarded policy is run, never trained ----------------------------
     @property

@@ -9,11 +9,12 @@ base_policy/, guard/ and the base policy's processor files; it refuses an existi
 """
 
 import logging
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import draccus
 
+from lerobot_contactguard.guarded.configuration_contactguard_guarded import GuardedOptions
 from lerobot_contactguard.guarded.modeling_contactguard_guarded import compose_guarded
 
 
@@ -25,24 +26,9 @@ class PathArg:
 
 
 @dataclass
-class GuardedOptions:
-    """ContactGuardGuardedConfig's deployment fields (see its docstring for units and defaults)."""
-
-    abort: str = "hold"
-    hold_steps: int = 1
-    pause_s: float = 5.0
-    replan_attempts: int = 3
-    fps: float | None = None
-    gripper_open_value: float | None = None
-    robot_preset: str | None = None
-    fail_safe_verdict: str | None = None
-    stop_ends_rollout: bool = True
-    decision_log: str | None = None
-
-
-@dataclass
 class ComposeConfig(GuardedOptions):
-    """Options of contactguard-compose.
+    """Options of contactguard-compose: the guarded policy's deployment fields (``--abort``, ``--pause_s``,
+    ... see :class:`GuardedOptions` for units and defaults) and these.
 
     Attributes:
         base_policy: the base policy's ``pretrained_model`` directory (config.json, model.safetensors and its
@@ -59,6 +45,7 @@ class ComposeConfig(GuardedOptions):
     action_names: list[str] | None = None
 
     def __post_init__(self) -> None:
+        super().__post_init__()
         for name, value in (("--base_policy.path", self.base_policy.path), ("--guard.path", self.guard.path)):
             if not value or not Path(value).is_dir():
                 raise ValueError(f"{name} must be an existing directory, got {value!r}.")
@@ -69,10 +56,10 @@ class ComposeConfig(GuardedOptions):
 def main() -> None:
     logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
     cfg = draccus.parse(ComposeConfig)
-    options = {name: getattr(cfg, name) for name in asdict(GuardedOptions())}
     policy = compose_guarded(
-        cfg.base_policy.path, cfg.guard.path, cfg.output_dir, action_feature_names=cfg.action_names, **options
-    )
+        cfg.base_policy.path, cfg.guard.path, cfg.output_dir, action_feature_names=cfg.action_names,
+        **cfg.options(),
+    )  # fmt: skip
     logging.info(
         "Composed %s (%s) + guard %s -> %s (abort=%s, actions %s)",
         cfg.base_policy.path, policy.base.config.type, cfg.guard.path, cfg.output_dir, cfg.abort,

@@ -33,19 +33,32 @@ class SimCommandConfig(GenerationConfig):
     report: bool = True
 
 
+def total_frames(roots) -> int:
+    """Frames saved in the datasets at ``roots`` (those that exist)."""
+    infos = [r / "meta" / "info.json" for r in roots]
+    return sum(json.loads(p.read_text())["total_frames"] for p in infos if p.is_file())
+
+
 def run(cfg: SimCommandConfig) -> dict:
-    """Generate, then report; returns the report dict (or the split roots without a report)."""
+    """Generate, then report; returns the report dict (or the split roots without a report).
+
+    The speed counts only the frames this run wrote (a resumed run skips what was saved before)."""
+    before = total_frames(cfg.output_dir / s for s in SPLITS)
     start = time.perf_counter()
     roots = generate(cfg)
     seconds = time.perf_counter() - start
-    frames = sum(json.loads((r / "meta" / "info.json").read_text())["total_frames"] for r in roots.values())
-    logger.info("generated %d frames in %.1f s (%.1f frames/s)", frames, seconds, frames / seconds)
+    frames = total_frames(roots.values())
+    new = frames - before
+    logger.info(
+        "generated %d new frames (%d in all) in %.1f s (%.1f frames/s)", new, frames, seconds, new / seconds
+    )
     if not cfg.report:
         return {split: str(root) for split, root in roots.items()}
     extra = {
         "generation_seconds": round(seconds, 1),
         "frames": frames,
-        "frames_per_s": round(frames / seconds, 1),
+        "frames_generated": new,
+        "frames_per_s": round(new / seconds, 1),
     }
     report = write_report(cfg.output_dir, [s for s in SPLITS if cfg.episodes_per_split()[s] > 0], extra)
     logger.info("report: %s", cfg.output_dir / "report" / "report.md")

@@ -47,7 +47,7 @@ class GenerationConfig:
     Attributes:
         output_dir: root folder of all splits; must not exist unless ``resume`` or ``overwrite``.
         repo_prefix: LeRobot repo id prefix; split datasets are ``<repo_prefix>_<split>``.
-        world_model_episodes: episodes in the unlabelled world-model split (mixed outcomes). Default 40.
+        world_model_episodes: episodes in the unlabelled world-model split (mixed outcomes). Default 120.
         probe_train_episodes: labelled probe training episodes (one attempt each). Default 60.
         probe_val_episodes: labelled probe validation episodes. Default 40.
         probe_test_episodes: labelled probe test episodes. Default 60.
@@ -62,7 +62,7 @@ class GenerationConfig:
 
     output_dir: Path = Path("outputs/contactguard_sim")
     repo_prefix: str = "local/contactguard_sim"
-    world_model_episodes: int = 40
+    world_model_episodes: int = 120
     probe_train_episodes: int = 60
     probe_val_episodes: int = 40
     probe_test_episodes: int = 60
@@ -292,9 +292,12 @@ def _raise_interrupt(signum, frame) -> None:
 
 
 def generate(cfg: GenerationConfig) -> dict[str, Path]:
-    """Write every split; returns split -> dataset root. Ctrl-C / SIGTERM stop cleanly (resumable)."""
+    """Write every split that has episodes (a split of 0 episodes gets no folder); returns split -> dataset
+    root for those. Ctrl-C / SIGTERM stop cleanly (resumable, also with more episodes per split)."""
     prepare_output(cfg)
-    seeds = {s: [episode_seed(cfg.seed, s, i) for i in range(n)] for s, n in cfg.episodes_per_split().items()}
+    seeds = {
+        s: [episode_seed(cfg.seed, s, i) for i in range(n)] for s, n in cfg.episodes_per_split().items() if n
+    }
     all_seeds = [x for v in seeds.values() for x in v]
     if len(set(all_seeds)) != len(all_seeds):
         raise RuntimeError(f"Episode seed collision for seed={cfg.seed}; choose another seed.")
@@ -302,13 +305,13 @@ def generate(cfg: GenerationConfig) -> dict[str, Path]:
     progress = tqdm(total=len(all_seeds), desc="contactguard-sim", unit="episode")
     simulator = _Simulator(cfg)
     try:
-        for split in SPLITS:
-            _generate_split(cfg, split, seeds[split], progress, simulator)
+        for split, split_seeds in seeds.items():
+            _generate_split(cfg, split, split_seeds, progress, simulator)
     finally:
         simulator.close()
         progress.close()
         signal.signal(signal.SIGTERM, previous)
-    return {split: cfg.output_dir / split for split in SPLITS}
+    return {split: cfg.output_dir / split for split in seeds}
 
 
 def _generate_split(

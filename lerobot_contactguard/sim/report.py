@@ -119,7 +119,7 @@ def _markdown(report: dict) -> str:
             f"| {split} | {entry['attempts']} | {entry['successes']} | {entry['failures']} | "
             f"{entry['failure_rate']} | {kinds} |"
         )
-    for key in ("generation_seconds", "frames", "frames_per_s"):
+    for key in ("generation_seconds", "frames", "frames_generated", "frames_per_s"):
         if key in report:
             lines.append(f"\n{key}: {report[key]}")
     for split, entry in report["splits"].items():

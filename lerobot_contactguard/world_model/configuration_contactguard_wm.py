@@ -37,6 +37,11 @@ class ContactGuardWMConfig(PreTrainedConfig):
         head_dim: features per attention head. Default 64.
         ffn_dim: hidden features of each block's feed-forward layer. Default 1024.
         head_hidden_mult: hidden width of the projection head, in multiples of D. Default 4.
+        residual: the head predicts the change z_{i+C} - z_{i+C-1}, added to the last context latent
+            (staying put is the zero output), instead of the next latent itself. Default False (the paper).
+        open_loop_training: predict the L targets of a sample autoregressively from its C real latents, each
+            prediction fed back into the window as in a rollout, instead of teacher-forced from real
+            latents (the paper); trains the model on its own compounding errors. Default False.
         sigreg_weight: lambda, weight of SIGReg in the loss (unitless). Default 0.09.
         sigreg_directions: M, random unit directions per SIGReg call. Default 512.
         sigreg_knots: trapezoid knots over t in [0, sigreg_t_max]. Default 17.
@@ -69,6 +74,8 @@ class ContactGuardWMConfig(PreTrainedConfig):
     head_dim: int = 64
     ffn_dim: int = 1024
     head_hidden_mult: int = 4
+    residual: bool = False
+    open_loop_training: bool = False
 
     sigreg_weight: float = 0.09
     sigreg_directions: int = 512

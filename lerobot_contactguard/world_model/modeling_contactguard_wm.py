@@ -213,7 +213,8 @@ class ContactGuardWMPolicy(PreTrainedPolicy):
         """One prediction: window (N, C, D) [+ state (N, C, S)], modulation (depth, N, 6, D)."""
         h = self.predictor.hidden(self._tokens(z, state), mod)  # (N, D)
         next_state = self.state_head(h) if self.config.use_state else None  # (N, S)
-        return self.predictor.head(h), next_state  # (N, D)
+        out = self.predictor.head(h)  # (N, D)
+        return (z[:, -1] + out if self.config.residual else out), next_state
 
     def predict_next(self, context: Tensor, action: Tensor, state: Tensor | None = None) -> Tensor:
         """context (B, C, D) latents, action (B, A) normalised -> predicted next latent (B, D)."""
@@ -265,6 +266,8 @@ class ContactGuardWMPolicy(PreTrainedPolicy):
             z_next = pred.rollout_head(h, weights)  # (B, D)
             if cast:
                 h, z_next = h.to(context.dtype), z_next.to(context.dtype)
+            if self.config.residual:
+                z_next = window[:, -1] + z_next
             if use_state:
                 s_next = self.state_head(h)  # (B, S)
                 next_states.append(s_next)
@@ -313,6 +316,31 @@ class ContactGuardWMPolicy(PreTrainedPolicy):
             pred_state = rearrange(pred_state, "(b l) s -> b l s", b=batch)
         return pred, pred_state
 
+    def predict_open_loop(
+        self, z: Tensor, actions: Tensor, state: Tensor | None = None
+    ) -> tuple[Tensor, Tensor | None]:
+        """Open-loop predictions: z (B, C+L, D), actions (B, L, A) -> (B, L, D), differentiable.
+
+        Only the first C latents (and states) are real: output ``[:, i]`` predicts frame ``i+C`` from the
+        window that slid over the earlier predictions, as ``rollout`` does at run time. With ``use_state``
+        also returns the predicted states (B, L, S).
+        """
+        c = self.config.n_context
+        mods = self.predictor.modulation(rearrange(self.action_embedder(actions), "b l d -> (b l) d"))
+        mods = rearrange(mods, "depth (b l) six d -> l depth b six d", b=z.shape[0])  # per step
+        window = z[:, :c]  # (B, C, D)
+        states = state[:, :c] if self.config.use_state else None  # (B, C, S)
+        latents, next_states = [], []
+        for mod in mods:
+            z_next, s_next = self._step(window, states, mod)  # (B, D), (B, S) | None
+            latents.append(z_next)
+            window = torch.cat([window[:, 1:], z_next.unsqueeze(1)], dim=1)
+            if s_next is not None:
+                next_states.append(s_next)
+                states = torch.cat([states[:, 1:], s_next.unsqueeze(1)], dim=1)
+        pred_state = torch.stack(next_states, dim=1) if next_states else None
+        return torch.stack(latents, dim=1), pred_state
+
     # ----- training ------------------------------------------------------------------------------------
     def _check_batch(self, batch: dict[str, Tensor]) -> None:
         frames = self.config.n_frames
@@ -353,11 +381,13 @@ class ContactGuardWMPolicy(PreTrainedPolicy):
         return valid
 
     def forward(self, batch: dict[str, Tensor]) -> tuple[Tensor, dict[str, float]]:
-        """Teacher-forced next-latent MSE over L targets + sigreg_weight * SIGReg (+ next-state MSE)."""
+        """Next-latent MSE over L targets (teacher-forced, or open-loop with ``open_loop_training``) +
+        sigreg_weight * SIGReg (+ next-state MSE)."""
         self._check_batch(batch)
         c = self.config.n_context
         z = self.encode(self.stack_views(batch))  # (B, C+L, D)
-        pred, pred_state = self.predict_teacher_forced(z, batch[ACTION], batch.get(OBS_STATE))  # (B, L, D)
+        predict = self.predict_open_loop if self.config.open_loop_training else self.predict_teacher_forced
+        pred, pred_state = predict(z, batch[ACTION], batch.get(OBS_STATE))  # (B, L, D)
 
         valid = self._target_mask(batch).to(z.dtype)  # (B, L)
         n_valid = valid.sum().clamp(min=1.0)

@@ -58,7 +58,7 @@ def run_cli(args):
 @pytest.mark.slow
 def test_fit_writes_a_guard_directory_the_guard_loads(setup):
     out = setup / "guard"
-    result = run_cli(fit_args(setup, out))
+    result = run_cli([*fit_args(setup, out), "--train.repo_id=org/grasps"])
     assert result.returncode == 0, result.stderr
     assert "val false-abort rate" in result.stdout
     for name in (
@@ -76,6 +76,8 @@ def test_fit_writes_a_guard_directory_the_guard_loads(setup):
     )
     assert info["tau"] == probe_meta["tau"] and probe_meta["k_pre"] == 5 and probe_meta["horizon"] == 10
     assert probe_meta["threshold_method"] == "youden" and probe_meta["val_metrics"]["n"] == 4
+    assert info["metadata"]["dataset_repo_id"] == "org/grasps"
+    assert "datasets:\n- org/grasps" in (out / "README.md").read_text()
     guard = ContactGuard.from_pretrained(out)
     assert guard.tau == pytest.approx(probe_meta["tau"])
     assert guard.trigger.gripper_names == ("gripper.pos",)

@@ -174,3 +174,20 @@ def test_generation_config_rejects_bad_values(tmp_path: Path):
         GenerationConfig(output_dir=tmp_path, overwrite=True, resume=True)
     with pytest.raises(FileNotFoundError, match="nothing to resume"):
         generate(GenerationConfig(output_dir=tmp_path / "missing", resume=True))
+
+
+@pytest.mark.slow
+def test_resume_with_more_episodes_appends_the_next_seeded_ones(benchmark_root: Path, tmp_path: Path):
+    """Growing a finished split by resume gives the dataset a fresh run of the larger size gives, and
+    contactguard-sim's speed counts only the frames it wrote."""
+    from lerobot_contactguard.scripts.contactguard_sim import SimCommandConfig, run
+
+    out = tmp_path / "grown"
+    small = {**vars(_small_config(out, workers=1)), "world_model_episodes": 1, "report": False}
+    run(SimCommandConfig(**small))
+    assert not (out / "probe_train").exists()  # a split of 0 episodes gets no folder
+    one = load_split(out, "world_model").meta.total_frames
+    report = run(SimCommandConfig(**{**small, "world_model_episodes": 2, "resume": True, "report": True}))
+    _assert_same_split(benchmark_root, out)
+    assert report["frames"] == load_split(out, "world_model").meta.total_frames
+    assert report["frames_generated"] == report["frames"] - one > 0

@@ -15,6 +15,7 @@ def test_defaults_are_the_papers_settings():
     assert (cfg.n_context, cfg.n_targets, cfg.latent_dim) == (3, 5, 192)
     assert (cfg.encoder_name, cfg.image_size, cfg.use_state) == ("vit_tiny_patch16_224", 224, False)
     assert (cfg.depth, cfg.heads, cfg.head_dim, cfg.ffn_dim, cfg.head_hidden_mult) == (4, 8, 64, 1024, 4)
+    assert not cfg.residual and not cfg.open_loop_training  # the paper: direct, teacher-forced
     assert (cfg.sigreg_weight, cfg.sigreg_directions, cfg.sigreg_knots) == (0.09, 512, 17)
     optimizer = cfg.get_optimizer_preset()
     assert isinstance(optimizer, AdamWConfig)
@@ -82,8 +83,12 @@ def test_configs_parse_as_lerobot_train_configs(name):
     assert cfg.policy.push_to_hub is False and cfg.policy.n_context == 3 and cfg.policy.n_targets == 5
     if "paper" in name:  # the paper's file states the paper's defaults
         defaults = ContactGuardWMConfig(device="cpu")
-        for field in ("image_size", "depth", "ffn_dim", "sigreg_weight", "sigreg_directions", "optimizer_lr"):
+        for field in (
+            "image_size", "depth", "ffn_dim", "sigreg_weight", "sigreg_directions", "optimizer_lr", "residual",
+            "open_loop_training",
+        ):  # fmt: skip
             assert getattr(cfg.policy, field) == getattr(defaults, field), field
         assert cfg.batch_size == 64
     else:
-        assert cfg.num_workers == 0 and cfg.policy.image_size < 224
+        assert cfg.num_workers == 1 and cfg.policy.image_size < 224  # one loader process beside the update
+        assert cfg.policy.residual and cfg.policy.open_loop_training

@@ -27,7 +27,7 @@ def built(tiny_dataset_root):
 @pytest.fixture
 def batch(built):
     _, preprocessor, dataset = built
-    return batch_of(dataset, preprocessor, [4, 10, 30, 45])  # all targets inside their episodes
+    return batch_of(dataset, preprocessor, [4, 10, 30, 45])  # sample 45 (frame 21): targets 3-5 padded
 
 
 def test_resolved_views_and_action(built):
@@ -217,6 +217,63 @@ def test_it_is_not_a_control_policy(built, batch):
         policy.select_action(batch)
     with pytest.raises(NotImplementedError, match="not a control policy"):
         policy.predict_action_chunk(batch)
+
+
+# ----- residual prediction and open-loop training -----------------------------------------------------------
+@pytest.fixture(scope="module")
+def residual_open_loop(tiny_dataset_root):
+    torch.manual_seed(0)
+    policy, preprocessor, dataset = build_world_model(
+        tiny_dataset_root, **TINY_POLICY, residual=True, open_loop_training=True
+    )
+    _randomise_adaln(policy)
+    return policy.eval(), preprocessor, dataset
+
+
+def test_a_residual_head_that_outputs_zero_keeps_the_last_latent(residual_open_loop, batch):
+    policy, _, _ = residual_open_loop
+    with torch.no_grad():
+        context = policy.encode(policy.stack_views(batch))[:, :C]  # (B, C, D)
+        moving = policy.rollout(context, batch["action"])
+        assert not torch.allclose(moving, context[:, -1:].expand_as(moving))
+        head_out = policy.predictor.head[2]
+        saved = head_out.weight.clone(), head_out.bias.clone()
+        head_out.weight.zero_(), head_out.bias.zero_()
+        try:
+            still = policy.rollout(context, batch["action"])  # (B, L, D)
+            step = policy.predict_next(context, batch["action"][:, 0])
+        finally:
+            head_out.weight.copy_(saved[0]), head_out.bias.copy_(saved[1])
+    assert torch.equal(still, context[:, -1:].expand_as(still))
+    assert torch.equal(step, context[:, -1])
+
+
+@pytest.mark.parametrize("residual", [False, True])
+def test_open_loop_predictions_are_the_rollout(built, residual_open_loop, batch, residual):
+    policy = (residual_open_loop if residual else built)[0]
+    with torch.no_grad():
+        z = policy.encode(policy.stack_views(batch))  # (B, C+L, D)
+        open_loop, _ = policy.predict_open_loop(z, batch["action"])  # (B, L, D)
+        torch.testing.assert_close(open_loop, policy.rollout(z[:, :C], batch["action"]), rtol=1e-5, atol=1e-5)
+        z_later = z.clone()
+        z_later[:, C:] += 1.0  # real target latents are never inputs of an open-loop prediction
+        assert torch.equal(policy.predict_open_loop(z_later, batch["action"])[0], open_loop)
+
+
+def test_open_loop_training_loss_is_the_rollout_error(residual_open_loop, batch):
+    policy, _, _ = residual_open_loop
+    with torch.no_grad():
+        _, info = policy(batch)
+        z = policy.encode(policy.stack_views(batch))
+        rolled = policy.rollout(z[:, :C], batch["action"])
+        teacher, _ = policy.predict_teacher_forced(z, batch["action"])
+    valid = policy._target_mask(batch)  # (B, L): the last sample's final targets are past its episode
+
+    def masked_mse(pred):
+        return ((pred - z[:, C:]) ** 2).mean(-1)[valid].mean().item()
+
+    assert info["loss_pred"] == pytest.approx(masked_mse(rolled), rel=1e-4)
+    assert info["loss_pred"] != pytest.approx(masked_mse(teacher), rel=1e-3)
 
 
 # ----- rollout fast path -------------------------------------------------------------------------------------

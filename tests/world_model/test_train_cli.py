@@ -117,3 +117,29 @@ def test_lerobot_train_on_the_real_piper_recording(tmp_path):
     obs, actions = _probe_inputs(policy, (240, 424))
     z, rolled = _latents_and_rollout(policy, obs, actions)
     assert z.shape == (2, 3, 192) and rolled.shape == (2, 6, 192) and torch.isfinite(rolled).all()
+
+
+def test_the_repositorys_cpu_config_trains_through_lerobot_train(tiny_dataset_root, tmp_path):
+    """`configs/contactguard_wm_cpu.json` (what `make demo` trains) parses and runs, its options included."""
+    out = tmp_path / "cpu_config"
+    cmd = [
+        str(Path(sys.executable).with_name("lerobot-train")),
+        f"--config_path={REPO_ROOT / 'configs' / 'contactguard_wm_cpu.json'}",
+        "--dataset.repo_id=local/x",
+        f"--dataset.root={tiny_dataset_root}",
+        f"--output_dir={out}",
+        "--steps=2",
+        "--batch_size=4",
+        "--policy.image_size=32",  # scalar flags only: next to --config_path draccus does not parse lists
+        "--save_freq=1000",
+    ]
+    env = {**os.environ, "HF_HUB_OFFLINE": "1", "OMP_NUM_THREADS": "1"}
+    result = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=600, cwd=REPO_ROOT)
+    assert result.returncode == 0, result.stderr[-4000:]
+    policy = load_world_model(out)
+    assert policy.config.residual and policy.config.open_loop_training
+    assert policy.config.n_context == 3 and policy.config.sigreg_weight == pytest.approx(0.36)
+    context, actions = torch.randn(2, 3, 192), torch.randn(2, 6, 14)
+    with torch.no_grad():
+        open_loop, _ = policy.predict_open_loop(torch.cat([context, torch.zeros(2, 6, 192)], 1), actions)
+        torch.testing.assert_close(open_loop, policy.rollout(context, actions))
