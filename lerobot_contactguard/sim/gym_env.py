@@ -29,6 +29,7 @@ class ContactGuardAlohaGymEnv(gym.Env):
         self.scene = AlohaScene(scene)
         self.monitor = GraspMonitor(outcome, scene.fps)
         self.episode_length = episode_length
+        self._max_episode_steps = episode_length  # what gym's TimeLimit sets and lerobot-eval reads
         self.metadata = {**self.metadata, "render_fps": scene.fps}
         shape = (scene.image_height, scene.image_width, 3)
         self.observation_space = spaces.Dict(

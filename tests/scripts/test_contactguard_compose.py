@@ -115,3 +115,23 @@ def test_lerobot_eval_runs_the_composed_guarded_act(parts, composed):
     summary = [r for r in lines if r["record"] == "summary"]
     assert summary and summary[-1]["decisions"] == len(decisions)
     assert "ContactGuard summary:" in done.stderr and f"{len(decisions)} decisions" in done.stderr
+
+
+@pytest.mark.slow
+def test_lerobot_eval_runs_the_composed_guarded_act_on_the_benchmark_env(parts, composed):
+    """The same directory on the benchmark's own env (`contactguard_aloha`: three cameras, 25 Hz, outcome-judged
+    success); the ACT reads the top view, the guard its top view too."""
+    eval_dir = parts["root"] / "eval_benchmark"
+    log = eval_dir / "contactguard_decisions.jsonl"
+    done = cli(
+        "lerobot-eval", f"--policy.path={composed}", "--env.type=contactguard_aloha", "--env.episode_length=30",
+        "--env.scene.image_height=48", "--env.scene.image_width=64", "--eval.n_episodes=1", "--eval.batch_size=1",
+        "--policy.device=cpu", f"--policy.decision_log={log}", f"--output_dir={eval_dir}", timeout=480,
+    )  # fmt: skip
+    assert done.returncode == 0, done.stderr[-4000:]
+    info = json.loads((eval_dir / "eval_info.json").read_text())
+    assert info["overall"]["n_episodes"] == 1
+    lines = [json.loads(line) for line in log.read_text().splitlines()]
+    decisions = [r for r in lines if r["record"] == "decision"]
+    assert decisions and {r["verdict"] for r in decisions} == {"abort"}
+    assert [r for r in lines if r["record"] == "summary"][-1]["decisions"] == len(decisions)
