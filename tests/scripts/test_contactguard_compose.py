@@ -96,42 +96,46 @@ def test_compose_refuses_an_existing_directory_and_a_guard_the_policy_cannot_fee
     assert GuardedPolicy.from_pretrained(bad).config.abort == "pause_resume"
 
 
-@pytest.mark.slow
-def test_lerobot_eval_runs_the_composed_guarded_act(parts, composed):
-    eval_dir = parts["root"] / "eval"
+def run_lerobot_eval(composed: Path, eval_dir: Path, n_episodes: int, *env_flags: str):
+    """lerobot-eval on the composed directory -> (stderr, eval_info, decision records, summary records)."""
     log = eval_dir / "contactguard_decisions.jsonl"
     done = cli(
-        "lerobot-eval", f"--policy.path={composed}", "--env.type=aloha", "--env.task=AlohaTransferCube-v0",
-        "--env.episode_length=12", "--eval.n_episodes=2", "--eval.batch_size=1", "--policy.device=cpu",
-        f"--policy.decision_log={log}", f"--output_dir={eval_dir}", timeout=480,
+        "lerobot-eval", f"--policy.path={composed}", *env_flags, f"--eval.n_episodes={n_episodes}",
+        "--eval.batch_size=1", "--policy.device=cpu", f"--policy.decision_log={log}", f"--output_dir={eval_dir}",
+        timeout=480,
     )  # fmt: skip
     assert done.returncode == 0, done.stderr[-4000:]
     info = json.loads((eval_dir / "eval_info.json").read_text())
-    assert info["overall"]["n_episodes"] == 2
     lines = [json.loads(line) for line in log.read_text().splitlines()]
-    decisions = [r for r in lines if r["record"] == "decision"]
+    return (
+        done.stderr,
+        info,
+        [r for r in lines if r["record"] == "decision"],
+        [r for r in lines if r["record"] == "summary"],
+    )
+
+
+@pytest.mark.slow
+def test_lerobot_eval_runs_the_composed_guarded_act(parts, composed):
+    stderr, info, decisions, summary = run_lerobot_eval(
+        composed, parts["root"] / "eval", 2, "--env.type=aloha", "--env.task=AlohaTransferCube-v0",
+        "--env.episode_length=12",
+    )  # fmt: skip
+    assert info["overall"]["n_episodes"] == 2
     assert decisions and {r["verdict"] for r in decisions} == {"abort"}  # the always-fail probe vetoes
     assert {r["outcome"] for r in decisions} == {"hold"}
-    summary = [r for r in lines if r["record"] == "summary"]
     assert summary and summary[-1]["decisions"] == len(decisions)
-    assert "ContactGuard summary:" in done.stderr and f"{len(decisions)} decisions" in done.stderr
+    assert "ContactGuard summary:" in stderr and f"{len(decisions)} decisions" in stderr
 
 
 @pytest.mark.slow
 def test_lerobot_eval_runs_the_composed_guarded_act_on_the_benchmark_env(parts, composed):
     """The same directory on the benchmark's own env (`contactguard_aloha`: three cameras, 25 Hz, outcome-judged
     success); the ACT reads the top view, the guard its top view too."""
-    eval_dir = parts["root"] / "eval_benchmark"
-    log = eval_dir / "contactguard_decisions.jsonl"
-    done = cli(
-        "lerobot-eval", f"--policy.path={composed}", "--env.type=contactguard_aloha", "--env.episode_length=30",
-        "--env.scene.image_height=48", "--env.scene.image_width=64", "--eval.n_episodes=1", "--eval.batch_size=1",
-        "--policy.device=cpu", f"--policy.decision_log={log}", f"--output_dir={eval_dir}", timeout=480,
+    _, info, decisions, summary = run_lerobot_eval(
+        composed, parts["root"] / "eval_benchmark", 1, "--env.type=contactguard_aloha", "--env.episode_length=30",
+        "--env.scene.image_height=48", "--env.scene.image_width=64",
     )  # fmt: skip
-    assert done.returncode == 0, done.stderr[-4000:]
-    info = json.loads((eval_dir / "eval_info.json").read_text())
     assert info["overall"]["n_episodes"] == 1
-    lines = [json.loads(line) for line in log.read_text().splitlines()]
-    decisions = [r for r in lines if r["record"] == "decision"]
     assert decisions and {r["verdict"] for r in decisions} == {"abort"}
-    assert [r for r in lines if r["record"] == "summary"][-1]["decisions"] == len(decisions)
+    assert summary and summary[-1]["decisions"] == len(decisions)
