@@ -143,42 +143,20 @@ class Predictor(nn.Module):
         """The tensors a rollout step reads, flattened out of the modules (no copy when ``dtype`` is None
         or the parameters' own dtype; a cast copy otherwise)."""
 
-        def cast(t: Tensor | None) -> Tensor | None:
-            return t if t is None or dtype is None or t.dtype == dtype else t.detach().to(dtype)
+        def cast(t: Tensor) -> Tensor:
+            return t if dtype is None or t.dtype == dtype else t.detach().to(dtype)
 
-        blocks = tuple(
-            tuple(
-                cast(t)
-                for t in (
-                    b.qkv.weight,
-                    b.qkv.bias,
-                    b.out.weight,
-                    b.out.bias,
-                    b.mlp[0].weight,
-                    b.mlp[0].bias,
-                    b.mlp[2].weight,
-                    b.mlp[2].bias,
-                )
-            )
-            for b in self.blocks
-        )
-        head = tuple(
-            cast(t)
-            for t in (
-                self.norm.weight,
-                self.norm.bias,
-                self.head[0].weight,
-                self.head[0].bias,
-                self.head[2].weight,
-                self.head[2].bias,
-            )
-        )
+        def weights_and_biases(*layers: nn.Module) -> tuple[Tensor, ...]:
+            return tuple(cast(t) for layer in layers for t in (layer.weight, layer.bias))
+
+        blocks = tuple(weights_and_biases(b.qkv, b.out, b.mlp[0], b.mlp[2]) for b in self.blocks)
+        head = weights_and_biases(self.norm, self.head[0], self.head[2])
         return RolloutWeights(cast(self.pos), blocks, head, self.blocks[0].heads, self.norm.eps)
 
     @staticmethod
     def rollout_modulation(mod: Tensor) -> Tensor:
         """(depth, N, 6, D) modulations -> (depth, 6, N, 1, D) with the two scales replaced by 1 + scale,
-        ready for :meth:`rollout_step` (elementwise the same numbers ``AdaLNZeroBlock.forward`` uses)."""
+        ready for :meth:`rollout_hidden` (elementwise the same numbers ``AdaLNZeroBlock.forward`` uses)."""
         mod = mod.unsqueeze(3).transpose(1, 2)  # (depth, 6, N, 1, D)
         one = torch.zeros(6, 1, 1, 1, dtype=mod.dtype, device=mod.device)
         one[[1, 4]] = 1.0

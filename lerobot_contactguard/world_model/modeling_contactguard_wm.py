@@ -234,8 +234,8 @@ class ContactGuardWMPolicy(PreTrainedPolicy):
 
         context (B, C, D), actions (B, K, A) normalised -> (B, K, D); ``[:, k]`` follows ``actions[:, k]``.
         The action embeddings and every block's AdaLN modulation are computed for all K actions in one
-        batched call before the loop; the loop then runs ``Predictor.rollout_step`` (the predictor's math
-        on its flattened weights, without module calls or einops). With ``use_state`` pass ``state``
+        batched call before the loop; the loop then runs ``Predictor.rollout_hidden`` / ``rollout_head``
+        (the predictor's math on its flattened weights, without module calls or einops). With ``use_state`` pass ``state``
         (B, C, S); predicted states are fed back, and ``return_state`` also returns them (B, K, S).
 
         ``dtype``: None (default) computes in the weights' dtype (float32) and is exact: bit-for-bit
@@ -321,7 +321,7 @@ class ContactGuardWMPolicy(PreTrainedPolicy):
     ) -> tuple[Tensor, Tensor | None]:
         """Open-loop predictions: z (B, C+L, D), actions (B, L, A) -> (B, L, D), differentiable.
 
-        Only the first C latents (and states) are real: output ``[:, i]`` predicts frame ``i+C`` from the
+        Only the first C latents (and states) are read, so z may also be just the context (B, C, D): output ``[:, i]`` predicts frame ``i+C`` from the
         window that slid over the earlier predictions, as ``rollout`` does at run time. With ``use_state``
         also returns the predicted states (B, L, S).
         """

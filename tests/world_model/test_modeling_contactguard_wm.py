@@ -278,20 +278,9 @@ def test_open_loop_training_loss_is_the_rollout_error(residual_open_loop, batch)
 
 # ----- rollout fast path -------------------------------------------------------------------------------------
 def _module_rollout(policy, context, actions, state=None):
-    """The rollout through the modules (``Predictor.hidden``/``head``, ``_step``): the float32 reference."""
-    batch, horizon = actions.shape[:2]
-    cond = policy.action_embedder(actions).flatten(0, 1)  # (B*K, D)
-    mods = policy.predictor.modulation(cond).unflatten(1, (batch, horizon))  # (depth, B, K, 6, D)
-    window, states, latents, next_states = context, state, [], []
-    for k in range(horizon):
-        z_next, s_next = policy._step(window, states, mods[:, :, k])
-        latents.append(z_next)
-        window = torch.cat([window[:, 1:], z_next[:, None]], dim=1)
-        if s_next is not None:
-            next_states.append(s_next)
-            states = torch.cat([states[:, 1:], s_next[:, None]], dim=1)
-    z = torch.stack(latents, dim=1)
-    return (z, torch.stack(next_states, dim=1)) if state is not None else z
+    """The rollout through the modules (``predict_open_loop``, i.e. ``_step``): the float32 reference."""
+    z, next_state = policy.predict_open_loop(context, actions, state)  # reads only the C context latents
+    return (z, next_state) if state is not None else z
 
 
 def _paper_predictor_policy(seed: int = 0):

@@ -28,10 +28,17 @@ TINY_FLAGS = [
 ]
 
 
+def run_lerobot_train(*args: str) -> str:
+    """lerobot-train with ``args``, offline on one thread; fails the test with its stderr on an error."""
+    cmd = [str(Path(sys.executable).with_name("lerobot-train")), *args]
+    env = {**os.environ, "HF_HUB_OFFLINE": "1", "OMP_NUM_THREADS": "1"}
+    result = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=600, cwd=REPO_ROOT)
+    assert result.returncode == 0, result.stderr[-4000:]
+    return result.stdout + result.stderr
+
+
 def lerobot_train(dataset_root: Path, output_dir: Path, steps: int, *extra: str) -> str:
-    cli = Path(sys.executable).with_name("lerobot-train")
-    cmd = [
-        str(cli),
+    return run_lerobot_train(
         "--policy.type=contactguard_wm",
         "--dataset.repo_id=local/x",
         f"--dataset.root={dataset_root}",
@@ -42,11 +49,7 @@ def lerobot_train(dataset_root: Path, output_dir: Path, steps: int, *extra: str)
         "--policy.device=cpu",
         *TINY_FLAGS,
         *extra,
-    ]
-    env = {**os.environ, "HF_HUB_OFFLINE": "1", "OMP_NUM_THREADS": "1"}
-    result = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=600, cwd=REPO_ROOT)
-    assert result.returncode == 0, result.stderr[-4000:]
-    return result.stdout + result.stderr
+    )
 
 
 def _probe_inputs(policy: ContactGuardWMPolicy, size: tuple[int, int]) -> tuple[dict, torch.Tensor]:
@@ -122,8 +125,7 @@ def test_lerobot_train_on_the_real_piper_recording(tmp_path):
 def test_the_repositorys_cpu_config_trains_through_lerobot_train(tiny_dataset_root, tmp_path):
     """`configs/contactguard_wm_cpu.json` (what `make demo` trains) parses and runs, its options included."""
     out = tmp_path / "cpu_config"
-    cmd = [
-        str(Path(sys.executable).with_name("lerobot-train")),
+    run_lerobot_train(
         f"--config_path={REPO_ROOT / 'configs' / 'contactguard_wm_cpu.json'}",
         "--dataset.repo_id=local/x",
         f"--dataset.root={tiny_dataset_root}",
@@ -132,10 +134,7 @@ def test_the_repositorys_cpu_config_trains_through_lerobot_train(tiny_dataset_ro
         "--batch_size=4",
         "--policy.image_size=32",  # scalar flags only: next to --config_path draccus does not parse lists
         "--save_freq=1000",
-    ]
-    env = {**os.environ, "HF_HUB_OFFLINE": "1", "OMP_NUM_THREADS": "1"}
-    result = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=600, cwd=REPO_ROOT)
-    assert result.returncode == 0, result.stderr[-4000:]
+    )
     policy = load_world_model(out)
     assert policy.config.residual and policy.config.open_loop_training
     assert policy.config.n_context == 3 and policy.config.sigreg_weight == pytest.approx(0.36)
