@@ -2,7 +2,9 @@
 
 For attempt i with anchor t: ``context[i]`` (C, D) are the latents of frames t-C+1 .. t (all the world
 model's camera views), ``actions[i]`` (K, A) the recorded actions t .. t+K-1 normalised by the world model.
-``current_latent()`` is z_t, ``predicted_latent(wm)`` is z_hat_{t+K} (the guard's feature).
+``current_latent()`` is z_t, ``predicted_latent(wm)`` is z_hat_{t+K} (the guard's feature). With
+``future=True`` the real latents of frames t+1 .. t+K are encoded too (``future[i]`` (K, D)): what the rollout
+is meant to predict, for diagnostics and the oracle upper bound (``future_latent()`` is z_{t+K}).
 """
 
 import json
@@ -17,6 +19,7 @@ from safetensors.torch import load_file, save_file
 from tqdm import tqdm
 
 from lerobot_contactguard.attempts.extract import GraspAttempt, episode_columns
+from lerobot_contactguard.world_model.latent_training import EpisodeLatents
 
 FEATURES_TENSORS = "features.safetensors"
 FEATURES_META = "features.json"
@@ -31,6 +34,7 @@ _ARRAYS = (
     "anchor_frame",
     "weak",
 )
+_OPTIONAL = ("state", "future")
 
 
 @dataclass
@@ -45,6 +49,7 @@ class AttemptFeatures:
         weak: (N,) bool, True for weak (gripper-inferred) labels.
         failure_kind: (N,) object array of str, "" where none.
         state: (N, C, S) float32 normalised ``observation.state`` when the world model uses state, else None.
+        future: (N, K, D) float32 real latents of frames t+1 .. t+K (NaN past the episode end), or None.
         metadata: JSON (world_model_fingerprint, camera_keys, n_context, horizon, dataset root, ...).
     """
 
@@ -58,6 +63,7 @@ class AttemptFeatures:
     weak: np.ndarray
     failure_kind: np.ndarray
     state: np.ndarray | None = None
+    future: np.ndarray | None = None
     metadata: dict = field(default_factory=dict)
 
     def __post_init__(self) -> None:
@@ -67,8 +73,10 @@ class AttemptFeatures:
                 raise ValueError(
                     f"AttemptFeatures.{name} has {len(getattr(self, name))} rows, context has {n}."
                 )
-        if self.state is not None and len(self.state) != n:
-            raise ValueError(f"AttemptFeatures.state has {len(self.state)} rows, context has {n}.")
+        for name in _OPTIONAL:
+            value = getattr(self, name)
+            if value is not None and len(value) != n:
+                raise ValueError(f"AttemptFeatures.{name} has {len(value)} rows, context has {n}.")
 
     def __len__(self) -> int:
         return len(self.context)
@@ -83,11 +91,13 @@ class AttemptFeatures:
         batch_size: int = 16,
         device: str | torch.device | None = None,
         horizon: int = 30,
+        future: bool = False,
     ) -> "AttemptFeatures":
         """Encodes the C-frame histories of ``attempts`` once and gathers their K actions.
 
         Frames are read by ``dataset[row]`` (only the needed frames are decoded); each batch of
         ``batch_size`` attempts is encoded in one call on ``device`` (default: the world model's).
+        ``future`` also encodes the K frames after each anchor (``future``, for diagnostics).
         """
         if not attempts:
             raise ValueError(f"No grasp attempts to encode in {dataset.root}: check the trigger and k_pre.")
@@ -99,7 +109,13 @@ class AttemptFeatures:
         columns = episode_columns(dataset, keys)
         for att in attempts:
             _check_window(att, columns, n_context, horizon)
-        context = _encode_histories(world_model, dataset, attempts, columns, n_context, batch_size, device)
+        histories = [_history(columns, a, n_context, "row") for a in attempts]
+        context = _encode_rows(world_model, dataset, histories, batch_size, device, "encode attempts")
+        future_latents = None
+        if future:
+            future_latents = _encode_future(
+                world_model, dataset, attempts, columns, horizon, batch_size, device
+            )
         raw_actions = np.stack(
             [columns[a.episode_index]["action"][a.anchor_frame : a.anchor_frame + horizon] for a in attempts]
         )  # (N, K, A)
@@ -118,6 +134,7 @@ class AttemptFeatures:
             weak=np.array([a.weak for a in attempts], dtype=bool),
             failure_kind=np.array([a.failure_kind or "" for a in attempts], dtype=object),
             state=state,
+            future=future_latents,
             metadata={
                 "world_model_fingerprint": world_model.fingerprint(),
                 "camera_keys": list(world_model.camera_keys),
@@ -132,6 +149,14 @@ class AttemptFeatures:
     def current_latent(self) -> np.ndarray:
         """z_t (N, D): the latent of the anchor frame."""
         return self.context[:, -1]
+
+    def future_latent(self) -> np.ndarray:
+        """z_{t+K} (N, D): the real latent the rollout predicts (needs ``future``; NaN past an episode end)."""
+        if self.future is None:
+            raise ValueError(
+                "these attempts were encoded without future latents (from_dataset(future=True))."
+            )
+        return self.future[:, -1]
 
     @torch.no_grad()
     def predicted_latent(
@@ -157,8 +182,10 @@ class AttemptFeatures:
     def select(self, mask: np.ndarray) -> "AttemptFeatures":
         """The attempts where ``mask`` (N,) bool is True, or at integer positions ``mask``."""
         take = {name: getattr(self, name)[mask] for name in (*_ARRAYS, "failure_kind")}
-        state = None if self.state is None else self.state[mask]
-        return AttemptFeatures(**take, state=state, metadata=dict(self.metadata))
+        optional = {
+            name: None if getattr(self, name) is None else getattr(self, name)[mask] for name in _OPTIONAL
+        }
+        return AttemptFeatures(**take, **optional, metadata=dict(self.metadata))
 
     def labelled(self) -> "AttemptFeatures":
         """Only the attempts with a label."""
@@ -170,8 +197,9 @@ class AttemptFeatures:
         directory = Path(directory)
         directory.mkdir(parents=True, exist_ok=True)
         tensors = {name: torch.from_numpy(np.ascontiguousarray(getattr(self, name))) for name in _ARRAYS}
-        if self.state is not None:
-            tensors["state"] = torch.from_numpy(np.ascontiguousarray(self.state))
+        for name in _OPTIONAL:
+            if getattr(self, name) is not None:
+                tensors[name] = torch.from_numpy(np.ascontiguousarray(getattr(self, name)))
         save_file(tensors, str(directory / FEATURES_TENSORS))
         meta = {"metadata": self.metadata, "failure_kind": self.failure_kind.tolist()}
         (directory / FEATURES_META).write_text(json.dumps(meta, indent=2))
@@ -190,8 +218,58 @@ class AttemptFeatures:
             **{name: tensors[name] for name in _ARRAYS},
             failure_kind=np.array(meta["failure_kind"], dtype=object),
             state=tensors.get("state"),
+            future=tensors.get("future"),
             metadata=meta["metadata"],
         )
+
+
+@torch.no_grad()
+def encode_episodes(
+    world_model, dataset: LeRobotDataset, batch_size: int = 64, num_workers: int = 2
+) -> EpisodeLatents:
+    """Every frame of ``dataset`` encoded once by ``world_model`` (eval mode), with its normalised action.
+
+    Frames are decoded by ``num_workers`` loader processes (0: in this process) in batches of ``batch_size``.
+    """
+    _check_cameras(world_model.camera_keys, dataset)
+    columns = episode_columns(dataset, ["action"])
+    episodes = sorted(columns)
+    rows = np.concatenate([columns[ep]["row"] for ep in episodes])  # (N,) in episode, frame order
+    frames = _FrameViews(dataset, rows, world_model.camera_keys, int(world_model.config.image_size))
+    loader = torch.utils.data.DataLoader(frames, batch_size=batch_size, num_workers=num_workers)
+    device = next(world_model.parameters()).device
+    latents = [
+        world_model.encode(images[:, None].to(device))[:, 0].float().cpu()  # (B, D)
+        for images in tqdm(loader, desc=f"encode {Path(str(dataset.root)).name}", unit="batch")
+    ]
+    raw_actions = np.concatenate([columns[ep]["action"] for ep in episodes])  # (N, A)
+    episode = np.concatenate([np.full(len(columns[ep]["row"]), ep) for ep in episodes])
+    return EpisodeLatents(
+        latents=torch.cat(latents),
+        actions=torch.from_numpy(_normalise(world_model.normalize_actions, raw_actions)),
+        episode=torch.from_numpy(episode.astype(np.int64)),
+    )
+
+
+class _FrameViews(torch.utils.data.Dataset):
+    """Dataset rows -> (V, 3, size, size) views as the encoder sees them."""
+
+    def __init__(self, dataset: LeRobotDataset, rows: np.ndarray, camera_keys: list[str], size: int):
+        self.dataset, self.rows, self.camera_keys, self.size = dataset, rows, camera_keys, size
+
+    def __len__(self) -> int:
+        return len(self.rows)
+
+    def __getitem__(self, i: int) -> torch.Tensor:
+        return _load_views(self.dataset, int(self.rows[i]), self.camera_keys, self.size)
+
+
+def check_action_names(dataset: LeRobotDataset, world_model) -> None:
+    """Raise unless the dataset's action names are the ones the world model was trained on, in order."""
+    names = list(dataset.meta.names.get("action") or [])
+    expected = list(world_model.config.action_feature_names or [])
+    if names != expected:
+        raise ValueError(f"{dataset.root} has actions {names}; the world model was trained on {expected}")
 
 
 def _check_cameras(camera_keys: list[str], dataset: LeRobotDataset) -> None:
@@ -225,28 +303,35 @@ def _normalise(fn, raw: np.ndarray) -> np.ndarray:
 
 
 @torch.no_grad()
-def _encode_histories(
-    world_model,
-    dataset: LeRobotDataset,
-    attempts: list[GraspAttempt],
-    columns: dict,
-    n_context: int,
-    batch_size: int,
-    device: torch.device,
+def _encode_rows(
+    world_model, dataset: LeRobotDataset, rows: list[np.ndarray], batch_size: int, device, desc: str
 ) -> np.ndarray:
-    """Latents (N, C, D) of every attempt's C-frame history, encoded in batches of attempts."""
+    """Latents (N, T, D) of N equally long runs of dataset rows (T frames each), in batches of runs."""
     size = int(world_model.config.image_size)
     out = []
-    for start in tqdm(range(0, len(attempts), batch_size), desc="encode attempts", unit="batch"):
-        rows = [_history(columns, a, n_context, "row") for a in attempts[start : start + batch_size]]
+    for start in tqdm(range(0, len(rows), batch_size), desc=desc, unit="batch"):
+        batch = rows[start : start + batch_size]
         frames = {
-            int(r): _load_views(dataset, int(r), world_model.camera_keys, size) for r in np.unique(rows)
+            int(r): _load_views(dataset, int(r), world_model.camera_keys, size) for r in np.unique(batch)
         }
         images = torch.stack(
-            [torch.stack([frames[int(r)] for r in hist]) for hist in rows]
-        )  # (B, C, V, 3, S, S)
-        out.append(world_model.encode(images.to(device)).float().cpu().numpy())  # (B, C, D)
+            [torch.stack([frames[int(r)] for r in run]) for run in batch]
+        )  # (B, T, V, 3, S, S)
+        out.append(world_model.encode(images.to(device)).float().cpu().numpy())  # (B, T, D)
     return np.concatenate(out).astype(np.float32)
+
+
+def _encode_future(world_model, dataset, attempts, columns, horizon, batch_size, device) -> np.ndarray:
+    """(N, K, D) latents of frames t+1 .. t+K of every attempt; NaN for frames past the episode end."""
+    rows, inside = [], []
+    for a in attempts:
+        episode_rows = columns[a.episode_index]["row"]
+        frames = np.arange(a.anchor_frame + 1, a.anchor_frame + horizon + 1)  # (K,)
+        inside.append(frames < len(episode_rows))
+        rows.append(episode_rows[np.minimum(frames, len(episode_rows) - 1)])
+    future = _encode_rows(world_model, dataset, rows, max(1, batch_size // 4), device, "encode futures")
+    future[~np.stack(inside)] = np.nan
+    return future
 
 
 def _load_views(dataset: LeRobotDataset, row: int, camera_keys: list[str], size: int) -> torch.Tensor:

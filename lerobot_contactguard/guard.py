@@ -43,7 +43,7 @@ from . import __version__
 from .attempts.trigger import GripperTrigger
 from .model_card import render_guard_card
 from .probe import PROBE_META, PROBE_WEIGHTS, FailureProbe
-from .world_model import ContactGuardWMPolicy, load_world_model, make_contactguard_wm_pre_post_processors
+from .world_model import ContactGuardWMPolicy, load_world_model, save_world_model
 
 logger = logging.getLogger(__name__)
 
@@ -491,21 +491,11 @@ class ContactGuard:
         root = Path(save_directory)
         root.mkdir(parents=True, exist_ok=True)
         info = self.to_info()
-        self.world_model.save_pretrained(root / WORLD_MODEL_DIR)
-        for pipeline in make_contactguard_wm_pre_post_processors(self.world_model.config, self._wm_stats()):
-            pipeline.save_pretrained(root / WORLD_MODEL_DIR)
+        save_world_model(self.world_model, root / WORLD_MODEL_DIR)
         self.probe.save(root)
         (root / GUARD_JSON).write_text(json.dumps(info, indent=2) + "\n")
         render_guard_card(info, repo_id).save(root / MODEL_CARD)
         return root
-
-    def _wm_stats(self) -> dict[str, dict[str, Tensor]]:
-        """The world model's normalisation stats (its buffers), as its preprocessor takes them."""
-        wm = self.world_model
-        stats = {"action": {"mean": wm.action_mean.cpu(), "std": wm.action_std.cpu()}}
-        if wm.config.use_state:
-            stats["observation.state"] = {"mean": wm.state_mean.cpu(), "std": wm.state_std.cpu()}
-        return stats
 
     def files_to_push(self) -> list[str]:
         """The exact, sorted relative paths that :meth:`push_to_hub` uploads."""

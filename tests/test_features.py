@@ -118,3 +118,23 @@ def test_piper_recording_video_frames():
     feats = AttemptFeatures.from_dataset(wm, dataset, attempts, horizon=30)
     assert feats.context.shape == (2, 3, 16) and np.isfinite(feats.context).all()
     assert not np.allclose(feats.context[0], feats.context[1])
+
+
+def test_future_latents_are_the_encoded_frames_after_the_anchor(setup):
+    dataset, attempts, wm = setup
+    late = attempts[2].__class__(**{**attempts[2].to_dict(), "closure_frame": 45, "anchor_frame": 40})
+    feats = AttemptFeatures.from_dataset(wm, dataset, [attempts[1], late], horizon=K, future=True)
+    assert feats.future.shape == (2, K, 16)
+    start = 40 + 1  # episode 0, anchor 40: the future is frames 41 .. 50
+    obs = {k: torch.stack([dataset[start + i][k] for i in range(K)])[None] for k in wm.camera_keys}
+    with torch.no_grad():
+        expected = wm.encode_observation(obs)[0].numpy()  # (K, D)
+    np.testing.assert_allclose(feats.future[0], expected, atol=1e-5)
+    np.testing.assert_array_equal(feats.future_latent()[0], feats.future[0, -1])
+    # episode 1 has 50 frames: anchor 40 + K = frame 50 lies past its end, and only that step is NaN
+    assert np.isnan(feats.future[1, -1]).all() and np.isfinite(feats.future[1, :-1]).all()
+    loaded = AttemptFeatures.load(feats.save(Path(dataset.root).parent / "with_future"))
+    np.testing.assert_array_equal(loaded.future, feats.future)
+    assert loaded.select(np.array([1])).future.shape == (1, K, 16)
+    with pytest.raises(ValueError, match="without future latents"):
+        AttemptFeatures.from_dataset(wm, dataset, attempts, horizon=K).future_latent()

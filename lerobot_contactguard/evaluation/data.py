@@ -12,7 +12,7 @@ from lerobot.datasets.lerobot_dataset import LeRobotDataset
 from lerobot_contactguard.attempts.extract import extract_attempts
 from lerobot_contactguard.attempts.labels import LabelConfig, label_attempts
 from lerobot_contactguard.attempts.trigger import GripperTrigger
-from lerobot_contactguard.features import AttemptFeatures
+from lerobot_contactguard.features import AttemptFeatures, check_action_names
 
 logger = logging.getLogger(__name__)
 
@@ -25,25 +25,32 @@ def concat_features(parts: list[AttemptFeatures]) -> AttemptFeatures:
     for part in parts:
         shifted.append(dataclasses.replace(part, episode_index=part.episode_index + offset))
         offset += int(part.episode_index.max()) + 1
+    optional = ("state", "future")
     arrays = {
         f.name: np.concatenate([getattr(p, f.name) for p in shifted])
         for f in dataclasses.fields(AttemptFeatures)
-        if f.name not in ("state", "metadata")
+        if f.name not in (*optional, "metadata")
     }
-    state = None if parts[0].state is None else np.concatenate([p.state for p in parts])
+    for name in optional:
+        present = [getattr(p, name) is not None for p in parts]
+        arrays[name] = np.concatenate([getattr(p, name) for p in parts]) if all(present) else None
     metadata = {**parts[0].metadata, "dataset_roots": [p.metadata.get("dataset_root") for p in parts]}
-    return AttemptFeatures(**arrays, state=state, metadata=metadata)
+    return AttemptFeatures(**arrays, metadata=metadata)
 
 
 def load_root(
-    root: Path, world_model, trigger: GripperTrigger, k_pre: int, horizon: int, labels: LabelConfig
+    root: Path,
+    world_model,
+    trigger: GripperTrigger,
+    k_pre: int,
+    horizon: int,
+    labels: LabelConfig,
+    future: bool = False,
 ) -> AttemptFeatures:
-    """Extract, label and encode the attempts of one dataset; only labelled attempts are kept."""
+    """Extract, label and encode the attempts of one dataset; only labelled attempts are kept. ``future``
+    also encodes the K frames after each anchor (the diagnostics' real future latents)."""
     dataset = LeRobotDataset(f"local/{Path(root).name}", root=root)
-    names = list(dataset.meta.names.get("action") or [])
-    expected = list(world_model.config.action_feature_names or [])
-    if names != expected:
-        raise ValueError(f"{root} has actions {names}; the world model was trained on {expected}")
+    check_action_names(dataset, world_model)
     attempts, skipped = extract_attempts(dataset, trigger, k_pre, int(world_model.config.n_context), horizon)
     for miss in skipped:
         logger.info("%s: closure skipped: %s", root, miss)
@@ -56,11 +63,19 @@ def load_root(
     if not attempts:
         raise ValueError(f"none of the attempts in {root} has a label from source {labels.source!r}")
     logger.info("%s: %d labelled attempts, %d closures skipped", root, len(attempts), len(skipped))
-    return AttemptFeatures.from_dataset(world_model, dataset, attempts, horizon=horizon)
+    return AttemptFeatures.from_dataset(world_model, dataset, attempts, horizon=horizon, future=future)
 
 
 def load_split(
-    roots: list[Path], world_model, trigger: GripperTrigger, k_pre: int, horizon: int, labels: LabelConfig
+    roots: list[Path],
+    world_model,
+    trigger: GripperTrigger,
+    k_pre: int,
+    horizon: int,
+    labels: LabelConfig,
+    future: bool = False,
 ) -> AttemptFeatures:
     """The labelled attempts of every root of a split, encoded by `world_model`."""
-    return concat_features([load_root(r, world_model, trigger, k_pre, horizon, labels) for r in roots])
+    return concat_features(
+        [load_root(r, world_model, trigger, k_pre, horizon, labels, future) for r in roots]
+    )

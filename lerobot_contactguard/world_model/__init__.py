@@ -10,11 +10,13 @@ __all__ = [
     "ContactGuardWMPolicy",
     "load_world_model",
     "make_contactguard_wm_pre_post_processors",
+    "save_world_model",
 ]
 
 _LAZY = {
     "ContactGuardWMPolicy": "modeling_contactguard_wm",
     "load_world_model": "modeling_contactguard_wm",
+    "save_world_model": "modeling_contactguard_wm",
     "make_contactguard_wm_pre_post_processors": "processor_contactguard_wm",
 }
 

@@ -146,6 +146,14 @@ class ContactGuardWMPolicy(PreTrainedPolicy):
             )
         return (actions - self.action_mean) / (self.action_std + _NORM_EPS)
 
+    def normalization_stats(self) -> dict[str, dict[str, Tensor]]:
+        """The dataset stats the model normalises with (its buffers, on the CPU), as lerobot's processors
+        take them."""
+        stats = {ACTION: {"mean": self.action_mean.cpu(), "std": self.action_std.cpu()}}
+        if self.config.use_state:
+            stats[OBS_STATE] = {"mean": self.state_mean.cpu(), "std": self.state_std.cpu()}
+        return stats
+
     def normalize_state(self, state: Tensor) -> Tensor:
         """Raw ``observation.state`` (..., S) -> normalised (only for a model with ``use_state``)."""
         if not self.config.use_state:
@@ -437,3 +445,15 @@ def load_world_model(path: str | Path, device: str = "cpu") -> ContactGuardWMPol
         raise ValueError(f"{path / 'config.json'} is a '{config.type}' policy, expected 'contactguard_wm'.")
     config.device = device
     return ContactGuardWMPolicy.from_pretrained(path, config=config, strict=True)
+
+
+def save_world_model(world_model: ContactGuardWMPolicy, directory: str | Path) -> None:
+    """config.json, model.safetensors and the pre/post processors into ``directory``, as lerobot-train writes
+    a checkpoint's ``pretrained_model``."""
+    from .processor_contactguard_wm import make_contactguard_wm_pre_post_processors
+
+    world_model.save_pretrained(directory)
+    for pipeline in make_contactguard_wm_pre_post_processors(
+        world_model.config, world_model.normalization_stats()
+    ):
+        pipeline.save_pretrained(directory)

@@ -1,0 +1,276 @@
+"""The world model's second training stage, from datasets on disk to a ``contactguard_wm`` checkpoint.
+
+``run(cfg)`` loads a trained ``contactguard_wm``, encodes every frame of the given unlabelled LeRobot datasets
+once with its frozen encoder (cached under ``<output_dir>/latents/``), trains the action embedder and predictor
+on open-loop K-step windows (``world_model/latent_training.py``), keeps the step with the lowest held-out error
+at step K, and writes an ordinary ``contactguard_wm`` directory (config.json, model.safetensors, processors)
+that ``load_world_model``, ``contactguard-fit`` and the guard load unchanged. An interrupted run resumes from
+``training_state.pt`` with ``resume=true``.
+
+Output layout::
+
+    <output_dir>/config.json, model.safetensors, policy_*processor*.json   the world model (at the end)
+    <output_dir>/train_predictor.json   provenance, held-out history, the kept step, per-step errors
+    <output_dir>/report.md, open_loop_error.png
+    <output_dir>/latents/<i>_<dataset>.safetensors   the frame latents (reused on resume)
+    <output_dir>/training_state.pt   what a resumed run starts from
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import logging
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import torch
+from lerobot.datasets.lerobot_dataset import LeRobotDataset
+from safetensors.torch import load_file, save_file
+from tqdm.auto import tqdm
+
+from lerobot_contactguard.features import check_action_names, encode_episodes
+from lerobot_contactguard.world_model import load_world_model, save_world_model
+from lerobot_contactguard.world_model.latent_training import (
+    EpisodeLatents,
+    PredictorTrainingConfig,
+    TrainingState,
+    WindowSampler,
+    open_loop_error,
+    split_episodes,
+    train_predictor,
+)
+
+logger = logging.getLogger(__name__)
+
+SUMMARY_FILE = "train_predictor.json"
+STATE_FILE = "training_state.pt"
+LATENTS_DIR = "latents"
+EVAL_STRIDE = 4  # every 4th window start of the held-out episodes is evaluated
+PREDICTOR_SIZES = ("depth", "heads", "head_dim", "ffn_dim", "head_hidden_mult")
+
+
+def fresh_predictor(world_model, sizes: dict[str, int]):
+    """A copy of ``world_model`` with its encoder and statistics, and a new (untrained) action embedder and
+    predictor of the given sizes (the rest of the config unchanged)."""
+    config = dataclasses.replace(world_model.config, **sizes)
+    model = type(world_model)(config, dataset_stats=world_model.normalization_stats())
+    kept = {
+        k: v
+        for k, v in world_model.state_dict().items()
+        if not k.startswith(("predictor.", "action_embedder."))
+    }
+    missing, unexpected = model.load_state_dict(kept, strict=False)
+    if unexpected or any(not k.startswith(("predictor.", "action_embedder.")) for k in missing):
+        raise ValueError(
+            f"fresh_predictor: the encoder did not carry over (missing {missing}, unexpected {unexpected})."
+        )
+    return model.to(next(world_model.parameters()).device).eval()
+
+
+@dataclass
+class TrainPredictorConfig:
+    """Options of ``contactguard-train-predictor``.
+
+    Attributes:
+        world_model: the ``contactguard_wm`` checkpoint to start from (lerobot-train's output directory or its
+            ``checkpoints/last/pretrained_model``). Required.
+        datasets: unlabelled LeRobot dataset roots to train on (every episode that is not a test episode).
+            Required.
+        output_dir: where the trained world model and its records go; must not exist or be empty unless
+            ``resume``. Required.
+        training: the schedule and objective (``--training.steps=...``).
+        predictor: sizes of a fresh predictor (and action embedder) to train instead of continuing the loaded
+            one, e.g. ``--predictor='{depth: 2, ffn_dim: 512}'`` (keys: depth, heads, head_dim, ffn_dim,
+            head_hidden_mult; the others keep the loaded model's); empty: continue the loaded predictor.
+            Default empty.
+        resume: continue the interrupted run in ``output_dir`` (same world model, datasets and training).
+            Default False.
+        encode_batch_size: frames per encoder call. Default 64.
+        num_workers: frame-decoding processes while encoding. Default 2.
+        num_threads: torch CPU threads; None leaves torch's default. Default None.
+        device: torch device. Default ``cpu``.
+    """
+
+    world_model: Path | None = None
+    datasets: list[Path] = field(default_factory=list)
+    output_dir: Path | None = None
+    training: PredictorTrainingConfig = field(default_factory=PredictorTrainingConfig)
+    predictor: dict[str, int] = field(default_factory=dict)
+    resume: bool = False
+    encode_batch_size: int = 64
+    num_workers: int = 2
+    num_threads: int | None = None
+    device: str = "cpu"
+
+    def __post_init__(self) -> None:
+        if self.world_model is None or self.output_dir is None or not self.datasets:
+            raise ValueError("--world_model, --datasets='[ROOT,...]' and --output_dir are required.")
+        self.world_model, self.output_dir = Path(self.world_model), Path(self.output_dir)
+        self.datasets = [Path(d) for d in self.datasets]
+        for root in self.datasets:
+            if not (root / "meta" / "info.json").is_file():
+                raise FileNotFoundError(f"--datasets: {root} is not a LeRobot dataset (no meta/info.json).")
+        unknown = sorted(set(self.predictor) - set(PREDICTOR_SIZES))
+        if unknown:
+            raise ValueError(
+                f"--predictor has unknown keys {unknown}; expected some of {list(PREDICTOR_SIZES)}."
+            )
+        if self.num_threads is not None and self.num_threads < 1:
+            raise ValueError(f"num_threads={self.num_threads} must be >= 1 or None.")
+        used = self.output_dir.is_dir() and any(self.output_dir.iterdir())
+        if used and not self.resume:
+            raise FileExistsError(
+                f"output_dir {self.output_dir} is not empty; choose a new folder, or pass --resume=true to "
+                "continue the run that is there."
+            )
+        if self.resume and not (self.output_dir / STATE_FILE).is_file():
+            raise FileNotFoundError(f"--resume=true: {self.output_dir} has no {STATE_FILE} to resume from.")
+
+    def identity(self) -> dict:
+        """What a resumed run must share with the one it continues."""
+        return {
+            "world_model": str(self.world_model),
+            "datasets": [str(d) for d in self.datasets],
+            "training": asdict(self.training),
+            "predictor": dict(self.predictor),
+        }
+
+
+def cached_latents(world_model, root: Path, cache_file: Path, cfg: TrainPredictorConfig) -> EpisodeLatents:
+    """The frame latents of ``root``: read from ``cache_file`` if this world model wrote it, else encoded."""
+    fingerprint = world_model.fingerprint()
+    if cache_file.is_file():
+        tensors = load_file(str(cache_file))
+        if json.loads((cache_file.with_suffix(".json")).read_text()).get("fingerprint") == fingerprint:
+            logger.info("latents of %s read from %s", root, cache_file)
+            return EpisodeLatents(tensors["latents"], tensors["actions"], tensors["episode"])
+    dataset = LeRobotDataset(f"local/{root.name}", root=root)
+    check_action_names(dataset, world_model)
+    cache = encode_episodes(world_model, dataset, cfg.encode_batch_size, cfg.num_workers)
+    cache_file.parent.mkdir(parents=True, exist_ok=True)
+    save_file(asdict(cache), str(cache_file))
+    cache_file.with_suffix(".json").write_text(json.dumps({"fingerprint": fingerprint, "root": str(root)}))
+    return cache
+
+
+def run(cfg: TrainPredictorConfig) -> dict:
+    """Train, write the world model and its records into ``cfg.output_dir``; returns the summary dict."""
+    if cfg.num_threads is not None:
+        torch.set_num_threads(cfg.num_threads)
+    out = cfg.output_dir
+    out.mkdir(parents=True, exist_ok=True)
+    world_model = load_world_model(cfg.world_model, cfg.device)
+    source_fingerprint = world_model.fingerprint()
+    caches = [
+        cached_latents(world_model, root, out / LATENTS_DIR / f"{i}_{root.name}.safetensors", cfg)
+        for i, root in enumerate(cfg.datasets)
+    ]
+    cache = EpisodeLatents.concat(caches)
+    t = cfg.training
+    train_ids, val_ids = split_episodes(cache.episode_ids(), t.val_fraction, t.seed)
+    c = int(world_model.config.n_context)
+    train = WindowSampler(cache.select_episodes(train_ids), c, t.horizon)
+    held_out = WindowSampler(cache.select_episodes(val_ids), c, t.horizon, stride=EVAL_STRIDE)
+    logger.info(
+        "%d frames of %d episodes (%d held out); %d training windows, %d held-out windows",
+        len(cache),
+        len(cache.episode_ids()),
+        len(val_ids),
+        len(train),
+        len(held_out),
+    )
+    before = open_loop_error(world_model, held_out)  # the loaded (lerobot-train) predictor
+    if cfg.predictor:
+        world_model = fresh_predictor(world_model, cfg.predictor)
+        logger.info("training a fresh predictor of sizes %s", cfg.predictor)
+    state = _load_state(out, cfg) if cfg.resume else None
+    with tqdm(total=t.steps, initial=state.step if state else 0, desc="train predictor", unit="step") as bar:
+        state = train_predictor(
+            world_model, train, held_out, t, state, lambda s: _save_state(out, cfg, s), bar
+        )
+    summary = {
+        **cfg.identity(),
+        "source_fingerprint": source_fingerprint,
+        "fingerprint": world_model.fingerprint(),
+        "frames": len(cache),
+        "episodes": len(cache.episode_ids()),
+        "held_out_episodes": len(val_ids),
+        "training_windows": len(train),
+        "held_out_windows": len(held_out),
+        "best_step": state.best_step,
+        "history": state.history,
+        "open_loop_error_before": before,
+        "open_loop_error_after": open_loop_error(world_model, held_out),
+    }
+    save_world_model(world_model, out)
+    (out / SUMMARY_FILE).write_text(json.dumps(summary, indent=2) + "\n")
+    write_report(summary, out)
+    return summary
+
+
+def _save_state(out: Path, cfg: TrainPredictorConfig, state: TrainingState) -> None:
+    """training_state.pt, written to a temporary name first so that an interrupt never leaves half a file."""
+    tmp = out / f"{STATE_FILE}.tmp"
+    torch.save({"identity": cfg.identity(), "state": asdict(state)}, tmp)
+    tmp.replace(out / STATE_FILE)
+
+
+def _load_state(out: Path, cfg: TrainPredictorConfig) -> TrainingState:
+    saved = torch.load(out / STATE_FILE, weights_only=False)
+    if saved["identity"] != cfg.identity():
+        raise ValueError(
+            f"--resume=true: {out / STATE_FILE} was written by a run with other settings "
+            f"({saved['identity']}); this run has {cfg.identity()}. Resume with the same flags or use a new "
+            "output_dir."
+        )
+    return TrainingState(**saved["state"])
+
+
+def write_report(summary: dict, out: Path) -> None:
+    """report.md and open_loop_error.png: the held-out error per step before and after this stage."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    before, after = summary["open_loop_error_before"], summary["open_loop_error_after"]
+    steps = list(range(1, len(after["rollout"]) + 1))
+    fig, ax = plt.subplots(figsize=(6, 3.5))
+    ax.plot(steps, before["rollout"], label="rollout before (lerobot-train)")
+    ax.plot(steps, after["rollout"], label="rollout after (this stage)")
+    ax.plot(steps, after["persistence"], "--", label="nothing changes (z_t)")
+    ax.set_xlabel("rollout step k (frames ahead)")
+    ax.set_ylabel("held-out MSE to the real z_{t+k}")
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(out / "open_loop_error.png", dpi=120)
+    plt.close(fig)
+    k = len(steps)
+    shown = sorted({1, 5, 10, 15, 20, 25, k} & set(steps))
+    lines = [
+        "# Predictor trained on cached latents",
+        "",
+        f"From `{summary['world_model']}` on {summary['episodes']} episodes ({summary['frames']} frames) of "
+        f"{', '.join(f'`{d}`' for d in summary['datasets'])}; {summary['held_out_episodes']} episodes held out. "
+        f"Kept step {summary['best_step']} of {summary['training']['steps']} (lowest held-out MSE at k={k}).",
+        "",
+        "| k | rollout before | rollout after | nothing changes (z_t) |",
+        "|---|---|---|---|",
+        *(
+            f"| {s} | {before['rollout'][s - 1]:.4f} | {after['rollout'][s - 1]:.4f} | "
+            f"{after['persistence'][s - 1]:.4f} |"
+            for s in shown
+        ),
+        "",
+        "| step | train loss | held-out MSE at k=K | mean over 1..K |",
+        "|---|---|---|---|",
+        *(
+            f"| {r['step']} | {r['train_loss']:.4f} | {r['val_mse_at_k']:.4f} | {r['val_mse_mean']:.4f} |"
+            for r in summary["history"]
+        ),
+        "",
+        "![held-out open-loop error](open_loop_error.png)",
+        "",
+    ]
+    (out / "report.md").write_text("\n".join(lines))
