@@ -18,6 +18,7 @@ from lerobot_contactguard.evaluation.methods import (
     Method,
     current_latent_features,
     direct_features,
+    future_latent_features,
     predicted_latent_features,
 )
 from lerobot_contactguard.evaluation.mlp import DirectMLP, MLPSweepConfig
@@ -29,6 +30,7 @@ DIRECT_LINEAR = "Direct-linear"
 MLP_SMALL = "Direct-MLP small"
 MLP_LARGE = "Direct-MLP large"
 RND = "RND (success-only)"
+ORACLE = "Future latent (oracle: reads z_{t+K})"
 SINGLE_VIEW = "World model, single view"
 WITH_STATE = "World model + state"
 RND_LATENTS = ("current", "predicted")
@@ -38,6 +40,9 @@ RND_LATENTS = ("current", "predicted")
 class BaselineConfig:
     """Which comparison rows to fit (each on the same train split, thresholded on the same validation split)."""
 
+    oracle: bool = True
+    """The oracle upper bound: the guard's probe family on the real future latent z_{t+K}, which a monitor
+    cannot have; it says how much of the outcome the latent K steps ahead carries (needs the future frames)."""
     current_latent: bool = True
     """Current latent: the guard's probe family on z_t instead of z_hat_{t+K}."""
     direct_linear: bool = True
@@ -123,6 +128,15 @@ def baseline_methods(cfg: BaselineConfig, world_model) -> list[Method]:
                 latent,
                 partial(RNDDetector, cfg.rnd_config),
                 description=f"RND on the {cfg.rnd_latent} latent",
+            )
+        )
+    if cfg.oracle:
+        methods.append(
+            Method(
+                ORACLE,
+                future_latent_features,
+                FailureProbe,
+                description="upper bound, not a monitor: probe on the real latent K frames ahead",
             )
         )
     return methods

@@ -28,7 +28,13 @@ class CVConfig:
     group_by_episode: bool = True
     """Keep the attempts of one episode in one fold (StratifiedGroupKFold), so no episode leaks across folds."""
     methods: list[str] = field(
-        default_factory=lambda: ["ContactGuard", "Current latent", "Direct-linear", "RND (success-only)"]
+        default_factory=lambda: [
+            "ContactGuard",
+            "Current latent",
+            "Direct-linear",
+            "RND (success-only)",
+            "Future latent (oracle: reads z_{t+K})",
+        ]
     )
     """Rows to cross-validate (names as in the held-out table; methods not run are skipped)."""
     reference: str = "Current latent"

@@ -16,6 +16,7 @@ from tqdm.auto import tqdm
 from lerobot_contactguard.evaluation.ablations import AblationConfig, counterfactual_swap, run_ablations
 from lerobot_contactguard.evaluation.baselines import (
     GUARD,
+    ORACLE,
     RND,
     SINGLE_VIEW,
     WITH_STATE,
@@ -39,9 +40,10 @@ from lerobot_contactguard.evaluation.held_out import (
     evaluate_method,
 )
 from lerobot_contactguard.evaluation.methods import Method, check_same_world_model
-from lerobot_contactguard.evaluation.metrics import check_binary_labels
+from lerobot_contactguard.evaluation.metrics import auc_by_kind, check_binary_labels
 from lerobot_contactguard.evaluation.report import CVRow, EvaluationResults
 from lerobot_contactguard.probe import FailureProbe
+from lerobot_contactguard.world_model.latent_training import rollout_step_errors
 
 logger = logging.getLogger(__name__)
 
@@ -99,7 +101,14 @@ def held_out(
     """The held-out table (guard first) and the methods that ran on the guard's encodings."""
     threshold = cfg.threshold or guard_threshold(probe)
     methods = [guard_method(world_model, probe), *baseline_methods(cfg.baselines, world_model)]
-    rows = [evaluate_method(m, splits, threshold) for m in tqdm(methods, desc="held-out methods")]
+    missing_future = future_missing(splits)
+    rows = [
+        NotRun(m.name, missing_future)
+        if m.name == ORACLE and missing_future
+        else evaluate_method(m, splits, threshold)
+        for m in tqdm(methods, desc="held-out methods")
+    ]
+    methods = [m for m, r in zip(methods, rows, strict=True) if not isinstance(r, NotRun)]
     for variant in variants:
         if variant.world_model is None:
             rows.append(NotRun(variant.name, variant.reason))
@@ -110,6 +119,28 @@ def held_out(
         )
     ran = {m.name: m for m in methods}
     return rows, ran
+
+
+def future_missing(splits: Splits) -> str:
+    """Why the real future latents cannot be read for every attempt ("" when they can)."""
+    for split, feats in splits.present().items():
+        if feats.future is None:
+            return f"the {split} attempts were encoded without their future frames"
+        if np.isnan(feats.future_latent()).any():
+            n = int(np.isnan(feats.future_latent()).any(axis=1).sum())
+            return f"{n} {split} attempts end less than K frames after their anchor"
+    return ""
+
+
+def rollout_error(world_model, attempts) -> dict[str, list[float]] | None:
+    """Per step k = 1..K on ``attempts`` (with future latents): the rollout against the real latents and
+    against "nothing changes" (``rollout_step_errors``); None without future latents."""
+    if attempts.future is None:
+        return None
+    future = torch.from_numpy(np.nan_to_num(attempts.future))  # (N, K, D)
+    mask = torch.from_numpy(~np.isnan(attempts.future).any(-1))  # (N, K)
+    context, actions = torch.from_numpy(attempts.context), torch.from_numpy(attempts.actions)
+    return rollout_step_errors(world_model, context, actions, future, mask)
 
 
 def cross_validate(
@@ -177,8 +208,13 @@ def ablate(
             ran[GUARD], FailureProbe, splits, cfg.ablations, threshold, zero_action(world_model)
         )
     if cfg.ablations.counterfactual:
-        # RND's score is a novelty, not a probability: its change would not read as a change in P(fail).
-        fitted = {r.name: (ran[r.name], r.scorer) for r in res.run() if r.name in ran and r.name != RND}
+        # RND's score is a novelty, not a probability: its change would not read as a change in P(fail); the
+        # oracle reads the recorded future, which no swapped chunk changes.
+        fitted = {
+            r.name: (ran[r.name], r.scorer)
+            for r in res.run()
+            if r.name in ran and r.name not in (RND, ORACLE)
+        }
         res.swap = counterfactual_swap(fitted, splits.test, seed=cfg.ablations.seed)
 
 
@@ -227,6 +263,8 @@ def evaluate_guard(
         notes=protocol_notes(cfg, threshold),
     )
     ablate(res, ran, world_model, splits, cfg, threshold)
+    res.per_kind = {r.name: auc_by_kind(r.labels, r.scores, splits.test.failure_kind) for r in res.run()}
+    res.rollout_error = rollout_error(world_model, splits.test)
     if cfg.cv.enabled:
         cross_validate_pool(res, ran, world_model, splits, cfg.cv)
     logger.info("guard test AUC %.3f", res.find(GUARD).metrics.auc)

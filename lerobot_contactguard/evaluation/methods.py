@@ -100,6 +100,11 @@ def current_latent_features(attempts: AttemptFeatures, actions: np.ndarray | Non
     return np.asarray(attempts.current_latent(), dtype=np.float64)
 
 
+def future_latent_features(attempts: AttemptFeatures, actions: np.ndarray | None = None) -> np.ndarray:
+    """The real z_{t+K} (N, D): an upper bound that reads the future, never a monitor; actions are ignored."""
+    return np.asarray(attempts.future_latent(), dtype=np.float64)
+
+
 def direct_features(attempts: AttemptFeatures, actions: np.ndarray | None = None) -> np.ndarray:
     """[z_t, flattened chunk] (N, D + K * A): the Direct-linear / Direct-MLP input."""
     chunk = attempts.actions if actions is None else actions  # (N, K, A)

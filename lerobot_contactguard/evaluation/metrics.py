@@ -51,6 +51,26 @@ def roc_auc(labels: np.ndarray, scores: np.ndarray, where: str = "roc_auc") -> f
     return float(roc_auc_score(check_binary_labels(labels, where), np.asarray(scores, dtype=np.float64)))
 
 
+def auc_by_kind(labels: np.ndarray, scores: np.ndarray, kinds: np.ndarray) -> dict[str, tuple[float, int]]:
+    """Per failure kind: (ROC AUC of that kind's failures against every success, number of those failures).
+
+    ``kinds`` (N,) names each failure's kind ("" or None for successes and unnamed failures, which are left
+    out); kinds are sorted by name. Which failures a monitor catches, rather than how many.
+    """
+    labels = check_binary_labels(labels, "auc_by_kind")
+    kinds = np.array(["" if k is None else str(k) for k in kinds], dtype=object)
+    scores = np.asarray(scores, dtype=np.float64)
+    successes = labels == 0
+    out = {}
+    for kind in sorted({k for k, y in zip(kinds, labels, strict=True) if y == 1 and k}):
+        keep = successes | ((labels == 1) & (kinds == kind))
+        out[kind] = (
+            roc_auc(labels[keep], scores[keep], f"auc_by_kind[{kind}]"),
+            int((kinds[keep] == kind).sum()),
+        )
+    return out
+
+
 @dataclass(frozen=True)
 class BinaryMetrics:
     """The paper's operating-point table row for one monitor on one split."""

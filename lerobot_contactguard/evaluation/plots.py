@@ -59,3 +59,21 @@ def plot_ablation_bars(aucs: dict[str, float], path: Path) -> Path:
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     return path
+
+
+def plot_rollout_error(error: dict[str, list[float]], path: Path) -> Path:
+    """MSE to the real z_{t+k} per rollout step k: the world model's rollout and "nothing changes" (z_t)."""
+    fig = Figure(figsize=(5.5, 3.5))
+    ax = fig.subplots()
+    steps = np.arange(1, len(error["rollout"]) + 1)
+    ax.plot(steps, error["rollout"], marker=".", label="rollout z_hat_{t+k}")
+    ax.plot(steps, error["persistence"], linestyle="--", label="nothing changes (z_t)")
+    ax.set(
+        xlabel="rollout step k (frames ahead)",
+        ylabel="MSE to the real z_{t+k}",
+        title="Rollout error, test attempts",
+    )
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    return path

@@ -12,7 +12,12 @@ import numpy as np
 from lerobot_contactguard.evaluation.ablations import SwapResult
 from lerobot_contactguard.evaluation.cross_validation import BootstrapCI
 from lerobot_contactguard.evaluation.held_out import MethodResult, NotRun
-from lerobot_contactguard.evaluation.plots import plot_ablation_bars, plot_roc_curves, plot_score_histograms
+from lerobot_contactguard.evaluation.plots import (
+    plot_ablation_bars,
+    plot_roc_curves,
+    plot_rollout_error,
+    plot_score_histograms,
+)
 
 
 @dataclass(frozen=True)
@@ -48,6 +53,11 @@ class EvaluationResults:
     """Method name -> what it reads and how it scores, listed under the held-out table."""
     notes: list[str] = field(default_factory=list)
     """Protocol facts a reader needs (how ablations were scored, what the CV pool was, what did not run)."""
+    per_kind: dict[str, dict[str, tuple[float, int]]] = field(default_factory=dict)
+    """Method name -> failure kind -> (test AUC of that kind's failures against every success, their count)."""
+    rollout_error: dict[str, list[float]] | None = None
+    """Per rollout step on the test attempts: MSE of the rollout and of z_t to the real latents, the cosine of
+    the predicted to the real change (``rollout_step_errors``); None without the future frames."""
 
     def run(self) -> list[MethodResult]:
         return [r for r in self.held_out if isinstance(r, MethodResult)]
@@ -83,6 +93,11 @@ def results_to_dict(res: EvaluationResults) -> dict:
         "cross_validation": [
             {"name": r.name, "seed_aucs": r.seed_aucs, "mean": r.mean, "std": r.std} for r in res.cv
         ],
+        "auc_by_failure_kind": {
+            name: {kind: {"auc": auc, "n_failures": n} for kind, (auc, n) in kinds.items()}
+            for name, kinds in res.per_kind.items()
+        },
+        "rollout_error": res.rollout_error,
         "bootstrap_vs_reference": {
             k: {**asdict(v), "excludes_zero": v.excludes_zero, "reference": res.cv_reference}
             for k, v in res.bootstrap.items()
@@ -145,6 +160,49 @@ def ablation_section(res: EvaluationResults) -> list[str]:
     return lines
 
 
+def per_kind_section(res: EvaluationResults) -> list[str]:
+    """Test AUC per failure kind (that kind's failures against every success), one row per method."""
+    kinds = sorted({k for per in res.per_kind.values() for k in per})
+    if not kinds:
+        return []
+    counts = {k: next(per[k][1] for per in res.per_kind.values() if k in per) for k in kinds}
+    lines = [
+        "## Which failures each method catches (test AUC per failure kind)",
+        "",
+        "Each column: the failures of one kind against every test success.",
+        "",
+        "| Method | " + " | ".join(f"{k} ({counts[k]})" for k in kinds) + " |",
+        "|---|" + "---|" * len(kinds),
+    ]
+    for name, per in res.per_kind.items():
+        lines.append(f"| {name} | " + " | ".join(_f(per[k][0]) if k in per else "n/a" for k in kinds) + " |")
+    return lines
+
+
+def rollout_error_section(res: EvaluationResults) -> list[str]:
+    """The rollout against the real future latents of the test attempts, per step."""
+    err = res.rollout_error
+    if not err:
+        return []
+    horizon = len(err["rollout"])
+    shown = sorted({1, 5, 10, 15, 20, 25, horizon} & set(range(1, horizon + 1)))
+    lines = [
+        "## How the rollout tracks the real future (test attempts)",
+        "",
+        'MSE per latent feature between the predicted and the real z_{t+k}, next to the "nothing changes" '
+        "prediction z_t; cosine between the predicted and the real change z_{t+k} - z_t.",
+        "",
+        "| k | rollout MSE | z_t MSE | rollout / z_t | cosine of the change |",
+        "|---|---|---|---|---|",
+    ]
+    for k in shown:
+        r, p = err["rollout"][k - 1], err["persistence"][k - 1]
+        lines.append(
+            f"| {k} | {r:.4f} | {p:.4f} | {r / p if p else float('nan'):.2f} | {err['cosine'][k - 1]:.3f} |"
+        )
+    return lines
+
+
 def cv_section(res: EvaluationResults) -> list[str]:
     if not res.cv:
         return []
@@ -183,6 +241,7 @@ def render_markdown(res: EvaluationResults, figures: dict[str, str]) -> str:
     lines += ["## Held-out test split", "", "Trained methods: fit on train, tau on validation.", ""]
     lines += held_out_table(res)
     lines += ["", *(f"- {name}: {text}" for name, text in res.descriptions.items())]
+    lines += ["", *per_kind_section(res), "", *rollout_error_section(res), ""]
     lines += ["", *ablation_section(res), "", *cv_section(res), ""]
     if res.notes:
         lines += ["## Notes", "", *(f"- {note}" for note in res.notes), ""]
@@ -191,7 +250,8 @@ def render_markdown(res: EvaluationResults, figures: dict[str, str]) -> str:
 
 
 def write_outputs(res: EvaluationResults, out_dir: Path) -> dict[str, Path]:
-    """Write metrics.json, report.md, roc.png, p_fail_hist.png and ablations.png into out_dir."""
+    """Write metrics.json, report.md, roc.png, p_fail_hist.png, ablations.png and rollout_error.png into
+    out_dir."""
     out_dir.mkdir(parents=True, exist_ok=True)
     paths = {"roc": plot_roc_curves(res.run(), out_dir / "roc.png")}
     guard = res.find(res.guard)
@@ -199,6 +259,8 @@ def write_outputs(res: EvaluationResults, out_dir: Path) -> dict[str, Path]:
         paths["p_fail_hist"] = plot_score_histograms(guard, out_dir / "p_fail_hist.png")
     if len(res.ablation_aucs()) > 1:
         paths["ablations"] = plot_ablation_bars(res.ablation_aucs(), out_dir / "ablations.png")
+    if res.rollout_error:
+        paths["rollout_error"] = plot_rollout_error(res.rollout_error, out_dir / "rollout_error.png")
     paths["metrics"] = out_dir / "metrics.json"
     paths["metrics"].write_text(json.dumps(results_to_dict(res), indent=2))
     figures = {k: p.name for k, p in paths.items() if p.suffix == ".png"}

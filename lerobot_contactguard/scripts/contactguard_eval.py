@@ -49,6 +49,9 @@ class EvalConfig:
     """Folder for metrics.json, report.md and the PNG plots (created)."""
     device: str = "cpu"
     """Torch device of the world models."""
+    future_frames: bool = True
+    """Also encode the K frames after each anchor: the oracle row (probe on the real z_{t+K}) and the
+    rollout-error section need them; false skips both (encoding takes about K / C times longer with them)."""
     threshold: str | None = None
     """tau rule of the fitted baselines: "youden" or "far"; None: the rule the guard's probe used."""
     target_far: float = 0.1
@@ -79,7 +82,9 @@ def load_splits(cfg: EvalConfig, world_model, guard: ContactGuard) -> Splits:
     k_pre, horizon = guard.config.k_pre, guard.config.horizon
     return Splits(
         **{
-            name: load_split(roots[name], world_model, guard.trigger, k_pre, horizon, cfg.labels)
+            name: load_split(
+                roots[name], world_model, guard.trigger, k_pre, horizon, cfg.labels, cfg.future_frames
+            )
             for name in SPLIT_NAMES
             if roots[name]
         }

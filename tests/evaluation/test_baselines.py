@@ -14,6 +14,7 @@ def test_every_enabled_row_in_table_order(world_model_factory):
         "Direct-MLP small",
         "Direct-MLP large",
         "RND (success-only)",
+        "Future latent (oracle: reads z_{t+K})",
     ]
     small, large = (m.make_scorer() for m in methods[2:4])
     assert isinstance(small, DirectMLP) and (small.n_hidden_layers, large.n_hidden_layers) == (1, 2)
@@ -23,7 +24,7 @@ def test_every_enabled_row_in_table_order(world_model_factory):
 
 
 def test_cheap_sweep_replaces_the_paper_grid(world_model_factory):
-    cfg = BaselineConfig(current_latent=False, direct_linear=False, rnd=False, mlp_cheap=True)
+    cfg = BaselineConfig(oracle=False, current_latent=False, direct_linear=False, rnd=False, mlp_cheap=True)
     assert cfg.mlp == MLPSweepConfig.cheap()
     assert [m.name for m in baseline_methods(cfg, world_model_factory())] == [
         "Direct-MLP small",

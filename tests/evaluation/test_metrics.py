@@ -65,3 +65,13 @@ def test_single_class_is_a_clear_error(labels):
 def test_labels_other_than_zero_and_one_are_rejected():
     with pytest.raises(ValueError, match="0 \\(success\\) or 1 \\(failure\\)"):
         check_binary_labels(np.array([0, 1, 2]), "test split")
+
+
+def test_auc_by_kind_scores_each_failure_kind_against_every_success():
+    from lerobot_contactguard.evaluation.metrics import auc_by_kind
+
+    labels = np.array([0, 0, 0, 0, 1, 1, 1, 1])
+    kinds = np.array(["", "", None, "", "miss", "miss", "slip", "slip"], dtype=object)
+    scores = np.array([0.1, 0.2, 0.3, 0.6, 0.9, 0.8, 0.15, 0.5])  # misses above every success, slips mixed
+    per_kind = auc_by_kind(labels, scores, kinds)
+    assert per_kind == {"miss": (1.0, 2), "slip": (pytest.approx(0.5), 2)}

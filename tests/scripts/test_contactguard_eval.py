@@ -110,6 +110,7 @@ def test_eval_writes_every_table_of_the_report(guard_and_data, tmp_path, monkeyp
         "roc.png",
         "p_fail_hist.png",
         "ablations.png",
+        "rollout_error.png",
     }
     metrics = json.loads((out / "metrics.json").read_text())
     rows = {r["name"]: r for r in metrics["held_out"]}
@@ -121,6 +122,7 @@ def test_eval_writes_every_table_of_the_report(guard_and_data, tmp_path, monkeyp
         "Direct-MLP small",
         "Direct-MLP large",
         "RND (success-only)",
+        "Future latent (oracle: reads z_{t+K})",
     ]
     assert rows["ContactGuard"]["tau"] == pytest.approx(tau)  # the guard is evaluated as saved, not refit
     assert "no checkpoint given" in rows["World model, single view"]["reason"]
@@ -133,7 +135,18 @@ def test_eval_writes_every_table_of_the_report(guard_and_data, tmp_path, monkeyp
     assert set(metrics["ablations"]) == {"shuffled", "zero", "mean"}
     assert metrics["counterfactual_swap"]["Current latent"]["mean_delta"] == 0.0
     cv = {r["name"]: r for r in metrics["cross_validation"]}
-    assert set(cv) == {"ContactGuard", "Current latent", "Direct-linear", "RND (success-only)"}
+    assert set(cv) == {
+        "ContactGuard",
+        "Current latent",
+        "Direct-linear",
+        "RND (success-only)",
+        "Future latent (oracle: reads z_{t+K})",
+    }
+    err = metrics["rollout_error"]  # per rollout step, against the real future latents of the test attempts
+    assert len(err["rollout"]) == len(err["persistence"]) == HORIZON
+    n_test = metrics["counts"]["test"]["failures"] + metrics["counts"]["test"]["successes"]
+    assert err["count"] == [n_test] * HORIZON and min(err["persistence"]) > 0.0
+    assert "Future latent (oracle: reads z_{t+K})" not in metrics["counterfactual_swap"]
     assert all(len(r["seed_aucs"]) == 2 for r in cv.values())
     ci = metrics["bootstrap_vs_reference"]["ContactGuard"]
     assert ci["low"] <= ci["difference"] <= ci["high"] and ci["reference"] == "Current latent"
@@ -142,6 +155,7 @@ def test_eval_writes_every_table_of_the_report(guard_and_data, tmp_path, monkeyp
         "| Direct-linear |" in report
         and "not run: no checkpoint given" in report
         and "![roc](roc.png)" in report
+        and "## How the rollout tracks the real future" in report
     )
 
 
