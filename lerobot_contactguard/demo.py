@@ -137,10 +137,14 @@ class DemoConfig:
         output_dir: where every step writes its folder, the logs and ``report.md``. Default ``outputs/demo``.
         world_model_config: the ``lerobot-train --config_path`` file. Default: the repository's
             ``configs/contactguard_wm_cpu.json``.
-        train_steps: training steps of each world model; None keeps the config's. Default None.
+        train_steps: lerobot-train steps of each world model; None keeps the config's. Default None.
+        predictor_steps: steps of the second stage (``contactguard-train-predictor``: the predictor on cached
+            latents of every non-test episode); None keeps that command's default. Default None.
         variants: also train the single-view and with-state world models for those two baselines (each as
             long as the main one). Default False: without them their rows say "not run".
-        closed_loop_episodes: seeded episodes of the closed-loop comparison. Default 20.
+        closed_loop_episodes: seeded episodes of the closed-loop comparison. Default 40.
+        closed_loop_modes: abort modes the closed loop runs (each on every episode, next to the unguarded
+            run). Default ``["hold"]``.
         sim_args: extra ``contactguard-sim`` flags (e.g. ``["--probe_test_episodes=30"]``). Default none.
         redo: steps to run again although they finished (their old output is kept aside). Default none.
     """
@@ -148,8 +152,10 @@ class DemoConfig:
     output_dir: Path = Path("outputs/demo")
     world_model_config: Path | None = None
     train_steps: int | None = None
+    predictor_steps: int | None = None
     variants: bool = False
-    closed_loop_episodes: int = 20
+    closed_loop_episodes: int = 40
+    closed_loop_modes: list[str] = field(default_factory=lambda: ["hold"])
     sim_args: list[str] = field(default_factory=list)
     redo: list[str] = field(default_factory=list)
 
@@ -165,8 +171,9 @@ class DemoConfig:
                 f"world_model_config {self.world_model_config} does not exist; pass "
                 "--world_model_config=path/to/contactguard_wm_cpu.json (it is in the repository's configs/)."
             )
-        if self.train_steps is not None and self.train_steps < 1:
-            raise ValueError(f"train_steps={self.train_steps} must be >= 1.")
+        for name in ("train_steps", "predictor_steps"):
+            if getattr(self, name) is not None and getattr(self, name) < 1:
+                raise ValueError(f"{name}={getattr(self, name)} must be >= 1.")
         if self.closed_loop_episodes < 1:
             raise ValueError(f"closed_loop_episodes={self.closed_loop_episodes} must be >= 1.")
         unknown = sorted(set(self.redo) - set(STEP_NAMES))
@@ -177,6 +184,7 @@ class DemoConfig:
 STEP_NAMES = (
     "simulate",
     "train_world_model",
+    "train_predictor",
     "train_single_view",
     "train_with_state",
     "attempts",
@@ -225,6 +233,9 @@ def build_steps(cfg: DemoConfig) -> list[Step]:
     root = cfg.output_dir
     data = root / "simulate"
     guard_dir = root / "fit"
+    world_model = root / "train_predictor"
+    unlabelled = ",".join(str(data / s) for s in ("world_model", "probe_train", "probe_val"))
+    predictor_steps = [] if cfg.predictor_steps is None else [f"--training.steps={cfg.predictor_steps}"]
     splits = {f"--{s}.root={data / f'probe_{s}'}" for s in ("train", "val")}
     variants = []
     if cfg.variants:
@@ -242,6 +253,17 @@ def build_steps(cfg: DemoConfig) -> list[Step]:
             "train_world_model",
             "train the contactguard_wm world model with lerobot-train",
             command=_train(cfg, "train_world_model"),
+        ),
+        Step(
+            "train_predictor",
+            "train the predictor on cached latents of every non-test episode (second stage)",
+            command=lambda out: [
+                console_script("contactguard-train-predictor"),
+                f"--world_model={root / 'train_world_model'}",
+                f"--datasets=[{unlabelled}]",
+                f"--output_dir={out}",
+                *predictor_steps,
+            ],
         ),
     ]
     if cfg.variants:
@@ -274,7 +296,7 @@ def build_steps(cfg: DemoConfig) -> list[Step]:
             "fit the failure probe and tau, write the guard directory",
             command=lambda out: [
                 console_script("contactguard-fit"),
-                f"--world_model={root / 'train_world_model' / WORLD_MODEL}",
+                f"--world_model={world_model}",
                 *sorted(splits),
                 "--labels.source=sim",
                 "--trigger.preset=aloha_sim",
@@ -303,6 +325,7 @@ def build_steps(cfg: DemoConfig) -> list[Step]:
                 console_script("contactguard-closed-loop"),
                 f"--guard_dir={guard_dir}",
                 f"--n_episodes={cfg.closed_loop_episodes}",
+                f"--abort_modes=[{','.join(cfg.closed_loop_modes)}]",
                 f"--output_dir={out}",
             ],
         ),
@@ -399,6 +422,10 @@ def write_report(cfg: DemoConfig, results: list[StepResult]) -> Path:
             if (root / name).exists()
         ),
         "",
+        "The guard's world model then trains its predictor on cached latents (`contactguard-train-predictor`); "
+        "the single-view and with-state baselines keep their lerobot-train predictors.",
+        "",
+        *_embed(root / "train_predictor" / "report.md", root),
         "## Offline evaluation on held-out attempts",
         "",
         *_embed(root / "evaluate" / "report.md", root),

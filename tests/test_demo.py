@@ -43,7 +43,7 @@ def test_the_pipeline_runs_installed_commands_in_order(tmp_path):
     steps = build_steps(DemoConfig(output_dir=tmp_path, variants=True))
     names = [s.name for s in steps]
     assert names == [
-        "simulate", "train_world_model", "train_single_view", "train_with_state",
+        "simulate", "train_world_model", "train_predictor", "train_single_view", "train_with_state",
         "attempts", "fit", "evaluate", "closed_loop", "package",
     ]  # fmt: skip
     for step in steps:
