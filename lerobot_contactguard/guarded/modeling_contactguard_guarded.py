@@ -22,7 +22,6 @@ import dataclasses
 import json
 import logging
 import signal
-import time
 import weakref
 from collections.abc import Callable
 from pathlib import Path
@@ -41,7 +40,9 @@ from lerobot_contactguard.guard import ContactGuard, Decision
 from lerobot_contactguard.robots import ROBOT_PRESETS, RobotPreset
 
 from .configuration_contactguard_guarded import BASE_POLICY_DIR, GUARD_DIR, ContactGuardGuardedConfig
+from .decision_log import DecisionLog
 from .processor_contactguard_guarded import BaseActionSpace, RawObservationView, load_base_processors
+from .rerun_view import RerunDecisionView
 
 logger = logging.getLogger(__name__)
 
@@ -70,65 +71,6 @@ class _Plan:
     decided: bool = False
 
 
-class DecisionLog:
-    """JSON lines, one per decision (pass, abort, fail-safe), and the end-of-run summary.
-
-    Keeps running counts only (no per-decision history), so memory stays flat over long runs.
-    """
-
-    def __init__(self, path: str | Path | None):
-        stamp = time.strftime("%Y%m%d_%H%M%S")
-        self.path = Path(path) if path else Path("outputs/contactguard") / f"decisions_{stamp}.jsonl"
-        self._file = None
-        self.decisions = self.aborts = self.fail_safe = 0
-        self._latency_sum = self._latency_max = 0.0
-
-    def write(self, record: dict[str, Any]) -> None:
-        """Appends one decision record (a Decision's fields plus the guarded policy's context)."""
-        self.decisions += 1
-        self.aborts += record["verdict"] == "abort"
-        self.fail_safe += bool(record["fail_safe"])
-        self._latency_sum += record["latency_ms"]
-        self._latency_max = max(self._latency_max, record["latency_ms"])
-        try:
-            if self._file is None:
-                self.path.parent.mkdir(parents=True, exist_ok=True)
-                self._file = self.path.open("a")
-            self._file.write(json.dumps({"record": "decision", **record}) + "\n")
-            self._file.flush()
-        except OSError as err:  # a full disk must not stop the robot
-            logger.warning("ContactGuard: could not write %s: %s", self.path, err)
-
-    def summary(self) -> dict[str, Any]:
-        """Decisions, aborts, fail-safe decisions, mean and worst decision latency (ms)."""
-        mean = self._latency_sum / self.decisions if self.decisions else None
-        return {
-            "decisions": self.decisions,
-            "aborts": self.aborts,
-            "fail_safe": self.fail_safe,
-            "mean_latency_ms": mean,
-            "max_latency_ms": self._latency_max if self.decisions else None,
-            "log": str(self.path),
-        }
-
-    def close(self) -> None:
-        """Writes the summary record, logs the one-line summary and closes the file (idempotent)."""
-        if self._file is None and self.decisions == 0:
-            return
-        s = self.summary()
-        if self._file is not None:
-            self._file.write(json.dumps({"record": "summary", **s}) + "\n")
-            self._file.close()
-            self._file = None
-        mean = "n/a" if s["mean_latency_ms"] is None else f"{s['mean_latency_ms']:.2f} ms"
-        worst = "n/a" if s["max_latency_ms"] is None else f"{s['max_latency_ms']:.2f} ms"
-        logger.info(
-            "ContactGuard summary: %d decisions, %d aborts (%d fail-safe), decision latency mean %s, worst %s; "
-            "log %s",
-            s["decisions"], s["aborts"], s["fail_safe"], mean, worst, s["log"],
-        )  # fmt: skip
-
-
 class GuardedPolicy(PreTrainedPolicy):
     """A chunked base policy whose planned gripper closures ContactGuard checks before they happen.
 
@@ -149,7 +91,10 @@ class GuardedPolicy(PreTrainedPolicy):
 
     Attributes:
         stop_requested: True once ``abort="stop"`` ended the episode (until ``reset()``).
-        log: the DecisionLog (``log.summary()``; the summary is also logged at exit).
+        log: the DecisionLog (``log.summary()``; the summary is also logged at exit, and a run that ticked
+            without a single decision says so, naming the trigger).
+        viewer: the RerunDecisionView: each decision also goes to lerobot's Rerun recording when its
+            visualization is on (``lerobot-rollout --display_data=true``).
     """
 
     config_class = ContactGuardGuardedConfig
@@ -181,7 +126,13 @@ class GuardedPolicy(PreTrainedPolicy):
         self.fail_safe_verdict = config.fail_safe_verdict or guard.config.fail_safe_verdict
         self.pause_ticks = round(config.pause_s * (config.fps or guard.config.fps))
         self.ensembling = getattr(base_policy.config, "temporal_ensemble_coeff", None) is not None
-        self.log = DecisionLog(config.decision_log)
+        self.log = DecisionLog(
+            config.decision_log,
+            guard.trigger,
+            guard.config.k_pre,
+            episode_context={"abort_mode": config.abort},
+        )
+        self.viewer = RerunDecisionView()
         weakref.finalize(self, self.log.close)
         self._plan_chunk = base_policy.predict_action_chunk
         self._full_horizon = _full_horizon_hook(base_policy)
@@ -190,7 +141,10 @@ class GuardedPolicy(PreTrainedPolicy):
 
     # ----- lerobot's policy API ----------------------------------------------------------------------
     def reset(self) -> None:
-        """New episode: resets the base policy, the guard and the plan (the log and its counts go on)."""
+        """New episode: resets the base policy, the guard and the plan (the log and its counts go on; an
+        episode that ran ticks gets its episode record)."""
+        if getattr(self, "log", None) is not None:
+            self.log.end_episode()
         self.base.reset()
         self.guard.reset()
         self._tick = -1
@@ -413,12 +367,15 @@ class GuardedPolicy(PreTrainedPolicy):
     def _emit(self, action: Tensor, batch: dict[str, Tensor]) -> Tensor:
         """Checks that a gripper closure executed now was covered by a decision; returns the action."""
         robot = self.actions.to_robot(action)[0]  # (A,)
-        if self._closes(robot):
+        closes = self._closes(robot)
+        if closes:
             if self._covered():
                 self._consume_cover()
             else:
                 action = self._unchecked_closure(action, batch)
                 robot = self.actions.to_robot(action)[0]
+                closes = self._closes(robot)
+        self.log.tick(robot[list(self.guard.trigger.gripper_indices)].tolist(), closes)
         self._last_robot = robot
         return action
 
@@ -455,9 +412,9 @@ class GuardedPolicy(PreTrainedPolicy):
         return action
 
     def _record(self, decision: Decision, outcome: str, source: str) -> None:
-        self.log.write(
-            {**decision.to_dict(), "outcome": outcome, "source": source, "abort_mode": self.config.abort}
-        )
+        record = {**decision.to_dict(), "outcome": outcome, "source": source, "abort_mode": self.config.abort}
+        self.log.write(record)
+        self.viewer.log(record)
 
 
 ContactGuardGuardedPolicy = GuardedPolicy
