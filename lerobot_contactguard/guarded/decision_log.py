@@ -45,7 +45,7 @@ class DecisionLog:
         k_pre: the guard's k_pre, for the 0-decision warning.
         final_path: where the file will be once its writer moves it into place (shown in the summary);
             None: ``path``.
-        episode_context: fields every episode record gets (e.g. ``{"abort_mode": "hold"}``).
+        episode_context: fields every decision and episode record gets (e.g. ``{"abort_mode": "hold"}``).
     """
 
     def __init__(
@@ -77,7 +77,7 @@ class DecisionLog:
         self._latency_sum += record["latency_ms"]
         self._latency_max = max(self._latency_max, record["latency_ms"])
         self._unsummarised = True
-        self._append({"record": "decision", "episode": self.episode, **record})
+        self._append({"record": "decision", "episode": self.episode, **self.episode_context, **record})
 
     def tick(self, gripper: list[float], closed: bool) -> None:
         """One executed action: its gripper command(s) (robot units); ``closed``: it closed a gripper."""
