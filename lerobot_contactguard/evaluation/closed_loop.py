@@ -14,7 +14,13 @@ next action runs; one passing decision covers one closure. A veto ("abort") is h
   episode; then hold as ``hold`` does.
 
 The abort handling is this module's own: GuardedPolicy's acts on a lerobot ``PreTrainedPolicy`` and its
-processors, which the scripted planner is not. Its ``DecisionLog`` writes the decision records (JSON lines).
+processors, which the scripted planner is not. Its ``DecisionLog`` writes the decision records (JSON lines),
+and an episode record per guarded run; ``timeline.py`` draws a few of them (prevented, missed, false abort,
+correct pass) as ``timeline_<episode>.png``.
+
+The report is written atomically: everything goes to a hidden staging folder inside ``output_dir`` and is
+moved into place only once complete, so an interrupted run (Ctrl-C) leaves the previous results as they were.
+A non-empty ``output_dir`` holding files this command does not write is refused.
 """
 
 from __future__ import annotations
@@ -22,8 +28,15 @@ from __future__ import annotations
 import json
 import logging
 import math
+import os
+import re
+import shutil
+import signal
+import tempfile
+import threading
 import time
 from collections import Counter, deque
+from contextlib import contextmanager
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -32,8 +45,9 @@ import torch
 from matplotlib.figure import Figure
 from tqdm import tqdm
 
+from lerobot_contactguard.evaluation.timeline import EpisodeTimeline, read_timelines, write_timelines
 from lerobot_contactguard.guard import CAMERA_PREFIX, ContactGuard, Decision
-from lerobot_contactguard.guarded.modeling_contactguard_guarded import DecisionLog
+from lerobot_contactguard.guarded.decision_log import DecisionLog
 from lerobot_contactguard.sim.constants import GRIPPER_CLOSE_THRESHOLD, GRIPPER_OPEN, JOINT_NAMES
 from lerobot_contactguard.sim.episode import sample_cube_position
 from lerobot_contactguard.sim.outcome import OutcomeConfig, OutcomeTracker
@@ -50,6 +64,13 @@ NO_CLOSURE = "no_closure"
 """Failure kind of an episode in which the gripper never closed (every closure was vetoed)."""
 CUT_SHORT = "cut_short"
 """Failure kind of an episode that hit ``max_episode_s`` before its outcome could be judged."""
+REPORT_FILES = ("decisions.jsonl", "closed_loop.json", "closed_loop.png", "closed_loop.md")
+"""What a run writes besides its timelines, in the order it moves them into place (the Markdown last)."""
+OWN_NAME = re.compile(
+    r"(closed_loop\.(json|md|png)|decisions\.jsonl|timeline_\w+\.png|\.closed_loop\.partial-\w+)"
+)
+"""Names of the entries of an output folder this command wrote (a killed run's staging folder included)."""
+TIMELINE_KINDS = ("prevented", "missed", "false abort", "correct pass")
 
 
 @dataclass
@@ -58,8 +79,10 @@ class ClosedLoopConfig:
 
     Attributes:
         guard_dir: guard directory (contactguard-fit's output) or Hub repo id.
-        output_dir: where the report (closed_loop.json, closed_loop.md, closed_loop.png) and the decision log
-            (decisions.jsonl) go. Default ``outputs/contactguard_closed_loop``.
+        output_dir: where the report (closed_loop.json, closed_loop.md, closed_loop.png), the decision log
+            (decisions.jsonl) and the timelines (timeline_<episode>.png) go: a new or empty folder, or one an
+            earlier run wrote (its results are replaced once the new ones are complete). Default
+            ``outputs/contactguard_closed_loop``.
         n_episodes: seeded episodes; each runs unguarded once and guarded once per abort mode. Default 20.
         seed: base seed; episode i's seed derives from (seed, stream 100, i). Default 0.
         abort_modes: abort modes to evaluate, a non-empty subset of ``pause_resume``, ``hold``, ``replan``.
@@ -75,6 +98,8 @@ class ClosedLoopConfig:
         latency_budget_ms: the guard's latency budget (ms); None keeps the saved one. Default None.
         num_threads: torch CPU threads (``torch.set_num_threads``); None leaves torch's default. On a busy
             CPU one thread is often much faster. Default None.
+        timelines_per_kind: timeline pictures of the first abort mode's episodes, at most this many of each
+            kind (prevented, missed, false abort, correct pass); 0: none. Default 2.
         scene: the scene (use the image size and action repeat of the guard's training data).
         policy: the scripted policy's timing and geometry.
         outcome: how grasps are judged.
@@ -94,6 +119,7 @@ class ClosedLoopConfig:
     device: str = "cpu"
     latency_budget_ms: float | None = None
     num_threads: int | None = None
+    timelines_per_kind: int = 2
     scene: SceneConfig = field(default_factory=SceneConfig)
     policy: ScriptedPickConfig = field(default_factory=ScriptedPickConfig)
     outcome: OutcomeConfig = field(default_factory=OutcomeConfig)
@@ -109,6 +135,8 @@ class ClosedLoopConfig:
             )
         if self.num_threads is not None and self.num_threads < 1:
             raise ValueError(f"num_threads={self.num_threads} must be >= 1 or None.")
+        if not isinstance(self.timelines_per_kind, int) or self.timelines_per_kind < 0:
+            raise ValueError(f"timelines_per_kind={self.timelines_per_kind!r} must be an integer >= 0.")
         for name in ("n_episodes", "hold_steps", "replan_attempts"):
             if not isinstance(getattr(self, name), int) or getattr(self, name) < 1:
                 raise ValueError(f"{name}={getattr(self, name)!r} must be an integer >= 1.")
@@ -194,7 +222,8 @@ class ClosedLoopRunner:
     Args:
         config: the evaluation settings.
         guard: the ContactGuard; its fps, cameras and action names must be the scene's.
-        log: where decision records go (one JSON line each); None: none are written.
+        log: where decision records go (one JSON line each, and an episode record per guarded run with its
+            gripper commands); None: none are written.
     """
 
     def __init__(self, config: ClosedLoopConfig, guard: ContactGuard, log: DecisionLog | None = None):
@@ -260,7 +289,10 @@ class ClosedLoopRunner:
 
     def _execute(self, ep: _Episode, action: np.ndarray) -> None:
         """Steps the scene with ``action`` (14,); a closure uses up the decision that covered it."""
-        if ep.last_action[RIGHT_GRIPPER] >= GRIPPER_CLOSE_THRESHOLD > action[RIGHT_GRIPPER]:
+        closes = bool(ep.last_action[RIGHT_GRIPPER] >= GRIPPER_CLOSE_THRESHOLD > action[RIGHT_GRIPPER])
+        if ep.abort_mode is not None and self.log is not None:
+            self.log.tick(action[list(self.guard.trigger.gripper_indices)].tolist(), closes)
+        if closes:
             ep.closure_tick = ep.tick if ep.closure_tick is None else ep.closure_tick
             if ep.abort_mode is not None and not ep.covered:
                 ep.unchecked_closures += 1
@@ -319,6 +351,9 @@ class ClosedLoopRunner:
             except ValueError:  # the episode hit max_episode_s before its hold window
                 kind = CUT_SHORT
         observed = ep.abort_mode is not None and ep.tick > 0
+        if ep.abort_mode is not None and self.log is not None:
+            context = {"episode": ep.index, "seed": ep.seed, "abort_mode": ep.abort_mode}
+            self.log.end_episode(**context, success=bool(success), failure_kind=kind)
         return EpisodeResult(
             index=ep.index,
             seed=ep.seed,
@@ -441,6 +476,8 @@ class ClosedLoopReport:
     episodes: list[dict]
     decision_log: str
     seconds: float
+    timelines: list[dict] = field(default_factory=list)
+    """The timeline pictures: file (relative to the report), episode, abort_mode, label."""
 
     def to_markdown(self) -> str:
         """The Markdown report: one table row per abort mode, then the details that need words."""
@@ -474,7 +511,25 @@ class ClosedLoopReport:
                 )
             if mode == "replan":
                 lines.append(f"  Replans drawn: {m['replans']}.")
+        lines += self._timelines_markdown()
         return "\n".join(lines) + "\n"
+
+    def _timelines_markdown(self) -> list[str]:
+        if not self.timelines:
+            return []
+        mode = self.timelines[0]["abort_mode"]
+        lines = [
+            "",
+            f"## Timelines (`{mode}`)",
+            "",
+            f"Up to {self.config['timelines_per_kind']} episodes of each kind: P(fail) at each decision against "
+            "tau (red crosses: vetoes), the executed gripper command against the trigger's threshold, the "
+            "executed closures (green). `contactguard-timeline --log=decisions.jsonl` draws any episode.",
+            "",
+        ]
+        for t in self.timelines:
+            lines += [f"![episode {t['episode']}: {t['label']}]({t['file']})", ""]
+        return lines
 
 
 def _pct(value: float | None) -> str:
@@ -538,8 +593,12 @@ def run_closed_loop(config: ClosedLoopConfig, guard: ContactGuard | None = None)
     """Runs every episode unguarded and under each abort mode, writes the report; returns it.
 
     ``guard`` defaults to ``ContactGuard.from_pretrained(config.guard_dir)``. Writes ``closed_loop.json``,
-    ``closed_loop.md``, ``closed_loop.png`` and ``decisions.jsonl`` (replaced if present) in ``output_dir``.
+    ``closed_loop.md``, ``closed_loop.png``, ``decisions.jsonl`` and ``timeline_<episode>.png`` in
+    ``output_dir``: first into a staging folder there, moved into place once all are written (an earlier
+    run's files are replaced only then). Refuses an ``output_dir`` holding files it did not write
+    (FileExistsError). On KeyboardInterrupt the staging folder is removed and the interrupt re-raised.
     """
+    check_output_dir(config.output_dir)
     if config.num_threads is not None:
         torch.set_num_threads(config.num_threads)
     if guard is None:
@@ -549,26 +608,131 @@ def run_closed_loop(config: ClosedLoopConfig, guard: ContactGuard | None = None)
             config.guard_dir, device=config.device, latency_budget_ms=config.latency_budget_ms
         )
     config.output_dir.mkdir(parents=True, exist_ok=True)
-    log_path = config.output_dir / "decisions.jsonl"
-    log_path.unlink(missing_ok=True)
-    log = DecisionLog(log_path)
+    staging = Path(tempfile.mkdtemp(prefix=".closed_loop.partial-", dir=config.output_dir))
+    final_log = config.output_dir / "decisions.jsonl"
+    log = DecisionLog(staging / "decisions.jsonl", guard.trigger, guard.config.k_pre, final_path=final_log)
+    try:
+        report = _run_and_report(config, guard, log, staging)
+        with _sigint_deferred():
+            commit_outputs(staging, config.output_dir, [t["file"] for t in report.timelines])
+    finally:
+        log.abandon()
+        shutil.rmtree(staging, ignore_errors=True)
+    return report
+
+
+def _run_and_report(
+    config: ClosedLoopConfig, guard: ContactGuard, log: DecisionLog, staging: Path
+) -> ClosedLoopReport:
     runner = ClosedLoopRunner(config, guard, log)
     start = time.perf_counter()
     results: dict[str | None, list[EpisodeResult]] = {None: [], **{m: [] for m in config.abort_modes}}
+    logger.info(
+        "running %d episodes, unguarded and %s; results go to %s once complete",
+        config.n_episodes, ", ".join(config.abort_modes), config.output_dir,
+    )  # fmt: skip
     for index in tqdm(range(config.n_episodes), desc="contactguard-closed-loop", unit="episode"):
         for abort_mode in results:
             results[abort_mode].append(runner.run(index, abort_mode))
     log.close()
+    mode = config.abort_modes[0]
+    timelines = closed_loop_timelines(log.path, results[None], results[mode], config.timelines_per_kind)
+    paths = write_timelines(timelines, staging, fps=config.scene.fps)
     report = ClosedLoopReport(
         config=json.loads(json.dumps(asdict(config), default=str)),
         guard={**_guard_info(guard), "dir": str(config.guard_dir)},
         metrics={m: mode_metrics(results[None], results[m]) for m in config.abort_modes},
         episodes=[_episode_row(r) for rows in results.values() for r in rows],
-        decision_log=str(log_path),
+        decision_log=str(log.final_path),
         seconds=time.perf_counter() - start,
+        timelines=[
+            {"file": path.name, "episode": t.episode, "abort_mode": mode, "label": t.label}
+            for t, path in zip(timelines, paths, strict=True)
+        ],
     )
-    write_report(report, config.output_dir)
+    write_report(report, staging)
     return report
+
+
+def episode_label(unguarded: EpisodeResult, guarded: EpisodeResult) -> str | None:
+    """How the closed loop scores a guarded episode against the unguarded one of its seed (see
+    ``mode_metrics``): ``prevented``, ``false abort``, ``missed``, ``correct pass``; None when undecided."""
+    if guarded.first_verdict == "abort":
+        return "false abort" if unguarded.success else "prevented"
+    if guarded.first_verdict == "pass":
+        return "correct pass" if unguarded.success else "missed"
+    return None
+
+
+def closed_loop_timelines(
+    log_path: Path, unguarded: list[EpisodeResult], guarded: list[EpisodeResult], per_kind: int
+) -> list[EpisodeTimeline]:
+    """The guarded episodes to draw: the first ``per_kind`` of each kind, from the decision log."""
+    chosen: dict[int, str] = {}
+    for kind in TIMELINE_KINDS:
+        labelled = [b.index for a, b in zip(unguarded, guarded, strict=True) if episode_label(a, b) == kind]
+        chosen.update({index: kind for index in labelled[:per_kind]})
+    if not chosen:
+        return []
+    mode = guarded[0].abort_mode
+    by_index = {r.index: r for r in unguarded}
+    timelines = [t for t in read_timelines(log_path) if t.abort_mode == mode and t.episode in chosen]
+    for timeline in timelines:
+        timeline.label = chosen[timeline.episode]
+        reference = by_index[timeline.episode]
+        unguarded_outcome = "held" if reference.success else f"failed ({reference.failure_kind})"
+        timeline.note = f"unguarded run of the same seed: grasp {unguarded_outcome}"
+    return sorted(timelines, key=lambda t: (TIMELINE_KINDS.index(t.label), t.episode))
+
+
+# ----- the output folder --------------------------------------------------------------------------------------
+def check_output_dir(output_dir: Path) -> None:
+    """Refuses an existing folder with entries this command does not write (a user's files stay untouched)."""
+    if not output_dir.exists():
+        return
+    if not output_dir.is_dir():
+        raise FileExistsError(f"output_dir={output_dir} is a file, not a folder.")
+    foreign = sorted(p.name for p in output_dir.iterdir() if not OWN_NAME.fullmatch(p.name))
+    if foreign:
+        shown = ", ".join(foreign[:5]) + (", ..." if len(foreign) > 5 else "")
+        raise FileExistsError(
+            f"output_dir={output_dir} holds files contactguard-closed-loop did not write ({shown}); "
+            "choose a new or empty folder, or one an earlier run of this command wrote."
+        )
+
+
+def commit_outputs(staging: Path, output_dir: Path, timelines: list[str]) -> None:
+    """Moves a finished run's files from ``staging`` into ``output_dir`` (each move atomic, the Markdown
+    report last); removes the timelines an earlier run listed in its closed_loop.json that this run did not
+    draw."""
+    previous = output_dir / "closed_loop.json"
+    stale: set[str] = set()
+    if previous.is_file():
+        try:
+            stale = {t["file"] for t in json.loads(previous.read_text()).get("timelines", [])}
+        except (ValueError, KeyError, TypeError):
+            stale = set()
+    for name in [*timelines, *REPORT_FILES]:
+        os.replace(staging / name, output_dir / name)
+    for name in stale - set(timelines):
+        if OWN_NAME.fullmatch(name) and name.startswith("timeline_"):
+            (output_dir / name).unlink(missing_ok=True)
+
+
+@contextmanager
+def _sigint_deferred():
+    """Ctrl-C waits until the block is done (the few renames that put a finished report in place)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    interrupted = []
+    previous = signal.signal(signal.SIGINT, lambda *_: interrupted.append(True))
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
+        if interrupted:
+            logger.warning("Ctrl-C while moving the finished report into place: finished that first.")
 
 
 def _guard_info(guard: ContactGuard) -> dict:

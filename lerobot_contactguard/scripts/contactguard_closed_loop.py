@@ -4,10 +4,13 @@
         --abort_modes='[pause_resume,hold,replan]' --pause_s=5 --output_dir=outputs/closed_loop
 
 Use the scene settings of the guard's training data (``--scene.image_height``, ``--scene.action_repeat``).
-Writes closed_loop.json, closed_loop.md, closed_loop.png and decisions.jsonl in ``--output_dir``.
+Writes closed_loop.json, closed_loop.md, closed_loop.png, decisions.jsonl and timeline_<episode>.png in
+``--output_dir`` (a new or empty folder, or one an earlier run wrote), all at once when the run is complete.
+Ctrl-C ends it with exit status 130 and leaves the folder as it was.
 """
 
 import logging
+import sys
 
 import draccus
 from draccus.utils import ParsingError
@@ -18,14 +21,23 @@ logger = logging.getLogger("contactguard-closed-loop")
 
 
 def main() -> None:
-    logging.basicConfig(level=logging.INFO, format="%(name)s: %(message)s")
+    logging.basicConfig(level=logging.INFO, format="%(name)s: %(message)s", force=True)  # imports set WARNING
+    cfg = None
     try:
         cfg = draccus.parse(config_class=ClosedLoopConfig)
         report = run_closed_loop(cfg)
     except ParsingError as err:  # draccus wraps the config's own ValueError
         raise SystemExit(f"contactguard-closed-loop: error: {err.__cause__ or err}") from err
-    except (ValueError, KeyError, FileNotFoundError) as err:
+    except (ValueError, KeyError, FileNotFoundError, FileExistsError) as err:
         raise SystemExit(f"contactguard-closed-loop: error: {err}") from err
+    except KeyboardInterrupt:
+        where = "" if cfg is None else f" to {cfg.output_dir}"
+        print(
+            f"contactguard-closed-loop: interrupted; nothing was written{where} "
+            "(the results of an earlier run there are unchanged).",
+            file=sys.stderr,
+        )
+        raise SystemExit(130) from None
     print(report.to_markdown())
     logger.info("wrote %s", cfg.output_dir / "closed_loop.md")
 

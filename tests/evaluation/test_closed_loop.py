@@ -185,10 +185,28 @@ def test_run_closed_loop_writes_a_consistent_report(guard_dirs, tmp_path):
     assert m == json.loads(json.dumps(report.metrics["pause_resume"]))
     failures = sum(not e["success"] for e in saved["episodes"] if e["abort_mode"] is None)
     assert (m["aborted_episodes"], m["failures_prevented"], m["false_aborts"]) == (2, failures, 2 - failures)
-    lines = (tmp_path / "decisions.jsonl").read_text().splitlines()
-    assert len(lines) == m["decisions"] + 1 == 3  # one veto per episode, then the summary
-    assert "| `pause_resume` |" in (tmp_path / "closed_loop.md").read_text()
+    records = [json.loads(line) for line in (tmp_path / "decisions.jsonl").read_text().splitlines()]
+    kinds = [r["record"] for r in records]
+    assert kinds == ["decision", "episode", "decision", "episode", "summary"]  # one veto per episode
+    assert m["decisions"] == 2 and records[-1]["log"] == str(tmp_path / "decisions.jsonl")
+    episode = records[1]
+    assert episode["abort_mode"] == "pause_resume" and episode["ticks"] == len(episode["gripper"][0])
+    assert (
+        episode["closures"]
+        and episode["close_threshold"]
+        == ContactGuard.from_pretrained(guard_dirs["fail"]).trigger.close_threshold
+    )
+    markdown = (tmp_path / "closed_loop.md").read_text()
+    assert "| `pause_resume` |" in markdown
     assert (tmp_path / "closed_loop.png").read_bytes()[:4] == b"\x89PNG"
+    # every episode was vetoed: a timeline of each, prevented or false abort, linked from the report
+    assert sorted(t["label"] for t in report.timelines) == sorted(
+        "false abort" if e["success"] else "prevented" for e in saved["episodes"] if e["abort_mode"] is None
+    )
+    for t in report.timelines:
+        assert (tmp_path / t["file"]).read_bytes()[:4] == b"\x89PNG"
+        assert f"![episode {t['episode']}: {t['label']}]({t['file']})" in markdown
+    assert not list(tmp_path.glob(".closed_loop.partial-*"))
 
 
 # ----- a long run ------------------------------------------------------------------------------------------------
@@ -219,3 +237,51 @@ def test_a_long_run_keeps_memory_and_latency_flat_and_logs_every_decision(tmp_pa
     assert len(decisions) == n_scored
     last = [r["tick"] for r in decisions if r["episode"] == 6]
     assert last == sorted(set(last)) and len(last) == len(result.latencies_ms)
+
+
+# ----- the output folder ------------------------------------------------------------------------------------------
+def test_refuses_an_output_dir_with_files_it_did_not_write(guard_dirs, tmp_path):
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "notes.txt").write_text("mine")
+    (out / "decisions.jsonl").write_text('{"record": "summary"}\n')
+    cfg = config(guard_dir=str(guard_dirs["fail"]), output_dir=out, n_episodes=1, abort_modes=["hold"])
+    with pytest.raises(FileExistsError, match=r"did not write \(notes\.txt\)"):
+        run_closed_loop(cfg)
+    assert sorted(p.name for p in out.iterdir()) == ["decisions.jsonl", "notes.txt"]
+    assert (out / "decisions.jsonl").read_text() == '{"record": "summary"}\n'
+
+
+def test_an_interrupted_rerun_leaves_the_previous_results_whole(guard_dirs, tmp_path, monkeypatch):
+    out = tmp_path / "out"
+    cfg = config(
+        guard_dir=str(guard_dirs["fail"]), output_dir=out, n_episodes=1, abort_modes=["pause_resume"]
+    )
+    first = run_closed_loop(cfg)
+    before = {p.name: p.read_bytes() for p in out.iterdir()}
+    assert {t["file"] for t in first.timelines} <= set(before) and "decisions.jsonl" in before
+    calls = []
+    real_run = ClosedLoopRunner.run
+
+    def interrupted(self, index, abort_mode):
+        calls.append(index)
+        if len(calls) == 3:  # Ctrl-C in the second episode
+            raise KeyboardInterrupt
+        return real_run(self, index, abort_mode)
+
+    monkeypatch.setattr(ClosedLoopRunner, "run", interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        run_closed_loop(replace(cfg, n_episodes=3))
+    assert {p.name: p.read_bytes() for p in out.iterdir()} == before  # the old report and its log, intact
+    monkeypatch.setattr(ClosedLoopRunner, "run", real_run)
+    second = run_closed_loop(replace(cfg, n_episodes=2, timelines_per_kind=0))
+    names = sorted(p.name for p in out.iterdir())
+    assert names == [
+        "closed_loop.json",
+        "closed_loop.md",
+        "closed_loop.png",
+        "decisions.jsonl",
+    ]  # old timelines gone
+    assert second.metrics["pause_resume"]["episodes"] == 2
+    records = [json.loads(line) for line in (out / "decisions.jsonl").read_text().splitlines()]
+    assert sorted({r["episode"] for r in records if r["record"] == "episode"}) == [0, 1]

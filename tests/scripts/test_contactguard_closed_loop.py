@@ -2,8 +2,10 @@
 
 import json
 import os
+import signal
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -54,3 +56,53 @@ def test_bad_flags_end_with_a_message(flags, message, monkeypatch, tmp_path):
     monkeypatch.setattr(sys, "argv", ["contactguard-closed-loop", f"--output_dir={tmp_path}", *flags])
     with pytest.raises(SystemExit, match=message):
         main()
+
+
+def test_ctrl_c_ends_with_130_and_leaves_the_earlier_results(tmp_path):
+    """A real SIGINT in the middle of the episodes: a one-line message, exit 130, the folder as it was."""
+    guard_dir = save_guard(tmp_path / "guard", tau=0.0)
+    out = tmp_path / "report"
+    out.mkdir()
+    earlier = {"closed_loop.md": "# an earlier report\n", "decisions.jsonl": '{"record": "summary"}\n'}
+    for name, text in earlier.items():
+        (out / name).write_text(text)
+    flags = [
+        f"--guard_dir={guard_dir}", f"--output_dir={out}", "--n_episodes=20", "--abort_modes=[hold]",
+        "--num_threads=1", *SCENE_FLAGS,
+    ]  # fmt: skip
+    module = "lerobot_contactguard.scripts.contactguard_closed_loop"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", module, *flags], env=ENV, stderr=subprocess.PIPE, stdout=subprocess.PIPE, text=True,
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),  # not ignored, as in a background job
+    )  # fmt: skip
+    try:
+        seen = []
+        for line in proc.stderr:  # wait until the episodes run
+            seen.append(line)
+            if "running 20 episodes" in line:
+                break
+        assert proc.poll() is None, "".join(seen)[-3000:]
+        time.sleep(2.0)
+        proc.send_signal(signal.SIGINT)
+        stdout, rest = proc.communicate(timeout=60)
+    finally:
+        proc.kill()
+    stderr = "".join(seen) + rest
+    assert proc.returncode == 130, stderr[-3000:]
+    assert "contactguard-closed-loop: interrupted; nothing was written" in stderr
+    assert "KeyboardInterrupt" not in stderr and "| `hold` |" not in stdout
+    assert {
+        p.name: p.read_text() for p in out.iterdir()
+    } == earlier  # no staging folder, nothing half-written
+
+
+def test_a_folder_with_other_files_is_refused(tmp_path, monkeypatch):
+    (tmp_path / "notes.txt").write_text("mine")
+    monkeypatch.setattr(
+        sys, "argv", ["contactguard-closed-loop", f"--output_dir={tmp_path}", "--guard_dir=x"]
+    )
+    with pytest.raises(
+        SystemExit, match=r"holds files contactguard-closed-loop did not write \(notes\.txt\)"
+    ):
+        main()
+    assert [p.name for p in tmp_path.iterdir()] == ["notes.txt"]
