@@ -37,10 +37,19 @@ def test_the_command_runs_every_abort_mode_and_writes_the_report(tmp_path):
     assert report["guard"]["tau"] == 0.0 and report["guard"]["fps"] == 25
     assert report["metrics"]["replan"]["replans"] == 1
     assert report["metrics"]["hold"]["outcomes_guarded"] == {"no_closure": 1}
-    decisions = [json.loads(line) for line in (out / "decisions.jsonl").read_text().splitlines()]
-    assert {d["abort_mode"] for d in decisions[:-1]} == {"pause_resume", "hold", "replan"}
-    assert len(decisions) - 1 == sum(m["decisions"] for m in report["metrics"].values())
+    records = [json.loads(line) for line in (out / "decisions.jsonl").read_text().splitlines()]
+    decisions = [r for r in records if r["record"] == "decision"]
+    assert {d["abort_mode"] for d in decisions} == {"pause_resume", "hold", "replan"}
+    assert len(decisions) == sum(m["decisions"] for m in report["metrics"].values())
+    assert [r["abort_mode"] for r in records if r["record"] == "episode"] == [
+        "pause_resume",
+        "hold",
+        "replan",
+    ]
     assert "| `hold` |" in proc.stdout and (out / "closed_loop.png").is_file()
+    assert [t["file"] for t in report["timelines"]] == ["timeline_0.png"] and (
+        out / "timeline_0.png"
+    ).is_file()
 
 
 @pytest.mark.parametrize(
