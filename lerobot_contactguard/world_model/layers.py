@@ -163,12 +163,16 @@ class Predictor(nn.Module):
         return (mod + one).contiguous()  # x + 0 is exact; 1 + scale as in forward
 
     @staticmethod
-    def rollout_hidden(window: Tensor, mod: Tensor, w: "RolloutWeights") -> Tensor:
+    def rollout_hidden(
+        window: Tensor, mod: Tensor, w: "RolloutWeights", explicit_attention: bool = False
+    ) -> Tensor:
         """``hidden(window, mod)`` without module calls or einops.
 
         window (N, C, D) tokens, mod (depth, 6, N, 1, D) from :meth:`rollout_modulation` -> (N, D).
         In the parameters' dtype it is bit-for-bit the module path; in another ``w`` dtype it is that
-        dtype's arithmetic.
+        dtype's arithmetic. ``explicit_attention`` writes the C-token attention out as softmax(q k^T / sqrt(E)
+        + causal mask) v (the same math, other rounding): for a compiler to fuse, where a C=3 attention
+        kernel call costs more than the arithmetic.
         """
         n, c, d = window.shape
         x = window + w.pos  # (N, C, D)
@@ -180,7 +184,10 @@ class Predictor(nn.Module):
             q, k, v = qkv.unbind(0)  # (N, H, C, E)
             if i == last:  # only the last position's output is needed; every position is a key/value
                 x, q = x[:, -1:], q[:, :, -1:]
-            attn = F.scaled_dot_product_attention(q, k, v, is_causal=i != last)  # (N, H, C', E)
+            if explicit_attention:
+                attn = _small_attention(q, k, v, causal=i != last)  # (N, H, C', E)
+            else:
+                attn = F.scaled_dot_product_attention(q, k, v, is_causal=i != last)  # (N, H, C', E)
             x = torch.addcmul(
                 x, gate1, F.linear(attn.transpose(1, 2).reshape(n, x.shape[1], -1), out_w, out_b)
             )
@@ -196,6 +203,16 @@ class Predictor(nn.Module):
         """``head(h)``: (N, D) hidden features -> (N, D) predicted latent."""
         head1_w, head1_b, head2_w, head2_b = w.head[2:]
         return F.linear(F.gelu(F.linear(h, head1_w, head1_b), approximate="tanh"), head2_w, head2_b)
+
+
+def _small_attention(q: Tensor, k: Tensor, v: Tensor, causal: bool) -> Tensor:
+    """softmax(q k^T / sqrt(E) [+ causal mask]) v for a few tokens: (N, H, Q, E), (N, H, C, E) x 2."""
+    scores = (q @ k.transpose(-1, -2)) * q.shape[-1] ** -0.5  # (N, H, Q, C)
+    if causal:
+        c = k.shape[-2]
+        mask = torch.ones(c, c, dtype=torch.bool, device=q.device).tril()[-q.shape[-2] :]
+        scores = scores.masked_fill(~mask, float("-inf"))
+    return scores.softmax(dim=-1) @ v
 
 
 class RolloutWeights(NamedTuple):
