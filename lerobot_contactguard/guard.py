@@ -44,6 +44,7 @@ from .attempts.trigger import GripperTrigger
 from .model_card import render_guard_card
 from .probe import PROBE_META, PROBE_WEIGHTS, FailureProbe
 from .world_model import ContactGuardWMPolicy, load_world_model, make_contactguard_wm_pre_post_processors
+from .world_model.fast import check_path, make_encoder, make_rollout
 
 logger = logging.getLogger(__name__)
 
@@ -78,6 +79,12 @@ class GuardConfig:
             camera, a decision over ``latency_budget_ms``): ``"abort"`` or ``"pass"``. Default ``"abort"``.
         latency_budget_ms: a scored decision slower than this gets the fail-safe verdict (milliseconds);
             None: no budget. Default None.
+        encode_path: how ``observe`` encodes (``world_model.fast.ENCODE_PATHS``): ``"fp32"`` (exact),
+            ``"bf16"`` (autocast) or ``"int8"`` (dynamic int8 backbone Linears), both approximate.
+            Default ``"fp32"``.
+        rollout_path: how ``check`` rolls out (``world_model.fast.ROLLOUT_PATHS``): ``"fp32"`` (exact),
+            ``"bf16"`` (approximate) or ``"compiled"`` (AOTInductor step, float32 up to rounding order).
+            Default ``"fp32"``. A path that cannot run here falls back to ``"fp32"`` with a warning.
     """
 
     fps: float
@@ -85,6 +92,8 @@ class GuardConfig:
     horizon: int = 30
     fail_safe_verdict: Literal["abort", "pass"] = "abort"
     latency_budget_ms: float | None = None
+    encode_path: str = "fp32"
+    rollout_path: str = "fp32"
 
     def __post_init__(self) -> None:
         if not (isinstance(self.fps, int | float) and math.isfinite(self.fps) and self.fps > 0):
@@ -103,6 +112,8 @@ class GuardConfig:
         budget = self.latency_budget_ms
         if budget is not None and not (isinstance(budget, int | float) and budget > 0):
             raise ValueError(f"`latency_budget_ms` must be > 0 (milliseconds) or None, got {budget!r}.")
+        check_path("encode", self.encode_path)
+        check_path("rollout", self.rollout_path)
 
 
 @dataclass
@@ -203,7 +214,8 @@ class ContactGuard:
         probe: the FailureProbe fit on this world model's latents (its ``world_model_fingerprint`` must
             match); its ``tau`` is the threshold.
         trigger: finds the first open-to-close gripper transition in a chunk (robot units).
-        k_pre, horizon, fps, fail_safe_verdict, latency_budget_ms: see :class:`GuardConfig`.
+        k_pre, horizon, fps, fail_safe_verdict, latency_budget_ms, encode_path, rollout_path: see
+            :class:`GuardConfig`.
         metadata: provenance and results for guard.json and the model card (:class:`GuardMetadata` or dict).
         max_records: decisions kept in :attr:`records` (oldest dropped first). Default 1000.
         on_decision: called with every Decision (e.g. to write JSON lines); its errors are logged, not raised.
@@ -235,11 +247,15 @@ class ContactGuard:
         fps: float,
         fail_safe_verdict: str = "abort",
         latency_budget_ms: float | None = None,
+        encode_path: str = "fp32",
+        rollout_path: str = "fp32",
         metadata: GuardMetadata | Mapping[str, Any] | None = None,
         max_records: int = 1000,
         on_decision: Callable[[Decision], None] | None = None,
     ):
-        self.config = GuardConfig(fps, k_pre, horizon, fail_safe_verdict, latency_budget_ms)
+        self.config = GuardConfig(
+            fps, k_pre, horizon, fail_safe_verdict, latency_budget_ms, encode_path, rollout_path
+        )
         if not isinstance(max_records, int) or max_records < 1:
             raise ValueError(f"`max_records` must be a positive integer, got {max_records!r}.")
         if metadata is None or isinstance(metadata, GuardMetadata):
@@ -254,6 +270,10 @@ class ContactGuard:
         self.trigger = trigger
         _check_probe(probe, self.fingerprint, self.config, world_model.config.latent_dim)
         _check_trigger(trigger, self.action_names)
+        # the configured paths, or fp32 where one cannot run here (logged); `active_paths` says which
+        self._encode_fn, encode_used = make_encoder(self.world_model, encode_path)
+        self._rollout_fn, rollout_used = make_rollout(self.world_model, rollout_path)
+        self.active_paths: dict[str, str] = {"encode": encode_used, "rollout": rollout_used}
         self.records: deque[Decision] = deque(maxlen=max_records)
         self.on_decision = on_decision
         self._counts: Counter[str] = Counter()  # verdicts since construction
@@ -349,7 +369,7 @@ class ContactGuard:
             views = [F.interpolate(v[None], size=size, mode="bilinear", antialias=True)[0] for v in views]
         images = torch.stack(views)[None, None]  # (1, 1, V, 3, H, W)
         with torch.inference_mode():
-            latent = self.world_model.encode(images)[0, 0]  # (D,)
+            latent = self._encode_fn(images)[0, 0]  # (D,)
         if not torch.isfinite(latent).all():
             raise FloatingPointError("the encoded latent has NaN or infinite values")
         return latent
@@ -428,7 +448,7 @@ class ContactGuard:
         with torch.inference_mode():
             normalised = self.world_model.normalize_actions(actions[:horizon])[None]  # (1, K, A)
             states = _padded(self._states) if self._states else None  # (1, C, S) | None
-            z_hat = self.world_model.rollout(_padded(self._history), normalised, states)[:, -1]  # (1, D)
+            z_hat = self._rollout_fn(_padded(self._history), normalised, states)[:, -1]  # (1, D)
         p_fail = float(self.probe.predict_proba(z_hat.double().cpu().numpy())[0])
         seen, context = len(self._history), self.world_model.config.n_context
         if seen < context:
@@ -542,6 +562,8 @@ class ContactGuard:
         token: str | None = None,
         fail_safe_verdict: str | None = None,
         latency_budget_ms: float | None = None,
+        encode_path: str | None = None,
+        rollout_path: str | None = None,
         max_records: int = 1000,
         on_decision: Callable[[Decision], None] | None = None,
     ) -> "ContactGuard":
@@ -549,7 +571,8 @@ class ContactGuard:
 
         Checks the format version, the required files, the world model's fingerprint against guard.json
         and the probe, and the cameras, actions and tau that guard.json records. ``fail_safe_verdict`` and
-        ``latency_budget_ms`` override the saved ones (they depend on the deployment, not on training).
+        ``latency_budget_ms`` override the saved ones (they depend on the deployment, not on training), and
+        so do ``encode_path`` and ``rollout_path`` (guard.json written before them means ``"fp32"``).
         """
         root = resolve_guard_dir(repo_id_or_dir, revision=revision, cache_dir=cache_dir, token=token)
         info = read_guard_info(root)
@@ -575,6 +598,8 @@ class ContactGuard:
             fps=info["fps"],
             fail_safe_verdict=fail_safe_verdict or info["fail_safe_verdict"],
             latency_budget_ms=info["latency_budget_ms"] if latency_budget_ms is None else latency_budget_ms,
+            encode_path=encode_path or info.get("encode_path", "fp32"),
+            rollout_path=rollout_path or info.get("rollout_path", "fp32"),
             metadata=GuardMetadata.from_dict(info["metadata"]),
             max_records=max_records,
             on_decision=on_decision,

@@ -1,5 +1,6 @@
 """ContactGuard online: rolling latent cache, decisions, short chunks, fail-safe verdicts, bad input."""
 
+import json
 import logging
 import math
 
@@ -385,3 +386,64 @@ def test_a_state_world_model_rolls_out_the_normalised_state_history(rng):
     guard.observe(observations[0])  # no state
     decision = guard.check(actions)
     assert decision.fail_safe and "lacks 'observation.state'" in decision.reason
+
+
+# ----- inference paths (world_model.fast) -------------------------------------------------------------------
+def test_an_approximate_path_round_trips_through_save_and_from_pretrained(world_model, probe, rng, tmp_path):
+    approximate = tiny_guard(world_model, probe, encode_path="int8", rollout_path="bf16")
+    assert approximate.active_paths == {"encode": "int8", "rollout": "bf16"}
+    root = approximate.save_pretrained(tmp_path / "g")
+    info = json.loads((root / "guard.json").read_text())
+    assert (info["encode_path"], info["rollout_path"]) == ("int8", "bf16")
+    loaded = ContactGuard.from_pretrained(root)
+    assert loaded.config == approximate.config and loaded.active_paths == approximate.active_paths
+    exact = ContactGuard.from_pretrained(root, encode_path="fp32", rollout_path="fp32")  # deployment override
+    assert exact.active_paths == {"encode": "fp32", "rollout": "fp32"}
+    observations, actions = frames(rng, 3), chunk("success", closure=10)
+    p_fail = {}
+    for name, guard in (("approximate", loaded), ("exact", exact)):
+        for observation in observations:
+            guard.observe(observation)
+        p_fail[name] = guard.check(actions).p_fail
+    assert p_fail["exact"] == pytest.approx(
+        reference_p_fail(world_model, probe, observations, actions), abs=1e-9
+    )
+    assert p_fail["approximate"] == pytest.approx(p_fail["exact"], abs=0.1)
+
+
+def test_a_guard_json_without_paths_loads_the_exact_ones(world_model, probe, tmp_path):
+    root = tiny_guard(world_model, probe).save_pretrained(tmp_path / "g")
+    info = json.loads((root / "guard.json").read_text())
+    del info["encode_path"], info["rollout_path"]  # written before the paths existed
+    (root / "guard.json").write_text(json.dumps(info))
+    guard = ContactGuard.from_pretrained(root)
+    assert (guard.config.encode_path, guard.config.rollout_path) == ("fp32", "fp32")
+
+
+def test_a_path_whose_dependency_is_missing_falls_back_at_load(
+    world_model, probe, rng, tmp_path, monkeypatch, caplog
+):
+    from lerobot_contactguard.world_model import fast
+
+    def no_compiler(*args, **kwargs):
+        raise RuntimeError("no C++ compiler")
+
+    monkeypatch.setattr(fast, "_load_or_compile_step", no_compiler)
+    root = tiny_guard(world_model, probe, rollout_path="compiled").save_pretrained(tmp_path / "g")
+    with caplog.at_level(logging.WARNING):
+        guard = ContactGuard.from_pretrained(root)
+    assert guard.config.rollout_path == "compiled" and guard.active_paths["rollout"] == "fp32"
+    assert "rollout_path='compiled' is unavailable here" in caplog.text
+    observations, actions = frames(rng, 3), chunk("failure", closure=10)
+    for observation in observations:
+        guard.observe(observation)
+    decision = guard.check(actions)
+    assert not decision.fail_safe
+    assert decision.p_fail == pytest.approx(
+        reference_p_fail(world_model, probe, observations, actions), abs=1e-9
+    )
+
+
+def test_guard_config_names_an_unknown_path():
+    with pytest.raises(ValueError, match="`encode_path` must be one of"):
+        GuardConfig(fps=30, encode_path="fp8")
