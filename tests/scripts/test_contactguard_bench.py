@@ -72,6 +72,9 @@ def test_tiny_bench_writes_every_row_with_positive_numbers(tmp_path: Path, monke
             "--threads=1",
             "--guard_horizon=6",
             "--guard_k_pre=4",
+            "--rollout_modes=[eager,rollout,rollout_bf16]",  # compiled: a minute of C++ compilation
+            "--guard_paths=[[fp32,fp32],[int8,bf16]]",
+            "--guard_ticks=3",
         ],
     )
     result = json.loads(output.read_text())
@@ -90,9 +93,22 @@ def test_tiny_bench_writes_every_row_with_positive_numbers(tmp_path: Path, monke
         _positive(row, ["encode_ms", "rollout_ms", "total_ms"])
         assert row["exact"] == (row["dtype"] == "float32")
 
+    for row in rollout:
+        _positive(row, ["cpu_ms", "x_vs_eager", "weight_GB_s", "GFLOP_s"])
+    encode = [row for row in rows if row["benchmark"] == "encode"]
+    assert [row["path"] for row in encode] == ["fp32", "bf16", "int8"]
+    for row in encode:
+        _positive(row, ["encode_ms", "x_vs_fp32", "GFLOP_s"])
+
     guard = [row for row in rows if row["benchmark"] == "guard"]
-    assert len(guard) == 1 and guard[0]["K"] == 6 and guard[0]["views"] == 3
-    _positive(guard[0], ["encode_ms", "decision_ms", "total_ms"])
+    assert [(row["encode_path"], row["rollout_path"]) for row in guard] == [
+        ("fp32", "fp32"),
+        ("int8", "bf16"),
+    ]
+    for row in guard:
+        assert row["K"] == 6 and row["views"] == 3 and 0 <= row["ticks_in_period"] <= 1
+        _positive(row, ["encode_ms", "decision_ms", "total_ms", "tick_ms_median"])
+    assert guard[0]["p_fail_change"] == 0
 
     assert not [row for row in rows if row["benchmark"] == "sim"]  # not selected
     for kind in ("train", "rollout", "guard"):
