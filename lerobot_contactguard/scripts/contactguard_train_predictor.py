@@ -20,7 +20,7 @@ logger = logging.getLogger("contactguard-train-predictor")
 
 
 def main() -> None:
-    logging.basicConfig(level=logging.INFO, format="%(name)s: %(message)s")
+    logging.basicConfig(level=logging.INFO, format="%(name)s: %(message)s", force=True)
     try:
         cfg = draccus.parse(config_class=TrainPredictorConfig)
         summary = run(cfg)
