@@ -406,8 +406,8 @@ def test_an_approximate_path_round_trips_through_save_and_from_pretrained(world_
             guard.observe(observation)
         p_fail[name] = guard.check(actions).p_fail
     assert p_fail["exact"] == pytest.approx(
-        reference_p_fail(world_model, probe, observations, actions), abs=1e-9
-    )
+        reference_p_fail(world_model, probe, observations, actions), abs=1e-6
+    )  # the same tolerance as the in-memory guard against this reference
     assert p_fail["approximate"] == pytest.approx(p_fail["exact"], abs=0.1)
 
 
@@ -440,8 +440,8 @@ def test_a_path_whose_dependency_is_missing_falls_back_at_load(
     decision = guard.check(actions)
     assert not decision.fail_safe
     assert decision.p_fail == pytest.approx(
-        reference_p_fail(world_model, probe, observations, actions), abs=1e-9
-    )
+        reference_p_fail(world_model, probe, observations, actions), abs=1e-6
+    )  # the fp32 path, within the tolerance of the in-memory guard against this reference
 
 
 def test_guard_config_names_an_unknown_path():
