@@ -11,7 +11,6 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import draccus
-from draccus.utils import ParsingError
 from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
 from lerobot_contactguard.attempts import (
@@ -22,6 +21,7 @@ from lerobot_contactguard.attempts import (
     extract_attempts,
     label_attempts,
 )
+from lerobot_contactguard.scripts.cli import cli_main
 
 logger = logging.getLogger("contactguard-attempts")
 
@@ -124,13 +124,10 @@ def run(cfg: AttemptsConfig) -> list:
     return attempts
 
 
-def main() -> None:
+@cli_main("contactguard-attempts")
+def main(argv: list[str] | None = None) -> None:
     logging.basicConfig(level=logging.INFO, format="%(name)s: %(message)s")
-    try:
-        run(draccus.parse(config_class=AttemptsConfig))
-    except (ValueError, KeyError, FileNotFoundError, ParsingError) as err:
-        cause = err.__cause__ if isinstance(err, ParsingError) and err.__cause__ else err
-        raise SystemExit(f"contactguard-attempts: error: {cause}") from err
+    run(draccus.parse(config_class=AttemptsConfig, args=argv))
 
 
 if __name__ == "__main__":

@@ -8,14 +8,18 @@ It loads both (checking that the guard's cameras and actions are the base policy
 base_policy/, guard/ and the base policy's processor files; it refuses an existing directory.
 """
 
+import json
 import logging
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import draccus
 
+from lerobot_contactguard.guard import GUARD_JSON, read_guard_info
 from lerobot_contactguard.guarded.configuration_contactguard_guarded import GuardedOptions
 from lerobot_contactguard.guarded.modeling_contactguard_guarded import compose_guarded
+from lerobot_contactguard.scripts.cli import cli_main
 
 
 @dataclass
@@ -51,11 +55,45 @@ class ComposeConfig(GuardedOptions):
                 raise ValueError(f"{name} must be an existing directory, got {value!r}.")
         if not self.output_dir:
             raise ValueError("--output_dir is required.")
+        if Path(self.output_dir).exists():
+            raise FileExistsError(f"--output_dir={self.output_dir} exists; compose writes a new directory.")
+        check_base_policy(Path(self.base_policy.path))
+        fps = read_guard_info(Path(self.guard.path))["fps"]
+        if self.fps is not None and not math.isclose(self.fps, fps):
+            raise ValueError(
+                f"--fps={self.fps:g} differs from the guard's {fps:g} fps ({Path(self.guard.path) / GUARD_JSON}): "
+                "its world model and k_pre / horizon count steps at that rate; run the robot at it."
+            )
 
 
-def main() -> None:
+NOT_BASE_POLICIES = {
+    "contactguard_wm": "a ContactGuard world model (it goes into the guard: contactguard-fit --world_model)",
+    "contactguard_guarded": "already a guarded policy (compose its base_policy/ instead)",
+}
+
+
+def check_base_policy(path: Path) -> None:
+    """The base policy directory holds a lerobot policy that plans actions (not a world model or a guard)."""
+    config = path / "config.json"
+    if not config.is_file():
+        raise FileNotFoundError(
+            f"--base_policy.path={path} has no config.json: not a lerobot policy directory."
+        )
+    try:
+        policy_type = json.loads(config.read_text()).get("type")
+    except (json.JSONDecodeError, AttributeError) as err:
+        raise ValueError(f"{config} is not a JSON object: {err}") from err
+    if policy_type in NOT_BASE_POLICIES:
+        raise ValueError(
+            f"--base_policy.path={path} is {NOT_BASE_POLICIES[policy_type]}, type {policy_type!r}; "
+            "the base policy is the one that plans the actions (act, diffusion, ...)."
+        )
+
+
+@cli_main("contactguard-compose")
+def main(argv: list[str] | None = None) -> None:
     logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
-    cfg = draccus.parse(ComposeConfig)
+    cfg = draccus.parse(ComposeConfig, args=argv)
     policy = compose_guarded(
         cfg.base_policy.path, cfg.guard.path, cfg.output_dir, action_feature_names=cfg.action_names,
         **cfg.options(),

@@ -8,21 +8,19 @@ report, whose path it prints. Finished steps are skipped on a rerun; ``--redo='[
 """
 
 import logging
-import sys
 
 import draccus
 
 from lerobot_contactguard.demo import DemoConfig, run_demo
+from lerobot_contactguard.scripts.cli import cli_main
 
 
+@cli_main(
+    "contactguard-demo", errors=(RuntimeError,)
+)  # RuntimeError: a pipeline step failed (its log is named)
 def main(argv: list[str] | None = None) -> None:
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
-    try:
-        cfg = draccus.parse(DemoConfig, args=argv)
-        report = run_demo(cfg)
-    except (ValueError, FileNotFoundError, RuntimeError) as err:
-        logging.error("%s", err)
-        sys.exit(2)
+    report = run_demo(draccus.parse(DemoConfig, args=argv))
     print(f"\nReport: {report.resolve()}")
 
 

@@ -10,7 +10,6 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import draccus
-from draccus.utils import ParsingError
 
 from lerobot_contactguard.attempts import (
     DatasetSource,
@@ -22,6 +21,7 @@ from lerobot_contactguard.attempts import (
 from lerobot_contactguard.features import AttemptFeatures
 from lerobot_contactguard.guard import ContactGuard, GuardMetadata
 from lerobot_contactguard.probe import FailureProbe, ProbeConfig
+from lerobot_contactguard.scripts.cli import cli_main
 from lerobot_contactguard.world_model import load_world_model
 
 logger = logging.getLogger("contactguard-fit")
@@ -158,14 +158,11 @@ def format_summary(probe: FailureProbe, counts: dict) -> str:
     return "\n".join(f"{k:<{width}}  {v}" for k, v in rows)
 
 
-def main() -> None:
+@cli_main("contactguard-fit")
+def main(argv: list[str] | None = None) -> None:
     logging.basicConfig(level=logging.INFO, format="%(name)s: %(message)s")
-    try:
-        cfg = draccus.parse(config_class=FitConfig)
-        guard = fit(cfg)
-    except (ValueError, KeyError, FileNotFoundError, ParsingError) as err:
-        cause = err.__cause__ if isinstance(err, ParsingError) and err.__cause__ else err
-        raise SystemExit(f"contactguard-fit: error: {cause}") from err
+    cfg = draccus.parse(config_class=FitConfig, args=argv)
+    guard = fit(cfg)
     logger.info("wrote guard directory %s (tau=%.4f)", cfg.output_dir, guard.tau)
 
 

@@ -8,15 +8,14 @@ from __future__ import annotations
 
 import json
 import logging
-import sys
 import time
 from dataclasses import dataclass
 
 import datasets
 import draccus
-from draccus.utils import ParsingError
 
-from lerobot_contactguard.sim.generate import SPLITS, GenerationConfig, GenerationInterrupted, generate
+from lerobot_contactguard.scripts.cli import cli_main
+from lerobot_contactguard.sim.generate import SPLITS, GenerationConfig, generate
 from lerobot_contactguard.sim.report import write_report
 
 logger = logging.getLogger("contactguard-sim")
@@ -65,26 +64,14 @@ def run(cfg: SimCommandConfig) -> dict:
     return report
 
 
+@cli_main("contactguard-sim")
 def main(argv: list[str] | None = None) -> None:
     """Console entry point; bad input and interruptions end with a one-line error and exit code 2 / 130."""
     logging.basicConfig(
         level=logging.INFO, format="%(asctime)s %(levelname)s %(name)s: %(message)s", force=True
     )
     datasets.disable_progress_bars()  # one tqdm bar (episodes) instead of one per saved episode
-    try:
-        cfg = draccus.parse(SimCommandConfig, args=argv)
-    except ParsingError as err:  # draccus wraps our configs' __post_init__ errors: show the cause
-        cause = err.__cause__.__cause__ or err.__cause__ or err
-        logger.error("%s", cause)
-        sys.exit(2)
-    try:
-        run(cfg)
-    except GenerationInterrupted as err:
-        logger.error("%s", err)
-        sys.exit(130)
-    except (ValueError, FileExistsError, FileNotFoundError, NotADirectoryError) as err:
-        logger.error("%s", err)
-        sys.exit(2)
+    run(draccus.parse(SimCommandConfig, args=argv))
 
 
 if __name__ == "__main__":

@@ -12,6 +12,9 @@ from lerobot_contactguard.scripts.contactguard_attempts import AttemptsConfig, m
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # tests/: shared test helpers
 from attempts.grasp_data import make_grasp_dataset, piper_root_or_skip
+from helpers.cli import main_error
+
+PROG = "contactguard-attempts"
 
 ENV = {**os.environ, "HF_HUB_OFFLINE": "1"}
 
@@ -71,9 +74,6 @@ def test_gripper_name_not_in_action_names(tmp_path):
         run(AttemptsConfig(dataset=DatasetSource(root=root), trigger=trigger))
 
 
-def test_cli_reports_bad_flags_in_one_line(monkeypatch, tmp_path):
-    monkeypatch.setattr(
-        sys, "argv", ["contactguard-attempts", "--trigger.preset=ur5", f"--dataset.root={tmp_path}"]
-    )
-    with pytest.raises(SystemExit, match="error: Unknown trigger preset 'ur5'"):
-        main()
+def test_cli_reports_bad_flags_in_one_line(capsys, tmp_path):
+    argv = ["--trigger.preset=ur5", f"--dataset.root={tmp_path}"]
+    assert "Unknown trigger preset 'ur5'" in main_error(main, argv, capsys, PROG)

@@ -18,6 +18,7 @@ from lerobot_contactguard.world_model.configuration_contactguard_wm import Conta
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # tests/: shared test helpers
 from attempts.grasp_data import make_grasp_dataset
+from helpers.cli import main_error
 
 ENV = {**os.environ, "HF_HUB_OFFLINE": "1"}
 TINY = {"depth": 1, "patch_size": 8, "embed_dim": 48, "num_heads": 2}
@@ -111,11 +112,9 @@ def _kwargs(base, out, val):
     }
 
 
-def test_cli_refuses_a_non_empty_output_dir(monkeypatch, tmp_path):
+def test_cli_refuses_a_non_empty_output_dir(capsys, tmp_path):
     (tmp_path / "guard").mkdir()
     (tmp_path / "guard" / "notes.txt").write_text("keep me")
-    argv = ["contactguard-fit", f"--world_model={tmp_path}", f"--output_dir={tmp_path / 'guard'}"]
-    monkeypatch.setattr(sys, "argv", argv)
-    with pytest.raises(SystemExit, match="exists and is not empty"):
-        main()
+    argv = [f"--world_model={tmp_path}", f"--output_dir={tmp_path / 'guard'}"]
+    assert "exists and is not empty" in main_error(main, argv, capsys, "contactguard-fit")
     assert (tmp_path / "guard" / "notes.txt").read_text() == "keep me"

@@ -6,7 +6,11 @@ from pathlib import Path
 
 import pytest
 
+from helpers.cli import main_error
+
 from lerobot_contactguard.scripts.contactguard_sim import main
+
+PROG = "contactguard-sim"
 
 
 @pytest.mark.parametrize(
@@ -20,10 +24,7 @@ from lerobot_contactguard.scripts.contactguard_sim import main
 )
 def test_bad_flags_exit_with_a_clear_error(tmp_path: Path, capsys, flag: str, message: str):
     out = tmp_path / "out"
-    with pytest.raises(SystemExit) as exit_info:
-        main([f"--output_dir={out}", flag])
-    assert exit_info.value.code == 2
-    assert f"ERROR contactguard-sim: {message}" in capsys.readouterr().err
+    assert message in main_error(main, [f"--output_dir={out}", flag], capsys, PROG)
     assert not out.exists()
 
 
@@ -31,9 +32,6 @@ def test_existing_output_folder_is_refused(tmp_path: Path, capsys):
     out = tmp_path / "mine"
     out.mkdir()
     (out / "keep.txt").write_text("user data")
-    with pytest.raises(SystemExit) as exit_info:
-        main([f"--output_dir={out}", "--workers=1"])
-    assert exit_info.value.code == 2
-    err = capsys.readouterr().err
+    err = main_error(main, [f"--output_dir={out}", "--workers=1"], capsys, PROG)
     assert "refusing to overwrite" in err and str(out) in err
     assert sorted(p.name for p in out.iterdir()) == ["keep.txt"]
