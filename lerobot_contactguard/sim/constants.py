@@ -43,3 +43,6 @@ ATTEMPTS_FILE = "meta/contactguard_attempts.jsonl"
 
 MANIFEST_FILE = "meta/contactguard_split.json"
 """Generation manifest of one split (config, seeds, progress), relative to a dataset root."""
+
+SPLITS = ("world_model", "probe_train", "probe_val", "probe_test")
+"""Dataset splits in generation order; the index of a split enters its episode seeds."""

@@ -5,6 +5,10 @@ Output layout under ``output_dir``: one LeRobot dataset per split (``world_model
 and ``meta/contactguard_split.json`` (the generation manifest: config, progress, completion).
 Episode ``i`` of split ``s`` is simulated from a seed derived from (seed, s, i) alone, so a dataset is
 the same whatever the number of workers, and an interrupted run resumes exactly where it stopped.
+``contactguard_sim.json`` at the top of ``output_dir`` lists what contactguard-sim wrote there (its split
+folders, ``report/``): ``overwrite`` removes only those, and ``resume`` regenerates a listed split that a hard
+kill left without its manifest. Ctrl-C and SIGTERM are held back while an episode, a split's creation or its
+finalisation is being written, so an interrupt at any moment leaves a resumable output.
 """
 
 from __future__ import annotations
@@ -15,24 +19,25 @@ import multiprocessing as mp
 import shutil
 import signal
 from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import numpy as np
 from tqdm import tqdm
 
-from lerobot_contactguard.sim.constants import ATTEMPTS_FILE, JOINT_NAMES, MANIFEST_FILE
+from lerobot_contactguard.sim.constants import ATTEMPTS_FILE, JOINT_NAMES, MANIFEST_FILE, SPLITS
 from lerobot_contactguard.sim.episode import EpisodeRecord, EpisodeRunner
 from lerobot_contactguard.sim.outcome import OutcomeConfig
+from lerobot_contactguard.sim.output import RUN_MANIFEST, owned_entries, record_entry
 from lerobot_contactguard.sim.perturbations import PerturbationDistribution
 from lerobot_contactguard.sim.scene import SceneConfig
 from lerobot_contactguard.sim.scripted_policy import ScriptedPickConfig
 
 logger = logging.getLogger(__name__)
 
-SPLITS = ("world_model", "probe_train", "probe_val", "probe_test")
-"""Dataset splits in generation order; the index of a split enters its episode seeds."""
 ROBOT_TYPE = "contactguard_aloha_sim"
+
 TASK_TEXT = {"transfer_cube": "Pick up the red cube with the right arm and hold it."}
 
 
@@ -201,12 +206,20 @@ class SplitWriter:
 
         repo_id = f"{self.cfg.repo_prefix}_{self.split}"
         manifest = self.read_manifest()
+        if manifest is not None and manifest["content"] == self.cfg.content_key():
+            problem = self._inconsistency(manifest)
+            if problem or manifest["episodes_done"] == 0:  # nothing to keep: start the split afresh
+                self._discard(problem or "no episode was finished")
+                manifest = None
         if manifest is None:
             if self.root.exists():
-                raise FileExistsError(
-                    f"{self.root} exists but has no {MANIFEST_FILE}: a run was killed without a clean stop. "
-                    f"Delete {self.root} to regenerate this split (finished splits are kept)."
-                )
+                if self.split not in owned_entries(self.cfg.output_dir):
+                    raise FileExistsError(
+                        f"{self.root} exists but has no {MANIFEST_FILE}: a run was killed without a clean "
+                        f"stop. Delete {self.root} to regenerate this split (finished splits are kept)."
+                    )
+                self._discard(f"it has no {MANIFEST_FILE} (a run was killed without a clean stop)")
+            record_entry(self.cfg.output_dir, self.split)
             self.dataset = LeRobotDataset.create(
                 repo_id,
                 fps=self.cfg.scene.fps,
@@ -222,12 +235,30 @@ class SplitWriter:
                 f"Cannot resume {self.root}: it was generated with a different config. Use the same flags, "
                 f"or a new output_dir, or overwrite=true."
             )
-        self.rows = [json.loads(line) for line in (self.root / ATTEMPTS_FILE).read_text().splitlines()]
+        self.rows = self._read_rows()
         done = manifest["episodes_done"]
         if done < self.n_episodes:
             self.dataset = LeRobotDataset.resume(repo_id, root=self.root, image_writer_threads=2)
             self.manifest_path.unlink()  # in progress again: a hard kill now leaves no stale manifest
         return done
+
+    def _read_rows(self) -> list[dict]:
+        path = self.root / ATTEMPTS_FILE
+        return [json.loads(line) for line in path.read_text().splitlines()] if path.is_file() else []
+
+    def _inconsistency(self, manifest: dict) -> str | None:
+        """Why a split's manifest, attempts file and dataset disagree on the episodes done, or None."""
+        done, rows = manifest["episodes_done"], len(self._read_rows())
+        info = self.root / "meta" / "info.json"
+        saved = json.loads(info.read_text())["total_episodes"] if info.is_file() else 0
+        if rows != done or saved != done:
+            return f"its manifest says {done} episodes, {ATTEMPTS_FILE} has {rows} and the dataset {saved}"
+        return None
+
+    def _discard(self, why: str) -> None:
+        """Delete this split's folder (contactguard-sim wrote it) to regenerate it from its seeds."""
+        logger.warning("%s: %s; regenerating this split from its seeds", self.root, why)
+        shutil.rmtree(self.root)
 
     def write(self, record: EpisodeRecord) -> None:
         """Append one episode to the dataset and its attempt row to the attempts file."""
@@ -268,71 +299,141 @@ class SplitWriter:
 
 
 def prepare_output(cfg: GenerationConfig) -> None:
-    """Refuse to touch an existing output folder unless ``resume`` or ``overwrite`` says so."""
+    """Refuse to touch an existing output folder unless ``resume`` or ``overwrite`` says so; ``overwrite``
+    deletes only what contactguard-sim wrote there and refuses a folder holding nothing of it."""
     out = cfg.output_dir
     if out.exists() and not out.is_dir():
         raise NotADirectoryError(f"output_dir={out} exists and is not a directory.")
-    if out.exists() and any(out.iterdir()):
-        if cfg.overwrite:
-            logger.warning("overwrite=true: deleting %s", out)
-            shutil.rmtree(out)
-        elif not cfg.resume:
-            raise FileExistsError(
-                f"output_dir={out} already exists and is not empty; refusing to overwrite it. Pass "
-                f"--resume=true to continue an interrupted run, --overwrite=true to replace it, or choose "
-                f"another --output_dir."
-            )
-    elif cfg.resume:
+    present = sorted(p.name for p in out.iterdir()) if out.exists() else []
+    owned = owned_entries(out) if present else set()
+    foreign = [name for name in present if name not in owned]
+    if present and (cfg.overwrite or cfg.resume) and not owned:
+        raise FileExistsError(
+            f"output_dir={out} holds no contactguard-sim output (it has {foreign[:5]}); "
+            f"{'overwrite' if cfg.overwrite else 'resume'}=true only touches what contactguard-sim wrote. "
+            f"Choose another --output_dir."
+        )
+    if present and cfg.overwrite:
+        if foreign:
+            logger.warning("overwrite=true: keeping %s in %s (not written by contactguard-sim)", foreign, out)
+        for name in sorted(owned - {RUN_MANIFEST}):
+            logger.warning("overwrite=true: deleting %s", out / name)
+            shutil.rmtree(out / name)
+        (out / RUN_MANIFEST).unlink(missing_ok=True)
+    elif present and not cfg.resume:
+        raise FileExistsError(
+            f"output_dir={out} already exists and is not empty; refusing to overwrite it. Pass "
+            f"--resume=true to continue an interrupted run, --overwrite=true to replace it, or choose "
+            f"another --output_dir."
+        )
+    elif not out.exists() and cfg.resume:
         raise FileNotFoundError(f"resume=true but output_dir={out} has nothing to resume.")
     out.mkdir(parents=True, exist_ok=True)
+    for name in sorted(owned - {RUN_MANIFEST}) if cfg.resume else []:
+        record_entry(out, name)  # an output of an older version: list its entries
 
 
-def _raise_interrupt(signum, frame) -> None:
-    raise KeyboardInterrupt
+class _Interrupts:
+    """Ctrl-C / SIGTERM as KeyboardInterrupt, held back inside ``atomic()`` blocks and raised at their end;
+    once an interrupt is raised, later ones are ignored while the run finishes writing."""
+
+    def __init__(self) -> None:
+        self.depth = 0
+        self.pending: int | None = None
+        self.stopping = False
+
+    def handler(self, signum, frame) -> None:
+        name = signal.Signals(signum).name
+        if self.stopping:
+            logger.warning("%s ignored: saving what is done, then stopping", name)
+        elif self.depth:
+            self.pending = signum
+        else:
+            self.stopping = True
+            raise KeyboardInterrupt(name)
+
+    @contextmanager
+    def atomic(self):
+        self.depth += 1
+        try:
+            yield
+        finally:
+            self.depth -= 1
+        if not self.depth and self.pending is not None and not self.stopping:
+            self.stopping = True
+            raise KeyboardInterrupt(signal.Signals(self.pending).name)
+
+    @contextmanager
+    def installed(self):
+        previous = {sig: signal.signal(sig, self.handler) for sig in (signal.SIGINT, signal.SIGTERM)}
+        try:
+            yield self
+        finally:
+            for sig, handler in previous.items():
+                signal.signal(sig, handler)
 
 
 def generate(cfg: GenerationConfig) -> dict[str, Path]:
     """Write every split that has episodes (a split of 0 episodes gets no folder); returns split -> dataset
-    root for those. Ctrl-C / SIGTERM stop cleanly (resumable, also with more episodes per split)."""
-    prepare_output(cfg)
+    root for those. Ctrl-C / SIGTERM stop cleanly at any moment (resumable, also with more episodes per
+    split): ``GenerationInterrupted``."""
     seeds = {
         s: [episode_seed(cfg.seed, s, i) for i in range(n)] for s, n in cfg.episodes_per_split().items() if n
     }
     all_seeds = [x for v in seeds.values() for x in v]
     if len(set(all_seeds)) != len(all_seeds):
         raise RuntimeError(f"Episode seed collision for seed={cfg.seed}; choose another seed.")
-    previous = signal.signal(signal.SIGTERM, _raise_interrupt)
-    progress = tqdm(total=len(all_seeds), desc="contactguard-sim", unit="episode")
-    simulator = _Simulator(cfg)
-    try:
-        for split, split_seeds in seeds.items():
-            _generate_split(cfg, split, split_seeds, progress, simulator)
-    finally:
-        simulator.close()
-        progress.close()
-        signal.signal(signal.SIGTERM, previous)
+    with _Interrupts().installed() as interrupts:
+        try:
+            with interrupts.atomic():
+                prepare_output(cfg)
+            _generate_splits(cfg, seeds, interrupts)
+        except KeyboardInterrupt as err:  # outside a split (a split raises GenerationInterrupted itself)
+            raise GenerationInterrupted(
+                f"Interrupted ({err}) between splits; every finished episode is saved. Rerun the same "
+                f"command with --resume=true to continue."
+            ) from err
     return {split: cfg.output_dir / split for split in seeds}
 
 
+def _generate_splits(cfg: GenerationConfig, seeds: dict[str, list[int]], interrupts: _Interrupts) -> None:
+    progress = tqdm(total=sum(map(len, seeds.values())), desc="contactguard-sim", unit="episode")
+    simulator = _Simulator(cfg)
+    try:
+        for split, split_seeds in seeds.items():
+            _generate_split(cfg, split, split_seeds, progress, simulator, interrupts)
+    finally:
+        simulator.close()
+        progress.close()
+
+
 def _generate_split(
-    cfg: GenerationConfig, split: str, seeds: list[int], progress: tqdm, simulator: _Simulator
+    cfg: GenerationConfig,
+    split: str,
+    seeds: list[int],
+    progress: tqdm,
+    simulator: _Simulator,
+    interrupts: _Interrupts,
 ) -> None:
     writer = SplitWriter(cfg, split)
-    done = writer.open()
-    progress.update(done)
-    if done >= len(seeds):
-        logger.info("%s: complete (%d episodes), skipped", split, done)
-        return
-    progress.set_postfix(split=split)
     try:
+        with interrupts.atomic():
+            done = writer.open()
+        progress.update(done)
+        if done >= len(seeds):
+            logger.info("%s: complete (%d episodes), skipped", split, done)
+            return
+        progress.set_postfix(split=split)
         for record in simulator.records(seeds[done:]):
-            writer.write(record)
+            with interrupts.atomic():
+                writer.write(record)
             progress.update(1)
     except KeyboardInterrupt as err:
-        writer.close()
+        writer.close()  # later interrupts are ignored until the split is finalised
         raise GenerationInterrupted(
-            f"Interrupted in split {split!r} after {len(writer.rows)}/{len(seeds)} episodes; every finished "
-            f"episode is saved. Rerun the same command with --resume=true to continue."
+            f"Interrupted ({err}) in split {split!r} after {len(writer.rows)}/{len(seeds)} episodes; every "
+            f"finished episode is saved. Rerun the same command with --resume=true to continue."
         ) from err
-    writer.close()
+    with interrupts.atomic():
+        writer.close()
     logger.info("%s: %d episodes written to %s", split, len(writer.rows), writer.root)

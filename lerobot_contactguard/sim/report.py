@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from lerobot_contactguard.sim.constants import ATTEMPTS_FILE, FAILURE_KINDS
+from lerobot_contactguard.sim.output import record_entry
 
 PICTURE_OFFSETS = (-8, 0, 8, 16)
 """Frames relative to closure shown in the pictures."""
@@ -103,6 +104,7 @@ def write_report(output_dir: Path, splits: list[str], extra: dict | None = None)
         entry["picture"] = picture.name if shown else None
         entry["picture_episodes"] = shown
         report["splits"][split] = entry
+    record_entry(output_dir, report_dir.name)  # overwrite=true may delete it, and only what is listed
     report_dir.mkdir(parents=True, exist_ok=True)
     (report_dir / "report.json").write_text(json.dumps(report, indent=2))
     (report_dir / "report.md").write_text(_markdown(report))

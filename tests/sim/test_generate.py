@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 import torch
-from helpers.sim import BENCHMARK_EPISODES, BENCHMARK_SEED, TINY_PX, load_split
+from helpers.sim import BENCHMARK_EPISODES, BENCHMARK_SEED, TINY_PX, assert_same_split, load_split
 
 from lerobot_contactguard.sim.constants import (
     CAMERA_NAMES,
@@ -105,14 +105,7 @@ def _small_config(output_dir: Path, workers: int, seed: int = BENCHMARK_SEED) ->
 
 
 def _assert_same_split(root_a: Path, root_b: Path):
-    a, b = load_split(root_a, "world_model"), load_split(root_b, "world_model")
-    assert len(a) == len(b)
-    for key in ("action", "observation.state", "episode_success"):
-        assert torch.equal(torch.stack(list(a.hf_dataset[key])), torch.stack(list(b.hf_dataset[key])))
-    for idx in (0, len(a) // 2, len(a) - 1):
-        for cam in CAMERA_NAMES:
-            assert torch.equal(a[idx][f"observation.images.{cam}"], b[idx][f"observation.images.{cam}"])
-    assert read_attempts(root_a / "world_model") == read_attempts(root_b / "world_model")
+    assert_same_split(root_a, root_b, "world_model")
 
 
 @pytest.mark.slow
