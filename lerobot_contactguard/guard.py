@@ -34,9 +34,11 @@ import lerobot
 import numpy as np
 import torch
 import torch.nn.functional as F
+from draccus.utils import ParsingError
 from huggingface_hub import HfApi, snapshot_download
 from huggingface_hub.errors import HFValidationError, LocalEntryNotFoundError
 from lerobot.utils.constants import OBS_STATE
+from safetensors import SafetensorError
 from torch import Tensor
 
 from . import __version__
@@ -60,6 +62,15 @@ REQUIRED_FILES = (
 )
 CAMERA_PREFIX = "observation.images."
 FAIL_SAFE_VERDICTS = ("abort", "pass")
+GUARD_JSON_KEYS = (
+    "format_version", "fps", "k_pre", "horizon", "fail_safe_verdict", "latency_budget_ms", "tau", "trigger",
+    "camera_keys", "action_names", "world_model_fingerprint", "metadata",
+)  # fmt: skip
+"""The guard.json entries ``from_pretrained`` reads (``action_range`` and ``frame_shapes`` are optional)."""
+RANGE_MARGIN = 0.5
+"""A chunk value is out of range beyond min - margin x (max - min) or max + margin x (max - min)."""
+DERIVED_RANGE_STDS = 10.0
+"""Without the training min/max, the range is the world model's action mean +- this many std."""
 
 Verdict = Literal["pass", "abort", "no_closure", "not_yet"]
 
@@ -205,6 +216,12 @@ class ContactGuard:
         trigger: finds the first open-to-close gripper transition in a chunk (robot units).
         k_pre, horizon, fps, fail_safe_verdict, latency_budget_ms: see :class:`GuardConfig`.
         metadata: provenance and results for guard.json and the model card (:class:`GuardMetadata` or dict).
+        action_range: ``{"min": [...], "max": [...]}``, per action, in robot units, of the training data
+            (contactguard-fit stores the dataset's); a chunk value beyond it by more than ``RANGE_MARGIN``
+            x its span (normalised units, a gripper scaled by 100) gets the fail-safe verdict. None: the world
+            model's action mean +- ``DERIVED_RANGE_STDS`` std.
+        frame_shapes: camera key -> ``[H, W]`` of the training frames (contactguard-fit stores the dataset's);
+            a frame of another size fails ``observe``. None: any size (views are resized).
         max_records: decisions kept in :attr:`records` (oldest dropped first). Default 1000.
         on_decision: called with every Decision (e.g. to write JSON lines); its errors are logged, not raised.
 
@@ -236,6 +253,8 @@ class ContactGuard:
         fail_safe_verdict: str = "abort",
         latency_budget_ms: float | None = None,
         metadata: GuardMetadata | Mapping[str, Any] | None = None,
+        action_range: Mapping[str, Sequence[float]] | None = None,
+        frame_shapes: Mapping[str, Sequence[int]] | None = None,
         max_records: int = 1000,
         on_decision: Callable[[Decision], None] | None = None,
     ):
@@ -254,9 +273,14 @@ class ContactGuard:
         self.trigger = trigger
         _check_probe(probe, self.fingerprint, self.config, world_model.config.latent_dim)
         _check_trigger(trigger, self.action_names)
+        self.action_range = _action_range(action_range, world_model, self.action_names)
+        self.frame_shapes = _frame_shapes(frame_shapes, self.camera_keys)
+        low, high = (torch.tensor(self.action_range[k], dtype=torch.float32) for k in ("min", "max"))
+        self._allowed = (low - RANGE_MARGIN * (high - low), high + RANGE_MARGIN * (high - low))  # 2 x (A,)
         self.records: deque[Decision] = deque(maxlen=max_records)
         self.on_decision = on_decision
         self._counts: Counter[str] = Counter()  # verdicts since construction
+        self._fail_safe_counts: Counter[str] = Counter()  # fail-safe decisions by cause
         self._scored = 0  # decisions with a P(fail) since construction
         self._scored_ms_sum = 0.0
         self._scored_ms_max = 0.0
@@ -304,16 +328,20 @@ class ContactGuard:
         try:
             decision = self._decide(chunk, start)
         except Exception as err:  # fail safe: the control loop must not crash
-            decision = self._fail_safe(start, None, None, f"{type(err).__name__}: {err}")
+            kind = "bad_chunk" if isinstance(err, ValueError) else "error"
+            decision = self._fail_safe(start, None, None, f"{type(err).__name__}: {err}", kind=kind)
         self._record(decision)
         return decision
 
     def summary(self) -> dict[str, Any]:
-        """Verdict counts since construction; mean and worst latency of decisions with a P(fail) (ms)."""
+        """Verdict counts since construction, fail-safe decisions by cause (``non_finite``,
+        ``out_of_range``, ``bad_chunk``, ``no_observation``, ``latency``, ``error``); mean and worst latency
+        of decisions with a P(fail) (ms)."""
         scored = self._scored
         return {
             "decisions": sum(self._counts.values()),
             "verdicts": dict(self._counts),
+            "fail_safe": dict(self._fail_safe_counts),
             "scored": scored,
             "mean_latency_ms": self._scored_ms_sum / scored if scored else None,
             "max_latency_ms": self._scored_ms_max if scored else None,
@@ -372,12 +400,22 @@ class ContactGuard:
                     f"the observation has {sorted(observation)}."
                 )
             value = observation[key] if key in observation else observation[short]
-            views.append(_frame(key, value, self.device))
+            view = _frame(key, value, self.device)
+            expected = self.frame_shapes.get(key)
+            if expected is not None and list(view.shape[1:]) != list(expected):
+                raise ValueError(
+                    f"{key!r}: frame is {view.shape[1]}x{view.shape[2]} (H x W), the world model was trained "
+                    f"on {expected[0]}x{expected[1]} frames: set the camera to that size."
+                )
+            views.append(view)
         return views
 
     # ----- decision ------------------------------------------------------------------------------------------
     def _decide(self, chunk: Tensor | np.ndarray, start: float) -> Decision:
         actions = self._chunk(chunk)  # (T, A) float32, robot units, on the world model's device
+        problem, kind = self._unusable(actions)
+        if problem:
+            return self._fail_safe(start, None, None, problem, kind=kind)
         offset = self.trigger.first_closure(actions)
         if offset is None:
             return self._decision(
@@ -389,9 +427,10 @@ class ContactGuard:
         try:
             p_fail, padded, note = self._score(actions)
         except Exception as err:  # fail safe, keeping the closure offset in the record
-            return self._fail_safe(start, offset, None, f"{type(err).__name__}: {err}")
+            kind = "no_observation" if isinstance(err, GuardFault) else "error"
+            return self._fail_safe(start, offset, None, f"{type(err).__name__}: {err}", kind=kind)
         if not math.isfinite(p_fail):
-            return self._fail_safe(start, offset, None, f"P(fail) is {p_fail}", padded)
+            return self._fail_safe(start, offset, None, f"P(fail) is {p_fail}", padded, kind="non_finite")
         verdict = "abort" if p_fail > self.tau else "pass"
         sign = ">" if verdict == "abort" else "<="
         reason = f"P(fail)={p_fail:.4f} {sign} tau={self.tau:.4f}, closure {offset} steps ahead{note}"
@@ -399,8 +438,36 @@ class ContactGuard:
         budget = self.config.latency_budget_ms
         if budget is not None and decision.latency_ms > budget:
             reason = f"decision took {decision.latency_ms:.1f} ms > budget {budget} ms ({reason})"
-            return self._fail_safe(start, offset, p_fail, reason, padded)
+            return self._fail_safe(start, offset, p_fail, reason, padded, kind="latency")
         return decision
+
+    def _unusable(self, actions: Tensor) -> tuple[str | None, str | None]:
+        """Why a chunk (T, A) cannot be judged (a non-finite value anywhere, a value among the first K far
+        outside the training range: normalised units, a rescaled gripper), and the fail-safe cause;
+        (None, None) if usable."""
+        finite = torch.isfinite(actions)  # (T, A)
+        if not finite.all():
+            steps, dims = torch.nonzero(~finite, as_tuple=True)
+            names = sorted({self.action_names[int(d)] for d in dims})
+            return (
+                f"chunk has {int((~finite).sum())} non-finite values (NaN/inf) at steps "
+                f"{sorted(set(steps.tolist()))[:10]}, actions {names}",
+                "non_finite",
+            )
+        low, high = (bound.to(actions.device) for bound in self._allowed)
+        judged = actions[: self.config.horizon]  # (<=K, A): the actions the guard rolls out
+        outside = (judged < low) | (judged > high)
+        if outside.any():
+            step, dim = (int(i) for i in torch.nonzero(outside)[0])
+            trained = f"{self.action_range['min'][dim]:.4g}..{self.action_range['max'][dim]:.4g}"
+            return (
+                f"chunk is far outside the training action range ({int(outside.sum())} values): "
+                f"{self.action_names[dim]!r} = {float(actions[step, dim]):.4g} at step {step}, trained on "
+                f"{trained}, accepted {float(low[dim]):.4g}..{float(high[dim]):.4g}; chunks must be in robot "
+                "units (not normalised, not rescaled)",
+                "out_of_range",
+            )
+        return None, None
 
     def _chunk(self, chunk: Tensor | np.ndarray) -> Tensor:
         """(T, A) or (1, T, A) -> (T, A) float32 on the world model's device; names a wrong shape."""
@@ -449,8 +516,15 @@ class ContactGuard:
         return Decision(self._tick, offset, p_fail, self.tau, verdict, latency_ms, reason, padded, fail_safe)
 
     def _fail_safe(
-        self, start: float, offset: int | None, p_fail: float | None, why: str, padded: bool = False
+        self,
+        start: float,
+        offset: int | None,
+        p_fail: float | None,
+        why: str,
+        padded: bool = False,
+        kind: str = "error",
     ) -> Decision:
+        self._fail_safe_counts[kind] += 1
         reason = f"fail-safe {self.config.fail_safe_verdict}: {why}"
         logger.warning("ContactGuard tick %d: %s", self._tick, reason)
         return self._decision(start, offset, p_fail, self.config.fail_safe_verdict, reason, padded, True)
@@ -482,6 +556,8 @@ class ContactGuard:
             "action_names": self.action_names,
             "world_model": _world_model_summary(self.world_model),
             "world_model_fingerprint": self.fingerprint,
+            "action_range": self.action_range,
+            "frame_shapes": self.frame_shapes or None,
             "probe_metrics": self.probe.val_metrics,
             "metadata": asdict(self.metadata),
         }
@@ -553,7 +629,7 @@ class ContactGuard:
         """
         root = resolve_guard_dir(repo_id_or_dir, revision=revision, cache_dir=cache_dir, token=token)
         info = read_guard_info(root)
-        world_model = load_world_model(root / WORLD_MODEL_DIR, device=device)
+        world_model = load_checked_world_model(root / WORLD_MODEL_DIR, device=device)
         fingerprint = world_model.fingerprint()
         if fingerprint != info["world_model_fingerprint"]:
             raise ValueError(
@@ -561,7 +637,7 @@ class ContactGuard:
                 f"records {info['world_model_fingerprint'][:16]}...: the world model was replaced or altered."
             )
         _check_recorded(info, world_model, root)
-        probe = FailureProbe.load(root, expected_fingerprint=fingerprint)
+        probe = _load_probe(root, fingerprint)
         if not math.isclose(probe.tau, info["tau"], rel_tol=0, abs_tol=1e-12):
             raise ValueError(
                 f"{root / PROBE_META} has tau={probe.tau}, {root / GUARD_JSON} has tau={info['tau']}."
@@ -576,6 +652,8 @@ class ContactGuard:
             fail_safe_verdict=fail_safe_verdict or info["fail_safe_verdict"],
             latency_budget_ms=info["latency_budget_ms"] if latency_budget_ms is None else latency_budget_ms,
             metadata=GuardMetadata.from_dict(info["metadata"]),
+            action_range=info.get("action_range"),
+            frame_shapes=info.get("frame_shapes"),
             max_records=max_records,
             on_decision=on_decision,
         )
@@ -605,9 +683,15 @@ def resolve_guard_dir(
 
 def read_guard_info(root: Path) -> dict[str, Any]:
     """guard.json of a guard directory, after checking its format version and the required files."""
-    if not (root / GUARD_JSON).is_file():
+    path = root / GUARD_JSON
+    if not path.is_file():
         raise FileNotFoundError(f"{root} has no {GUARD_JSON}: not a ContactGuard directory.")
-    info = json.loads((root / GUARD_JSON).read_text())
+    try:
+        info = json.loads(path.read_text())
+    except (json.JSONDecodeError, UnicodeDecodeError) as err:
+        raise ValueError(f"{path} is not valid JSON ({err}): the guard directory is damaged.") from err
+    if not isinstance(info, dict):
+        raise ValueError(f"{path} must hold a JSON object, got {type(info).__name__}.")
     version = info.get("format_version")
     if not isinstance(version, int) or version > GUARD_FORMAT_VERSION:
         raise ValueError(
@@ -618,7 +702,48 @@ def read_guard_info(root: Path) -> dict[str, Any]:
     missing = [name for name in REQUIRED_FILES if not (root / name).is_file()]
     if missing:
         raise FileNotFoundError(f"Guard directory {root} lacks {missing}.")
+    absent = [key for key in GUARD_JSON_KEYS if key not in info]
+    if absent:
+        raise ValueError(
+            f"{path} lacks {absent} (contactguard-fit writes them): the guard.json is incomplete."
+        )
     return info
+
+
+def load_checked_world_model(path: str | Path, device: str = "cpu") -> ContactGuardWMPolicy:
+    """``load_world_model``, with a damaged checkpoint (truncated weights, a broken config.json, a config
+    that no longer matches the weights) named in one ValueError instead of a library traceback."""
+    path = Path(path)
+    try:
+        return load_world_model(path, device=device)
+    except SafetensorError as err:
+        raise ValueError(
+            f"{path / 'model.safetensors'} cannot be read ({err}): truncated or damaged."
+        ) from err
+    except (json.JSONDecodeError, ParsingError) as err:
+        raise ValueError(f"{path / 'config.json'} is not a valid world-model config: {err}") from err
+    except RuntimeError as err:
+        if "state_dict" not in str(err):
+            raise
+        first = next((line.strip() for line in str(err).splitlines()[1:] if line.strip()), str(err))
+        raise ValueError(
+            f"{path / 'config.json'} does not match the weights in {path / 'model.safetensors'} ({first}): "
+            "the config was edited or belongs to another checkpoint."
+        ) from err
+
+
+def _load_probe(root: Path, fingerprint: str) -> FailureProbe:
+    """``FailureProbe.load`` naming a damaged probe.safetensors / probe.json."""
+    try:
+        return FailureProbe.load(root, expected_fingerprint=fingerprint)
+    except SafetensorError as err:
+        raise ValueError(f"{root / PROBE_WEIGHTS} cannot be read ({err}): truncated or damaged.") from err
+    except json.JSONDecodeError as err:
+        raise ValueError(f"{root / PROBE_META} is not valid JSON ({err}).") from err
+    except KeyError as err:
+        raise ValueError(
+            f"{root / PROBE_WEIGHTS} or {root / PROBE_META} lacks {err} (contactguard-fit writes it)."
+        ) from err
 
 
 def _check_recorded(info: Mapping[str, Any], world_model: ContactGuardWMPolicy, root: Path) -> None:
@@ -689,6 +814,39 @@ def _check_trigger(trigger: GripperTrigger, action_names: list[str]) -> None:
             )
 
 
+def _action_range(
+    action_range: Mapping[str, Sequence[float]] | None, world_model: ContactGuardWMPolicy, names: list[str]
+) -> dict[str, list[float]]:
+    """The training action range {"min": (A,), "max": (A,)} in robot units, checked; or derived from the
+    world model's action mean and std."""
+    if action_range is None:
+        mean, std = world_model.action_mean.double().cpu(), world_model.action_std.double().cpu()
+        action_range = {"min": mean - DERIVED_RANGE_STDS * std, "max": mean + DERIVED_RANGE_STDS * std}
+    try:
+        low, high = (np.asarray(action_range[k], dtype=np.float64).reshape(-1) for k in ("min", "max"))
+    except (KeyError, TypeError, ValueError) as err:
+        raise ValueError(
+            f"`action_range` must be {{'min': [...], 'max': [...]}}, got {action_range!r}."
+        ) from err
+    if len(low) != len(names) or len(high) != len(names):
+        raise ValueError(f"`action_range` has {len(low)} / {len(high)} values, the actions are {len(names)}.")
+    if not (np.isfinite(low).all() and np.isfinite(high).all() and (low <= high).all()):
+        raise ValueError(f"`action_range` must be finite with min <= max, got {action_range!r}.")
+    return {"min": low.tolist(), "max": high.tolist()}
+
+
+def _frame_shapes(shapes: Mapping[str, Sequence[int]] | None, camera_keys: list[str]) -> dict[str, list[int]]:
+    """camera key -> [H, W] of the training frames (checked); {} for no check."""
+    out = {}
+    for key, shape in (shapes or {}).items():
+        if key not in camera_keys:
+            raise ValueError(f"`frame_shapes` names {key!r}, which is not a camera of {camera_keys}.")
+        if len(shape) != 2 or not all(isinstance(n, int) and n > 0 for n in shape):
+            raise ValueError(f"`frame_shapes[{key!r}]` must be [H, W] in pixels, got {shape!r}.")
+        out[key] = list(shape)
+    return out
+
+
 def _padded(history: deque[Tensor]) -> Tensor:
     """(1, C, F): the last C entries, the oldest repeated while fewer than C were seen."""
     entries = list(history)
@@ -719,6 +877,8 @@ def _frame(key: str, value: Any, device: torch.device) -> Tensor:
     if not image.is_floating_point():
         raise TypeError(f"{key!r}: a frame must be uint8 or float in [0, 1], got {image.dtype}.")
     image = image.to(device, torch.float32)
+    if not torch.isfinite(image).all():
+        raise ValueError(f"{key!r}: the frame has NaN or infinite values.")
     low, high = torch.aminmax(image)
     if low < 0 or high > 1:
         raise ValueError(f"{key!r}: a float frame must be in [0, 1], got values in [{low:.3g}, {high:.3g}].")

@@ -227,7 +227,7 @@ def test_a_nan_prediction_is_fail_safe(guard, rng):
     actions[3, 0] = np.nan
     decision = guard.check(actions)
     assert (decision.verdict, decision.fail_safe, decision.p_fail) == ("abort", True, None)
-    assert "P(fail) is nan" in decision.reason
+    assert "1 non-finite values (NaN/inf) at steps [3], actions ['left_waist.pos']" in decision.reason
 
 
 def test_a_decision_over_the_latency_budget_gets_the_fail_safe_verdict(world_model, probe, rng):
@@ -385,3 +385,79 @@ def test_a_state_world_model_rolls_out_the_normalised_state_history(rng):
     guard.observe(observations[0])  # no state
     decision = guard.check(actions)
     assert decision.fail_safe and "lacks 'observation.state'" in decision.reason
+
+
+# ----- non-finite and out-of-range input (issue 13, cases 8 and 9) ----------------------------------------------
+def _nan_everywhere(actions):
+    actions[:] = np.nan
+
+
+def _nan_grippers(actions):
+    actions[:, [6, 13]] = np.nan
+
+
+def _inf_without_closure(actions):
+    actions[:, [6, 13]] = 1.0  # no closure at all
+    actions[20, 2] = np.inf
+
+
+@pytest.mark.parametrize("spoil", [_nan_everywhere, _nan_grippers, _inf_without_closure])
+def test_every_non_finite_chunk_gets_the_fail_safe_verdict(guard, rng, spoil):
+    guard.observe(frames(rng)[0])
+    actions = chunk("success")
+    spoil(actions)
+    decision = guard.check(torch.from_numpy(actions))  # a real tensor, as a policy hands it over
+    assert (decision.verdict, decision.fail_safe, decision.p_fail) == ("abort", True, None)
+    assert "non-finite values (NaN/inf)" in decision.reason
+    assert guard.summary()["fail_safe"] == {"non_finite": 1}
+
+
+@pytest.mark.parametrize(
+    ("convert", "name"),
+    [
+        (lambda a: (a - ACTION_MEAN) / ACTION_STD, "normalised units"),
+        (lambda a: np.concatenate([a[:, :6], 100 * a[:, 6:7], a[:, 7:]], axis=1), "gripper x 100"),
+    ],
+)
+def test_a_chunk_in_other_units_is_fail_safe_not_a_confident_verdict(world_model, probe, rng, convert, name):
+    training = np.concatenate([chunk(kind, seed=i) for i, kind in enumerate(["success", "failure"] * 4)])
+    action_range = {"min": training.min(axis=0).tolist(), "max": training.max(axis=0).tolist()}
+    guard = tiny_guard(world_model, probe, action_range=action_range)
+    guard.observe(frames(rng)[0])
+    assert not guard.check(chunk("success")).fail_safe  # robot units pass the check
+    decision = guard.check(convert(chunk("success")).astype(np.float32))
+    assert (decision.verdict, decision.fail_safe, decision.closure_offset) == ("abort", True, None), name
+    assert "far outside the training action range" in decision.reason and "robot units" in decision.reason
+    assert guard.summary()["fail_safe"] == {"out_of_range": 1}
+
+
+def test_without_a_stored_range_the_world_models_stats_bound_the_chunk(guard, rng):
+    guard.observe(frames(rng)[0])
+    actions = chunk("success")
+    actions[:, 6] *= 100  # a gripper in percent where the world model was trained on 0..1
+    decision = guard.check(actions)
+    assert decision.fail_safe and "'left_gripper.pos' = 100" in decision.reason
+
+
+def test_a_frame_of_another_size_than_the_training_frames_is_fail_safe(world_model, probe, rng):
+    guard = tiny_guard(world_model, probe, frame_shapes={key: [32, 32] for key in CAMERAS})
+    observation = frames(rng)[0]
+    observation[CAMERAS[1]] = torch.rand(3, 64, 48)
+    guard.observe(observation)
+    decision = guard.check(chunk("success"))
+    assert (
+        decision.fail_safe
+        and "frame is 64x48 (H x W), the world model was trained on 32x32" in decision.reason
+    )
+    assert guard.summary()["fail_safe"] == {"no_observation": 1}
+    nan_frame = frames(rng)[0]
+    nan_frame[CAMERAS[0]][0, 0, 0] = float("nan")
+    guard.observe(nan_frame)
+    assert "NaN or infinite" in guard.check(chunk("success")).reason
+
+
+def test_a_bad_action_range_is_refused(world_model, probe):
+    with pytest.raises(ValueError, match="`action_range` has 3 / 3 values, the actions are 14"):
+        tiny_guard(world_model, probe, action_range={"min": [0, 0, 0], "max": [1, 1, 1]})
+    with pytest.raises(ValueError, match="frame_shapes"):
+        tiny_guard(world_model, probe, frame_shapes={"observation.images.front": [32, 32]})

@@ -324,3 +324,56 @@ def test_a_folder_that_is_not_a_guard_and_a_missing_path_are_named(tmp_path):
         ContactGuard.from_pretrained(tmp_path)
     with pytest.raises(FileNotFoundError, match="neither a local guard directory"):
         ContactGuard.from_pretrained(tmp_path / "missing")
+
+
+# ----- a damaged guard directory: the file and what is wrong, in one error (issue 13, case 13) -----------------
+def _truncate(path: Path) -> None:
+    data = path.read_bytes()
+    path.write_bytes(data[: len(data) // 2])
+
+
+def _drop_tau(root: Path) -> None:
+    info = json.loads((root / GUARD_JSON).read_text())
+    del info["tau"]
+    (root / GUARD_JSON).write_text(json.dumps(info))
+
+
+def _other_latent_dim(root: Path) -> None:
+    config = json.loads((root / "world_model" / "config.json").read_text())
+    (root / "world_model" / "config.json").write_text(json.dumps(config | {"latent_dim": 32}))
+
+
+@pytest.mark.parametrize(
+    ("damage", "message"),
+    [
+        (
+            lambda root: _truncate(root / "probe.safetensors"),
+            r"probe\.safetensors cannot be read .*truncated",
+        ),
+        (
+            lambda root: _truncate(root / "world_model" / "model.safetensors"),
+            r"model\.safetensors cannot be read .*truncated",
+        ),
+        (lambda root: _truncate(root / GUARD_JSON), r"guard\.json is not valid JSON"),
+        (_drop_tau, r"guard\.json lacks \['tau'\]"),
+        (lambda root: _truncate(root / "probe.json"), r"probe\.json is not valid JSON"),
+        (
+            _other_latent_dim,
+            r"config\.json does not match the weights in .*model\.safetensors \(size mismatch",
+        ),
+    ],
+)
+def test_a_damaged_guard_directory_names_the_file_and_the_fault(copy, damage, message):
+    damage(copy)
+    with pytest.raises(ValueError, match=message):
+        ContactGuard.from_pretrained(copy)
+
+
+def test_the_training_range_and_frame_sizes_travel_in_guard_json(guard, tmp_path):
+    shapes = {key: [32, 32] for key in CAMERAS}
+    action_range = {"min": [-1.0] * 14, "max": [1.0] * 14}
+    kept = ContactGuard(
+        guard.world_model, guard.probe, guard.trigger, fps=50, action_range=action_range, frame_shapes=shapes
+    )
+    loaded = ContactGuard.from_pretrained(kept.save_pretrained(tmp_path / "g"))
+    assert (loaded.action_range, loaded.frame_shapes) == (action_range, shapes)

@@ -10,6 +10,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import draccus
+import numpy as np
 
 from lerobot_contactguard.attempts import (
     DatasetSource,
@@ -19,10 +20,9 @@ from lerobot_contactguard.attempts import (
     label_attempts,
 )
 from lerobot_contactguard.features import AttemptFeatures
-from lerobot_contactguard.guard import ContactGuard, GuardMetadata
+from lerobot_contactguard.guard import ContactGuard, GuardMetadata, load_checked_world_model
 from lerobot_contactguard.probe import FailureProbe, ProbeConfig
 from lerobot_contactguard.scripts.cli import cli_main
-from lerobot_contactguard.world_model import load_world_model
 
 logger = logging.getLogger("contactguard-fit")
 
@@ -96,12 +96,32 @@ def split_features(
         world_model, dataset, labelled, cfg.batch_size, cfg.device, cfg.horizon
     )
     feats.metadata["fps"] = int(dataset.fps)
+    feats.metadata["action_range"] = {
+        k: np.asarray(dataset.meta.stats["action"][k]).tolist() for k in ("min", "max")
+    }
+    feats.metadata["frame_shapes"] = {
+        key: list(dataset.meta.features[key]["shape"][:2]) for key in world_model.camera_keys
+    }
     return feats
+
+
+def training_ranges(*splits: AttemptFeatures) -> tuple[dict, dict]:
+    """The action range (robot units) and frame sizes the guard will check its inputs against: the union of
+    the splits' action min/max; the frame sizes, which must agree between the splits."""
+    ranges = [f.metadata["action_range"] for f in splits]
+    action_range = {
+        "min": np.min([r["min"] for r in ranges], axis=0).tolist(),
+        "max": np.max([r["max"] for r in ranges], axis=0).tolist(),
+    }
+    shapes = [f.metadata["frame_shapes"] for f in splits]
+    if any(s != shapes[0] for s in shapes):
+        raise ValueError(f"The train and val datasets have frames of different sizes: {shapes}.")
+    return action_range, shapes[0]
 
 
 def fit(cfg: FitConfig) -> ContactGuard:
     """Fits the probe on train, tau on val, and writes the guard directory."""
-    world_model = load_world_model(cfg.world_model, cfg.device)
+    world_model = load_checked_world_model(cfg.world_model, cfg.device)
     trigger = cfg.trigger.build(world_model.config.action_feature_names)
     train = split_features(world_model, cfg.train, cfg, trigger, "train")
     val = split_features(world_model, cfg.val, cfg, trigger, "val")
@@ -111,6 +131,7 @@ def fit(cfg: FitConfig) -> ContactGuard:
         "k_pre": cfg.k_pre,
         "horizon": cfg.horizon,
     }
+    action_range, frame_shapes = training_ranges(train, val)
     probe = FailureProbe(cfg.probe, metadata=metadata).fit(train.predicted_latent(world_model), train.labels)
     probe.choose_threshold(val.predicted_latent(world_model), val.labels)
     counts = {
@@ -137,6 +158,8 @@ def fit(cfg: FitConfig) -> ContactGuard:
         horizon=cfg.horizon,
         fps=train.metadata["fps"],
         metadata=guard_meta,
+        action_range=action_range,
+        frame_shapes=frame_shapes,
     )
     guard.save_pretrained(cfg.output_dir)
     print(format_summary(probe, counts))
