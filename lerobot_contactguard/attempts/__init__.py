@@ -4,6 +4,7 @@ from lerobot_contactguard.attempts.extract import (
     DatasetSource,
     GraspAttempt,
     SkippedClosure,
+    check_window,
     extract_attempts,
 )
 from lerobot_contactguard.attempts.labels import LabelConfig, WeakLabelConfig, label_attempts
@@ -24,6 +25,7 @@ __all__ = [
     "SkippedClosure",
     "TriggerConfig",
     "WeakLabelConfig",
+    "check_window",
     "extract_attempts",
     "label_attempts",
 ]

@@ -7,6 +7,7 @@ from typing import NamedTuple
 import numpy as np
 from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
+from lerobot_contactguard.attempts.dataset_files import check_local_dataset
 from lerobot_contactguard.attempts.trigger import GripperTrigger
 
 
@@ -58,9 +59,12 @@ class DatasetSource:
     episodes: list[int] | None = None
 
     def load(self) -> LeRobotDataset:
-        """The dataset, read from ``root`` (offline)."""
-        if self.root is None or not (Path(self.root) / "meta" / "info.json").is_file():
-            raise FileNotFoundError(f"No LeRobot dataset at root={self.root} (expected meta/info.json).")
+        """The dataset, read from ``root`` (offline), after checking its files (``check_local_dataset``)."""
+        if self.root is None:
+            raise FileNotFoundError(
+                "No dataset root given (expected --<split>.root=DIR with meta/info.json)."
+            )
+        check_local_dataset(Path(self.root), self.episodes)
         repo_id = self.repo_id or f"local/{Path(self.root).name}"
         return LeRobotDataset(repo_id, root=Path(self.root), episodes=self.episodes)
 
@@ -95,13 +99,20 @@ def episode_columns(dataset: LeRobotDataset, keys: list[str]) -> dict[int, dict[
     return out
 
 
-def _check_window(k_pre: int, n_context: int, horizon: int) -> None:
+def check_window(k_pre: int, n_context: int, horizon: int) -> None:
+    """The one check of an attempt window (k_pre, C, K), made by every command before any work: the probe
+    reads z_hat_{t+K} after the closure at t + k_pre, so K must exceed k_pre."""
     if not isinstance(k_pre, int) or k_pre < 0:
         raise ValueError(f"`k_pre` must be an integer >= 0 (frames), got {k_pre!r}.")
     if not isinstance(n_context, int) or n_context < 1:
         raise ValueError(f"`n_context` must be an integer >= 1 (frames), got {n_context!r}.")
     if not isinstance(horizon, int) or horizon < 1:
         raise ValueError(f"`horizon` must be an integer >= 1 (actions), got {horizon!r}.")
+    if horizon <= k_pre:
+        raise ValueError(
+            f"`horizon` (K={horizon}) must exceed `k_pre` ({k_pre}): the probe reads the latent K steps after "
+            f"the anchor, which must lie after the closure k_pre steps ahead; e.g. --horizon={2 * k_pre}."
+        )
 
 
 def attempts_in_episode(
@@ -155,7 +166,7 @@ def extract_attempts(
     t-C+1 .. t and the K = ``horizon`` actions t .. t+K-1 inside its episode; otherwise it is skipped with a
     reason, as are closures that were never preceded by an open command (e.g. closed at frame 0).
     """
-    _check_window(k_pre, n_context, horizon)
+    check_window(k_pre, n_context, horizon)
     attempts, skipped = [], []
     for ep, cols in episode_columns(dataset, ["action"]).items():
         got, miss = attempts_in_episode(ep, cols["action"], trigger, k_pre, n_context, horizon)

@@ -17,6 +17,7 @@ import csv
 import dataclasses
 import json
 import logging
+import math
 from dataclasses import dataclass, replace
 from pathlib import Path
 
@@ -128,42 +129,88 @@ def label_attempts(
 
 # ----- files -----------------------------------------------------------------------------------------
 def read_label_file(path: Path) -> list[dict]:
-    """Rows of a CSV, JSON (list) or JSON-lines label file, each with an integer ``label`` (1 = failure)."""
+    """Rows of a CSV, JSON (list) or JSON-lines label file, each with an integer ``label`` (1 = failure).
+
+    A label that is not exactly 0 or 1, an index that is not an integer, and two rows for one
+    (episode_index, attempt_index) are errors naming the file and the rows."""
     if not path.is_file():
         raise FileNotFoundError(f"Label file {path} does not exist.")
     text = path.read_text()
     if path.suffix.lower() == ".csv":
-        rows = list(csv.DictReader(text.splitlines()))
+        rows = [(f"row {i} (line {i + 2})", row) for i, row in enumerate(csv.DictReader(text.splitlines()))]
     elif text.lstrip().startswith("["):
-        rows = json.loads(text)
+        items = _json(text, path, "the file")
+        if not isinstance(items, list):
+            raise ValueError(f"{path}: a JSON label file must be a list of objects.")
+        rows = [(f"item {i}", row) for i, row in enumerate(items)]
     else:
-        rows = [json.loads(line) for line in text.splitlines() if line.strip()]
-    return [_normalise_row(row, path, i) for i, row in enumerate(rows)]
+        lines = [(n, line) for n, line in enumerate(text.splitlines(), 1) if line.strip()]
+        rows = [(f"row {i} (line {n})", _json(line, path, f"line {n}")) for i, (n, line) in enumerate(lines)]
+    out = [_normalise_row(row, path, where) for where, row in rows]
+    _refuse_duplicates(out, [where for where, _ in rows], path)
+    return out
 
 
-def _normalise_row(row: dict, path: Path, i: int) -> dict:
-    for key in ("episode_index", "attempt_index"):
-        if key not in row:
-            raise KeyError(f"{path}: row {i} has no {key!r} column (columns: {sorted(row)}).")
-    if row.get("label") not in (None, ""):
-        label = int(float(row["label"]))
-        if label not in (0, 1):
+def _json(text: str, path: Path, where: str):
+    try:
+        return json.loads(text)
+    except json.JSONDecodeError as err:
+        raise ValueError(f"{path}: {where} is not valid JSON ({err}).") from err
+
+
+def _refuse_duplicates(rows: list[dict], where: list[str], path: Path) -> None:
+    first: dict[tuple[int, int], int] = {}
+    for i, row in enumerate(rows):
+        key = (row["episode_index"], row["attempt_index"])
+        if key in first:
+            j = first[key]
+            same = "the same label" if rows[j]["label"] == row["label"] else "conflicting labels"
             raise ValueError(
-                f"{path}: row {i} has label {row['label']!r}; labels are 1 = failure, 0 = success."
+                f"{path}: {where[j]} and {where[i]} both label episode {key[0]} attempt {key[1]} "
+                f"({same} {rows[j]['label']} and {row['label']}); keep one row per attempt."
             )
-    elif "outcome" in row:
+        first[key] = i
+
+
+def _integer(value, path: Path, where: str, column: str) -> int:
+    """An integer cell (``3``, ``"3"``, ``3.0``); anything else names the file, row and column."""
+    try:
+        number = float(str(value).strip()) if not isinstance(value, int | float) else float(value)
+    except ValueError:
+        number = math.nan
+    if isinstance(value, bool) or not math.isfinite(number) or number != int(number):
+        raise ValueError(f"{path}: {where} has {column} {value!r}; expected an integer.")
+    return int(number)
+
+
+def _normalise_row(row: dict, path: Path, where: str) -> dict:
+    if not isinstance(row, dict):
+        raise ValueError(f"{path}: {where} is {type(row).__name__}, expected an object with named columns.")
+    for key in ("episode_index", "attempt_index"):
+        if row.get(key) in (None, ""):
+            raise KeyError(f"{path}: {where} has no {key!r} value (columns: {sorted(row)}).")
+    if row.get("label") not in (None, ""):
+        label = row["label"]
+        if str(label).strip() not in ("0", "1", "0.0", "1.0") or isinstance(label, bool):
+            raise ValueError(
+                f"{path}: {where} has label {label!r}; labels are exactly 1 = failure or 0 = success."
+            )
+        label = int(float(label))
+    elif row.get("outcome") not in (None, ""):
         outcome = str(row["outcome"]).strip().lower()
         if outcome not in ("success", "failure"):
-            raise ValueError(f"{path}: row {i} has outcome {row['outcome']!r}; use 'success' or 'failure'.")
+            raise ValueError(f"{path}: {where} has outcome {row['outcome']!r}; use 'success' or 'failure'.")
         label = int(outcome == "failure")
     else:
-        raise KeyError(f"{path}: row {i} has neither 'label' nor 'outcome' (columns: {sorted(row)}).")
+        raise KeyError(
+            f"{path}: {where} has neither a 'label' nor an 'outcome' value (columns: {sorted(row)})."
+        )
     kind = row.get("failure_kind") or None
     closure = row.get("closure_frame")
     return {
-        "episode_index": int(row["episode_index"]),
-        "attempt_index": int(row["attempt_index"]),
-        "closure_frame": None if closure in (None, "") else int(closure),
+        "episode_index": _integer(row["episode_index"], path, where, "episode_index"),
+        "attempt_index": _integer(row["attempt_index"], path, where, "attempt_index"),
+        "closure_frame": None if closure in (None, "") else _integer(closure, path, where, "closure_frame"),
         "label": label,
         "failure_kind": kind,
     }

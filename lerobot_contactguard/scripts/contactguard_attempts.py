@@ -7,7 +7,7 @@
 import csv
 import json
 import logging
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 
 import draccus
@@ -15,9 +15,11 @@ from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
 from lerobot_contactguard.attempts import (
     DatasetSource,
+    GraspAttempt,
     GripperTrigger,
     LabelConfig,
     TriggerConfig,
+    check_window,
     extract_attempts,
     label_attempts,
 )
@@ -37,7 +39,10 @@ class AttemptsConfig:
         k_pre: frames between the anchor t and the closure T_g. Default 15.
         n_context: C, history frames up to the anchor. Default 3.
         horizon: K, actions from the anchor. Default 30.
-        output: where to write the attempts (``.json`` or ``.csv``); None = terminal only.
+        output: where to write the attempts (``.json`` or ``.csv``); None = terminal only. An existing file
+            is refused, and so are the label file and a path inside the dataset.
+        overwrite: replace an existing ``output`` that contactguard-attempts wrote itself (never another
+            file). Default False.
     """
 
     dataset: DatasetSource = field(default_factory=DatasetSource)
@@ -47,10 +52,55 @@ class AttemptsConfig:
     n_context: int = 3
     horizon: int = 30
     output: Path | None = None
+    overwrite: bool = False
 
     def __post_init__(self) -> None:
-        if self.output is not None and Path(self.output).suffix.lower() not in (".json", ".csv"):
-            raise ValueError(f"--output must end in .json or .csv, got {self.output}.")
+        check_window(self.k_pre, self.n_context, self.horizon)
+        if self.output is not None:
+            check_output(Path(self.output), self)
+
+
+WRITTEN_BY = "contactguard-attempts"
+CSV_COLUMNS = [f.name for f in fields(GraspAttempt)]
+
+
+def check_output(path: Path, cfg: AttemptsConfig) -> None:
+    """Refuses an output that would replace a file contactguard-attempts did not write (the label file
+    above all), or write into the dataset."""
+    if path.suffix.lower() not in (".json", ".csv"):
+        raise ValueError(f"--output must end in .json or .csv, got {path}.")
+    resolved = path.resolve()
+    if cfg.labels.path is not None and resolved == Path(cfg.labels.path).resolve():
+        raise ValueError(
+            f"--output={path} is the label file --labels.path: writing it would replace the labels (and "
+            "drop rows and columns of yours); choose another --output."
+        )
+    if cfg.dataset.root is not None and resolved.is_relative_to(Path(cfg.dataset.root).resolve()):
+        raise ValueError(f"--output={path} is inside the dataset {cfg.dataset.root}; write it elsewhere.")
+    if path.exists() and not cfg.overwrite:
+        raise FileExistsError(
+            f"--output={path} exists; choose a new file, or pass --overwrite=true to replace an output of "
+            f"{WRITTEN_BY}."
+        )
+    if path.exists() and not written_by_us(path):
+        raise FileExistsError(
+            f"--output={path} exists and was not written by {WRITTEN_BY}; refusing to overwrite it even with "
+            "--overwrite=true. Choose a new file."
+        )
+
+
+def written_by_us(path: Path) -> bool:
+    """True for a JSON report with our ``written_by`` mark, or a CSV with exactly our columns."""
+    if not path.is_file():
+        return False
+    try:
+        if path.suffix.lower() == ".json":
+            report = json.loads(path.read_text())
+            return isinstance(report, dict) and report.get("written_by") == WRITTEN_BY
+        with path.open(newline="") as f:
+            return next(csv.reader(f), None) == CSV_COLUMNS
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError, csv.Error):
+        return False
 
 
 def find_attempts(cfg: AttemptsConfig) -> tuple[LeRobotDataset, GripperTrigger, list, list]:
@@ -85,14 +135,19 @@ def format_table(attempts: list, skipped: list, fps: float) -> str:
 def write_output(
     path: Path, cfg: AttemptsConfig, trigger: GripperTrigger, attempts: list, skipped: list
 ) -> None:
+    """Writes the attempts (atomically: a failure leaves the old file as it was)."""
+    check_output(path, cfg)  # again: the file may have appeared while the dataset was read
     path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.tmp")
     if path.suffix.lower() == ".csv":
-        with path.open("w", newline="") as f:
-            writer = csv.DictWriter(f, fieldnames=list(attempts[0].to_dict()))
+        with tmp.open("w", newline="") as f:
+            writer = csv.DictWriter(f, fieldnames=CSV_COLUMNS)
             writer.writeheader()
             writer.writerows(a.to_dict() for a in attempts)
+        tmp.replace(path)
         return
     report = {
+        "written_by": WRITTEN_BY,
         "dataset": str(cfg.dataset.root),
         "trigger": trigger.to_dict(),
         "k_pre": cfg.k_pre,
@@ -102,7 +157,8 @@ def write_output(
         "attempts": [a.to_dict() for a in attempts],
         "skipped": [s._asdict() for s in skipped],
     }
-    path.write_text(json.dumps(report, indent=2))
+    tmp.write_text(json.dumps(report, indent=2))
+    tmp.replace(path)
 
 
 def run(cfg: AttemptsConfig) -> list:

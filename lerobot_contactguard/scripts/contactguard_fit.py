@@ -16,6 +16,7 @@ from lerobot_contactguard.attempts import (
     DatasetSource,
     LabelConfig,
     TriggerConfig,
+    check_window,
     extract_attempts,
     label_attempts,
 )
@@ -66,6 +67,7 @@ class FitConfig:
         out = Path(self.output_dir)
         if out.exists() and (not out.is_dir() or any(out.iterdir())):
             raise ValueError(f"--output_dir={out} exists and is not empty; choose a new directory.")
+        check_window(self.k_pre, 1, self.horizon)  # C is the world model's: checked again once it is loaded
         if self.batch_size < 1:
             raise ValueError(f"--batch_size must be >= 1, got {self.batch_size}.")
 

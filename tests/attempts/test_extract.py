@@ -25,7 +25,7 @@ def test_attempts_and_skips_on_scripted_grasps(grasp_dataset):
 
 def test_window_sizes_change_what_fits(grasp_dataset):
     trigger = piper_trigger(grasp_dataset)
-    attempts, _ = extract_attempts(grasp_dataset, trigger, k_pre=5, n_context=3, horizon=5)
+    attempts, _ = extract_attempts(grasp_dataset, trigger, k_pre=5, n_context=3, horizon=6)
     assert (2, 10, 5) in [(a.episode_index, a.closure_frame, a.anchor_frame) for a in attempts]
     assert (3, 55) in [(a.episode_index, a.closure_frame) for a in attempts]
     fits, _ = extract_attempts(grasp_dataset, trigger, k_pre=15, n_context=16, horizon=30)
@@ -74,3 +74,11 @@ def test_piper_recording_has_two_closures(piper_dataset):
 def test_attempt_row_is_json_ready():
     row = GraspAttempt(1, 0, 40, 25, label=1, label_source="file").to_dict()
     assert row["closure_frame"] == 40 and row["label"] == 1 and row["weak"] is False
+
+
+def test_a_horizon_that_does_not_pass_the_closure_is_refused(grasp_dataset):
+    """Issue 13, case 11: one check of (k_pre, C, K), the same for every command."""
+    with pytest.raises(ValueError, match=r"`horizon` \(K=10\) must exceed `k_pre` \(40\)"):
+        extract_attempts(grasp_dataset, piper_trigger(grasp_dataset), k_pre=40, horizon=10)
+    with pytest.raises(ValueError, match=r"must exceed `k_pre` \(15\)"):
+        extract_attempts(grasp_dataset, piper_trigger(grasp_dataset), k_pre=15, horizon=15)

@@ -93,14 +93,56 @@ def test_file_naming_missing_episodes(setup, tmp_path):
         ("episode_index,attempt_index,label\n0,0,2\n", "label '2'"),
         ("episode_index,attempt_index,outcome\n0,0,maybe\n", "outcome 'maybe'"),
         ("episode_index,label\n0,1\n", "'attempt_index'"),
+        # issue 13, cases 7 and 15: non-binary labels, duplicates and bad values name the file and the row
+        (
+            "episode_index,attempt_index,label\n0,0,1\n0,1,0.7\n",
+            r"row 1 \(line 3\) has label '0\.7'; labels are exactly",
+        ),
+        ("episode_index,attempt_index,label\n0,0,yes\n", r"row 0 \(line 2\) has label 'yes'"),
+        ("episode_index,attempt_index,label\n0,0,-1\n", r"row 0 \(line 2\) has label '-1'"),
+        (
+            "episode_index,attempt_index,label,note\n0,0,0,ok\n2,1,1,\n0,0,1,redo\n",
+            r"row 0 \(line 2\) and row 2 \(line 4\) both label episode 0 attempt 0 \(conflicting labels 0 and 1\)",
+        ),
+        (
+            "episode_index,attempt_index,label\n0,0,1\n0,0,1\n",
+            r"both label episode 0 attempt 0 \(the same label",
+        ),
+        (
+            "episode_index,attempt_index,label\nzero,0,1\n",
+            r"row 0 \(line 2\) has episode_index 'zero'; expected an integer",
+        ),
+        ("episode_index,attempt_index,label\n0,1.5,1\n", r"row 0 \(line 2\) has attempt_index '1\.5'"),
     ],
 )
 def test_bad_label_files(setup, tmp_path, text, message):
     dataset, trigger, attempts = setup
     path = tmp_path / "labels.csv"
     path.write_text(text)
-    with pytest.raises((KeyError, ValueError), match=message):
+    with pytest.raises((KeyError, ValueError), match=message) as info:
         label_attempts(attempts, dataset, LabelConfig(source="file", path=path), trigger)
+    assert str(path) in str(info.value)
+
+
+@pytest.mark.parametrize(
+    ("text", "message"),
+    [
+        (
+            '{"episode_index": 0, "attempt_index": 0, "label": 1}\n{"episode_index": 0,\n',
+            r"line 2 is not valid JSON",
+        ),
+        ('{"episode_index": 0, "attempt_index": 0, "label": 0.7}\n', r"row 0 \(line 1\) has label 0\.7"),
+        ('[{"episode_index": 0, "attempt_index": 0, "label": true}]', r"item 0 has label True"),
+        ("[1, 2]", r"item 0 is int, expected an object"),
+    ],
+)
+def test_bad_json_label_files(setup, tmp_path, text, message):
+    dataset, trigger, attempts = setup
+    path = tmp_path / ("labels.json" if text.startswith("[") else "labels.jsonl")
+    path.write_text(text)
+    with pytest.raises(ValueError, match=message) as info:
+        label_attempts(attempts, dataset, LabelConfig(source="file", path=path), trigger)
+    assert str(path) in str(info.value)
 
 
 def test_sim_attempts_matched_by_closure_frame(setup, tmp_path):

@@ -118,3 +118,15 @@ def test_cli_refuses_a_non_empty_output_dir(capsys, tmp_path):
     argv = [f"--world_model={tmp_path}", f"--output_dir={tmp_path / 'guard'}"]
     assert "exists and is not empty" in main_error(main, argv, capsys, "contactguard-fit")
     assert (tmp_path / "guard" / "notes.txt").read_text() == "keep me"
+
+
+def test_a_window_the_probe_cannot_read_is_refused_before_loading_anything(capsys, tmp_path):
+    argv = [
+        f"--world_model={tmp_path / 'absent'}",
+        f"--output_dir={tmp_path / 'g'}",
+        "--k_pre=40",
+        "--horizon=10",
+    ]
+    message = main_error(main, argv, capsys, "contactguard-fit")
+    assert "`horizon` (K=10) must exceed `k_pre` (40)" in message
+    assert not (tmp_path / "g").exists()

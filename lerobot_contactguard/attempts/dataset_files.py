@@ -1,0 +1,70 @@
+"""Check a local LeRobot dataset's files before lerobot reads it, so that what is wrong has a name.
+
+lerobot's loader meets a missing video file by deciding the local copy is incomplete and asking the Hub
+(offline: ``OfflineModeIsEnabled``), a truncated parquet file with a pyarrow error that names no file, and an
+episode index that is not in the dataset with an IndexError. These checks read only ``meta/info.json``, the
+parquet footers and the episode table, and raise ValueError / FileNotFoundError naming the file and what was
+expected.
+"""
+
+import json
+from pathlib import Path
+
+import pyarrow.parquet as pq
+
+
+def check_local_dataset(root: Path, episodes: list[int] | None = None) -> None:
+    """Raises if the dataset at ``root`` cannot be read as it stands: a broken info.json, an unreadable
+    parquet file, ``episodes`` it does not have, or a missing video file of those episodes."""
+    root = Path(root)
+    info_path = root / "meta" / "info.json"
+    if not info_path.is_file():
+        raise FileNotFoundError(f"No LeRobot dataset at root={root} (expected meta/info.json).")
+    try:
+        info = json.loads(info_path.read_text())
+        total = int(info["total_episodes"])
+    except (json.JSONDecodeError, KeyError, TypeError, ValueError) as err:
+        raise ValueError(f"{info_path} is not a LeRobot info.json ({type(err).__name__}: {err}).") from err
+    for path in sorted((root / "meta").rglob("*.parquet")) + sorted((root / "data").rglob("*.parquet")):
+        try:
+            pq.read_metadata(path)
+        except Exception as err:  # pyarrow raises ArrowInvalid / OSError, naming no file
+            raise ValueError(
+                f"{path} is not a readable parquet file ({err}): the dataset at {root} is damaged or was "
+                "copied incompletely."
+            ) from err
+    if episodes is not None:
+        wrong = sorted({e for e in episodes if not isinstance(e, int) or not 0 <= e < total})
+        if wrong or not episodes:
+            raise ValueError(
+                f"--dataset.episodes={episodes}: the dataset at {root} has episodes 0..{total - 1} "
+                f"({total} episodes){f'; not {wrong}' if wrong else ''}."
+            )
+    video_keys = [k for k, f in info.get("features", {}).items() if f.get("dtype") == "video"]
+    if video_keys:
+        _check_videos(root, info, video_keys, episodes)
+
+
+def _check_videos(root: Path, info: dict, video_keys: list[str], episodes: list[int] | None) -> None:
+    """Every video file the episodes point to exists (the episode table names chunk and file per key)."""
+    tables = sorted((root / "meta" / "episodes").rglob("*.parquet"))
+    columns = [c for k in video_keys for c in (f"videos/{k}/chunk_index", f"videos/{k}/file_index")]
+    missing = []
+    for table_path in tables:
+        table = pq.read_table(table_path, columns=["episode_index", *columns]).to_pydict()
+        for row, episode in enumerate(table["episode_index"]):
+            if episodes is not None and episode not in episodes:
+                continue
+            for key in video_keys:
+                name = info["video_path"].format(
+                    video_key=key,
+                    chunk_index=table[f"videos/{key}/chunk_index"][row],
+                    file_index=table[f"videos/{key}/file_index"][row],
+                )
+                if not (root / name).is_file() and name not in missing:
+                    missing.append(name)
+    if missing:
+        raise FileNotFoundError(
+            f"The dataset at {root} lacks {len(missing)} video file(s) of {video_keys}, e.g. {root / missing[0]}: "
+            "it was copied without (all of) its videos/ folder. Copy the videos, or use a dataset with them."
+        )
