@@ -139,3 +139,47 @@ def test_lerobot_eval_runs_the_composed_guarded_act_on_the_benchmark_env(parts, 
     assert info["overall"]["n_episodes"] == 1
     assert decisions and {r["verdict"] for r in decisions} == {"abort"}
     assert summary and summary[-1]["decisions"] == len(decisions)
+
+
+# ----- bad input: one line and exit code 2, nothing written (issue 13, cases 10 and 14) ----------------------
+def test_a_world_model_or_a_guarded_policy_is_not_a_base_policy(parts, composed, capsys):
+    from helpers.cli import main_error
+
+    from lerobot_contactguard.scripts.contactguard_compose import main
+
+    for base, what in [
+        (parts["guard"] / "world_model", "a ContactGuard world model"),
+        (composed, "already a guarded"),
+    ]:
+        out = parts["root"] / f"never_{base.name}"
+        argv = [f"--base_policy.path={base}", f"--guard.path={parts['guard']}", f"--output_dir={out}"]
+        assert what in main_error(main, argv, capsys, "contactguard-compose")
+        assert not out.exists()
+
+
+def test_an_fps_other_than_the_guards_and_an_existing_output_are_one_line(parts, composed, capsys):
+    from helpers.cli import main_error
+
+    from lerobot_contactguard.scripts.contactguard_compose import main
+
+    out = parts["root"] / "never_fps"
+    argv = [f"--base_policy.path={parts['base']}", f"--guard.path={parts['guard']}", f"--output_dir={out}"]
+    assert "--fps=30 differs from the guard's 50 fps" in main_error(
+        main, [*argv, "--fps=30"], capsys, "contactguard-compose"
+    )
+    assert not out.exists()
+    argv[-1] = f"--output_dir={composed}"
+    assert "exists; compose writes a new directory" in main_error(main, argv, capsys, "contactguard-compose")
+
+
+@pytest.mark.slow
+def test_a_guard_the_policy_cannot_feed_is_one_line_from_the_command(parts):
+    from helpers.cli import command_error
+
+    out = parts["root"] / "never_wrist"
+    done = cli(
+        "contactguard-compose", f"--base_policy.path={parts['base']}", f"--guard.path={parts['wrist_guard']}",
+        f"--output_dir={out}",
+    )  # fmt: skip
+    assert "lacks camera(s) ['observation.images.left_wrist']" in command_error(done, "contactguard-compose")
+    assert not out.exists()
