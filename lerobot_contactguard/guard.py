@@ -563,8 +563,16 @@ class ContactGuard:
         }
 
     def save_pretrained(self, save_directory: str | Path, repo_id: str | None = None) -> Path:
-        """Writes the guard directory (see the module docstring); ``repo_id`` goes into the card's usage."""
+        """Writes the guard directory (see the module docstring); ``repo_id`` goes into the card's usage.
+
+        ``save_directory`` must be new, empty or a guard directory (which is updated in place): the files of
+        another folder (a README.md of yours) are never overwritten."""
         root = Path(save_directory)
+        if root.is_dir() and any(root.iterdir()) and not (root / GUARD_JSON).is_file():
+            raise FileExistsError(
+                f"{root} is not empty and is not a guard directory; saving would overwrite its files "
+                f"({', '.join(_relative_files(root)[:3])}, ...): choose a new or empty directory."
+            )
         root.mkdir(parents=True, exist_ok=True)
         info = self.to_info()
         self.world_model.save_pretrained(root / WORLD_MODEL_DIR)

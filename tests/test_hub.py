@@ -377,3 +377,11 @@ def test_the_training_range_and_frame_sizes_travel_in_guard_json(guard, tmp_path
     )
     loaded = ContactGuard.from_pretrained(kept.save_pretrained(tmp_path / "g"))
     assert (loaded.action_range, loaded.frame_shapes) == (action_range, shapes)
+
+
+def test_save_pretrained_never_overwrites_a_folder_of_yours(guard, tmp_path):
+    (tmp_path / "README.md").write_text("my notes")
+    with pytest.raises(FileExistsError, match=r"not empty and is not a guard directory.*README\.md"):
+        guard.save_pretrained(tmp_path)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["README.md"]
+    assert (tmp_path / "README.md").read_text() == "my notes"

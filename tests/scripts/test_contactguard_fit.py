@@ -82,6 +82,12 @@ def test_fit_writes_a_guard_directory_the_guard_loads(setup):
     guard = ContactGuard.from_pretrained(out)
     assert guard.tau == pytest.approx(probe_meta["tau"])
     assert guard.trigger.gripper_names == ("gripper.pos",)
+    stats = [
+        LeRobotDataset("local/grasps", root=setup / split).meta.stats["action"] for split in ("train", "val")
+    ]
+    assert info["action_range"]["min"] == np.minimum(stats[0]["min"], stats[1]["min"]).tolist()
+    assert info["action_range"]["max"] == np.maximum(stats[0]["max"], stats[1]["max"]).tolist()
+    assert guard.frame_shapes == {f"observation.images.{cam}": [24, 32] for cam in ("top", "wrist")}
     probe = FailureProbe.load(out, expected_fingerprint=guard.world_model.fingerprint())
     assert 0.0 <= probe.tau <= 1.0 and np.isfinite(probe.coef).all()
 
