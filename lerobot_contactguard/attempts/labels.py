@@ -281,7 +281,14 @@ def field_labels(
     out = []
     for att in attempts:
         series = values[att.episode_index]  # (T,) or (1,)
-        value = series[min(_window_end(att, attempts, len(series)), len(series) - 1)]
+        frame = min(_window_end(att, attempts, len(series)), len(series) - 1)
+        value = series[frame]
+        if not (np.isfinite(value) and float(value) in (0.0, 1.0)):
+            where = f"frame {frame}" if field_name in dataset.features else "meta/episodes"
+            raise ValueError(
+                f"{dataset.root}: label field {field_name!r} is {value!r} in episode {att.episode_index} "
+                f"({where}); expected 0 or 1 (1 = {field_means})."
+            )
         is_failure = bool(value) if field_means == "failure" else not bool(value)
         out.append(replace(att, label=int(is_failure), label_source="episode_field", weak=False))
     return out

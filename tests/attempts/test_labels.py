@@ -53,6 +53,17 @@ def test_episode_field_labels(setup):
     assert labels_of(inverted) == {k: 1 - v for k, v in TRUTH.items()}
 
 
+def test_a_non_binary_label_field_is_named_not_read_as_an_outcome(setup):
+    """A field of other values (a reward, a joint) was read as nonzero = success."""
+    dataset, trigger, attempts = setup
+    with pytest.raises(
+        ValueError, match=r"label field 'observation.state' is .* in episode 0 \(frame \d+\); expected 0 or 1"
+    ):
+        label_attempts(
+            attempts, dataset, LabelConfig(source="episode_field", field="observation.state"), trigger
+        )
+
+
 def test_episode_field_missing(setup):
     dataset, trigger, attempts = setup
     with pytest.raises(KeyError, match="'grasp_ok'"):
