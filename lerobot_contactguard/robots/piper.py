@@ -6,10 +6,14 @@
 prefixes each arm's names with ``left_`` / ``right_``, as lerobot's bimanual robots do.
 """
 
+import functools
+import logging
 from collections.abc import Mapping
 from dataclasses import dataclass
 
 import numpy as np
+
+logger = logging.getLogger(__name__)
 
 PIPER_JOINTS = tuple(f"joint{i}.pos" for i in range(1, 7))
 PIPER_GRIPPER = "gripper.pos"
@@ -99,3 +103,41 @@ PIPER_DUAL = RobotPreset(
     "piper_dual",
     30.0,
 )
+
+
+def disconnect_piper_cameras_too() -> bool:
+    """Make ``PiperFollower.disconnect`` also disconnect the robot's cameras; True once it does.
+
+    lerobot-robot-wego-piper 0.3.1's ``disconnect`` shuts its camera thread pool down and disconnects the arm,
+    but never the cameras. Their read threads (lerobot's cameras run one daemon thread each, which decodes
+    frames in OpenCV with the GIL released) are then still running when ``lerobot-rollout`` exits; a thread
+    caught inside ``cv2.imdecode`` by the interpreter's shutdown is killed in a C++ destructor and aborts the
+    process ("terminate called without an active exception", SIGABRT) after the rollout has finished. The
+    cameras are disconnected after the arm, each one on its own, so one failing camera does not keep the
+    others running. Does nothing where the plugin is not installed; applying it twice is harmless.
+    """
+    try:
+        from lerobot_robot_piper.piper_follower import PiperFollower
+    except ImportError:
+        return False
+    original = PiperFollower.disconnect
+    if getattr(original, "disconnects_cameras", False):
+        return True
+
+    @functools.wraps(original)
+    def disconnect(self, *args, **kwargs):
+        try:
+            return original(self, *args, **kwargs)
+        finally:
+            for name, camera in getattr(self, "cameras", {}).items():
+                if camera.is_connected or getattr(camera, "thread", None) is not None:
+                    try:
+                        camera.disconnect()
+                    except Exception as err:  # the next camera still gets disconnected
+                        logger.warning(
+                            "Piper camera %r did not disconnect: %s: %s", name, type(err).__name__, err
+                        )
+
+    disconnect.disconnects_cameras = True
+    PiperFollower.disconnect = disconnect
+    return True

@@ -6,7 +6,6 @@ camera is lerobot's ZMQ camera, fed by a publisher in this test (lerobot's JSON 
 import base64
 import json
 import os
-import signal
 import socket
 import subprocess
 import sys
@@ -170,12 +169,10 @@ def test_lerobot_rollout_on_the_piper_sends_the_hold_when_the_guard_vetoes(tmp_p
         )  # fmt: skip
     finally:
         publisher.stop.set()
-    # About one run in two, the process aborts *after* lerobot-rollout has finished, disconnected the robot and
-    # logged our summary ("terminate called without an active exception": a native thread torn down at interpreter
-    # exit; seen with lerobot's ZMQ camera). Everything the rollout did is checked below from its own logs.
-    finished = "Rollout finished" in done.stderr and "ContactGuard summary:" in done.stderr
-    teardown_abort = done.returncode == -signal.SIGABRT and finished
-    assert done.returncode == 0 or teardown_abort, done.stderr[-4000:]
+    # A clean exit: the Piper plugin's disconnect left the ZMQ camera's read thread running, which aborted the
+    # process at interpreter exit about one run in two (issue 13, case 16; see test_piper_teardown.py).
+    assert done.returncode == 0, done.stderr[-4000:]
+    assert "Rollout finished" in done.stderr
     calls = [json.loads(line) for line in sdk_log.read_text().splitlines()]
     assert calls[0] == {"call": "__init__", "args": ["can0"]}  # the real plugin built the SDK interface
     grippers = [c["args"][0] for c in calls if c["call"] == "GripperCtrl"]

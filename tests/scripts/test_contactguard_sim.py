@@ -5,7 +5,6 @@ from __future__ import annotations
 from pathlib import Path
 
 import pytest
-
 from helpers.cli import main_error
 
 from lerobot_contactguard.scripts.contactguard_sim import main
