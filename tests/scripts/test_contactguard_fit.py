@@ -18,6 +18,7 @@ from lerobot_contactguard.world_model.configuration_contactguard_wm import Conta
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # tests/: shared test helpers
 from attempts.grasp_data import make_grasp_dataset
+from helpers.cli import main_error
 
 ENV = {**os.environ, "HF_HUB_OFFLINE": "1"}
 TINY = {"depth": 1, "patch_size": 8, "embed_dim": 48, "num_heads": 2}
@@ -81,6 +82,12 @@ def test_fit_writes_a_guard_directory_the_guard_loads(setup):
     guard = ContactGuard.from_pretrained(out)
     assert guard.tau == pytest.approx(probe_meta["tau"])
     assert guard.trigger.gripper_names == ("gripper.pos",)
+    stats = [
+        LeRobotDataset("local/grasps", root=setup / split).meta.stats["action"] for split in ("train", "val")
+    ]
+    assert info["action_range"]["min"] == np.minimum(stats[0]["min"], stats[1]["min"]).tolist()
+    assert info["action_range"]["max"] == np.maximum(stats[0]["max"], stats[1]["max"]).tolist()
+    assert guard.frame_shapes == {f"observation.images.{cam}": [24, 32] for cam in ("top", "wrist")}
     probe = FailureProbe.load(out, expected_fingerprint=guard.world_model.fingerprint())
     assert 0.0 <= probe.tau <= 1.0 and np.isfinite(probe.coef).all()
 
@@ -111,11 +118,21 @@ def _kwargs(base, out, val):
     }
 
 
-def test_cli_refuses_a_non_empty_output_dir(monkeypatch, tmp_path):
+def test_cli_refuses_a_non_empty_output_dir(capsys, tmp_path):
     (tmp_path / "guard").mkdir()
     (tmp_path / "guard" / "notes.txt").write_text("keep me")
-    argv = ["contactguard-fit", f"--world_model={tmp_path}", f"--output_dir={tmp_path / 'guard'}"]
-    monkeypatch.setattr(sys, "argv", argv)
-    with pytest.raises(SystemExit, match="exists and is not empty"):
-        main()
+    argv = [f"--world_model={tmp_path}", f"--output_dir={tmp_path / 'guard'}"]
+    assert "exists and is not empty" in main_error(main, argv, capsys, "contactguard-fit")
     assert (tmp_path / "guard" / "notes.txt").read_text() == "keep me"
+
+
+def test_a_window_the_probe_cannot_read_is_refused_before_loading_anything(capsys, tmp_path):
+    argv = [
+        f"--world_model={tmp_path / 'absent'}",
+        f"--output_dir={tmp_path / 'g'}",
+        "--k_pre=40",
+        "--horizon=10",
+    ]
+    message = main_error(main, argv, capsys, "contactguard-fit")
+    assert "`horizon` (K=10) must exceed `k_pre` (40)" in message
+    assert not (tmp_path / "g").exists()
