@@ -26,6 +26,7 @@ from lerobot_contactguard.evaluation.evaluate import EvaluationConfig, WorldMode
 from lerobot_contactguard.evaluation.held_out import SPLIT_NAMES, Splits, ThresholdConfig
 from lerobot_contactguard.evaluation.report import EvaluationResults, write_outputs
 from lerobot_contactguard.guard import ContactGuard
+from lerobot_contactguard.scripts.cli import cli_main
 from lerobot_contactguard.world_model import load_world_model
 
 logger = logging.getLogger("contactguard-eval")
@@ -140,13 +141,11 @@ def run(cfg: EvalConfig) -> EvaluationResults:
     return results
 
 
-def main() -> None:
+@cli_main("contactguard-eval")
+def main(argv: list[str] | None = None) -> None:
     """Console entry point: parse the flags, evaluate, write the outputs; bad input exits with its reason."""
-    logging.basicConfig(level=logging.INFO, format="%(name)s: %(message)s")
-    try:
-        run(draccus.parse(config_class=EvalConfig))
-    except (ValueError, KeyError, FileNotFoundError) as err:
-        raise SystemExit(f"contactguard-eval: error: {err}") from err
+    logging.basicConfig(level=logging.INFO, format="%(name)s: %(message)s", force=True)  # imports set WARNING
+    run(draccus.parse(config_class=EvalConfig, args=argv))
 
 
 if __name__ == "__main__":

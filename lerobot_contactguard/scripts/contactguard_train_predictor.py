@@ -6,35 +6,26 @@
 Freezes the encoder of a ``contactguard_wm`` trained by ``lerobot-train``, encodes every frame of the datasets
 once, trains the action embedder and predictor on K-step open-loop windows and writes an ordinary
 ``contactguard_wm`` checkpoint into --output_dir (``contactguard-fit --world_model=<output_dir>`` loads it), with
-``report.md``. ``--resume=true`` continues an interrupted run.
+``report.md``. ``--resume=true`` continues an interrupted run (Ctrl-C keeps the last checkpoint).
 """
 
 import logging
 
 import draccus
-from draccus.utils import ParsingError
 
+from lerobot_contactguard.scripts.cli import cli_main
 from lerobot_contactguard.train_predictor import TrainPredictorConfig, run
 
 logger = logging.getLogger("contactguard-train-predictor")
 
 
-def main() -> None:
-    logging.basicConfig(level=logging.INFO, format="%(name)s: %(message)s", force=True)
-    try:
-        cfg = draccus.parse(config_class=TrainPredictorConfig)
-        summary = run(cfg)
-    except (ValueError, KeyError, FileNotFoundError, FileExistsError, ParsingError) as err:
-        cause = err.__cause__ if isinstance(err, ParsingError) and err.__cause__ else err
-        raise SystemExit(f"contactguard-train-predictor: error: {cause}") from err
-    except KeyboardInterrupt:
-        raise SystemExit(
-            "contactguard-train-predictor: interrupted; the last checkpoint is kept, rerun with --resume=true"
-        ) from None
-    after, before = (
-        summary["open_loop_error_after"]["rollout"][-1],
-        summary["open_loop_error_before"]["rollout"][-1],
-    )
+@cli_main("contactguard-train-predictor")
+def main(argv: list[str] | None = None) -> None:
+    logging.basicConfig(level=logging.INFO, format="%(name)s: %(message)s", force=True)  # imports set WARNING
+    cfg = draccus.parse(config_class=TrainPredictorConfig, args=argv)
+    summary = run(cfg)
+    before = summary["open_loop_error_before"]["rollout"][-1]
+    after = summary["open_loop_error_after"]["rollout"][-1]
     logger.info(
         "wrote %s (kept step %d): held-out MSE at K %.4f -> %.4f",
         cfg.output_dir,

@@ -174,7 +174,7 @@ def test_without_train_and_val_only_the_frozen_guard_runs(guard_and_data, tmp_pa
     assert set(res.ablations) == {"shuffled", "zero", "mean"}  # the frozen guard's ablations need only test
 
 
-def test_a_dataset_without_closures_is_a_clear_error(guard_and_data, tmp_path, monkeypatch):
+def test_a_dataset_without_closures_is_a_clear_error(guard_and_data, tmp_path, monkeypatch, capsys):
     guard, _, _ = guard_and_data
     empty = make_grasp_dataset(tmp_path / "empty", [{"n_frames": 40, "closures": []}], fps=FPS)
     argv = [
@@ -184,8 +184,11 @@ def test_a_dataset_without_closures_is_a_clear_error(guard_and_data, tmp_path, m
         f"--output_dir={tmp_path / 'o'}",
     ]
     monkeypatch.setattr(sys, "argv", argv)
-    with pytest.raises(SystemExit, match="no grasp attempts found"):
+    with pytest.raises(SystemExit) as exit_info:
         contactguard_eval.main()
+    assert exit_info.value.code == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err[-1].startswith("contactguard-eval: error: no grasp attempts found")
 
 
 def test_train_without_val_is_refused(guard_and_data, tmp_path):
