@@ -71,6 +71,12 @@ class EvalConfig:
         for root in [*self.test, *self.train, *self.val]:
             if not (Path(root) / "meta" / "info.json").is_file():
                 raise FileNotFoundError(f"{root} is not a LeRobot dataset (no meta/info.json)")
+        out = Path(self.output_dir)
+        if out.is_dir() and any(out.iterdir()):
+            raise FileExistsError(
+                f"output_dir {out} is not empty: a report written there would mix with what it holds; choose a "
+                "new folder (nothing was changed)."
+            )
 
     def evaluation(self) -> EvaluationConfig:
         threshold = None if self.threshold is None else ThresholdConfig(self.threshold, self.target_far)
@@ -113,8 +119,22 @@ def _flag(name: str) -> str:
     return "single_view_world_model" if name == SINGLE_VIEW else "state_world_model"
 
 
+def check_held_out(cfg: EvalConfig, guard: ContactGuard) -> None:
+    """Refuse a --test root that the guard's probe was fit or thresholded on (guard.json records them)."""
+    fitted = guard.metadata.probe_training
+    used = {name: fitted.get(f"{name}_root") for name in ("train", "val")}
+    for root in cfg.test:
+        for name, other in used.items():
+            if other and Path(other).resolve() == Path(root).resolve():
+                raise ValueError(
+                    f"--test={root} is the guard's {name} split (guard.json probe_training.{name}_root): its "
+                    "attempts are not held out, so the report would overstate the guard; pass the test split."
+                )
+
+
 def run(cfg: EvalConfig) -> EvaluationResults:
     guard = ContactGuard.from_pretrained(cfg.guard, device=cfg.device)
+    check_held_out(cfg, guard)
     logger.info(
         "guard %s: tau=%.3f, k_pre=%d, K=%d", cfg.guard, guard.tau, guard.config.k_pre, guard.config.horizon
     )

@@ -1,4 +1,5 @@
 import json
+import shutil
 import sys
 from pathlib import Path
 
@@ -205,3 +206,29 @@ def test_a_dataset_with_other_actions_is_refused(guard_and_data, tmp_path):
     )
     with pytest.raises(ValueError, match="the world model was trained on"):
         contactguard_eval.run(cfg)
+
+
+def test_the_guards_own_training_split_is_not_accepted_as_held_out(guard_and_data, tmp_path):
+    guard, roots, _ = guard_and_data
+    fitted = tmp_path / "fitted_guard"
+    shutil.copytree(guard, fitted)
+    info = json.loads((fitted / "guard.json").read_text())
+    info["metadata"]["probe_training"] = {"train_root": str(roots["train"]), "val_root": str(roots["val"])}
+    (fitted / "guard.json").write_text(json.dumps(info))
+    for split in ("train", "val"):
+        cfg = contactguard_eval.EvalConfig(
+            guard=fitted, test=[roots[split]], labels=LABELS, output_dir=tmp_path / split
+        )
+        with pytest.raises(ValueError, match=f"is the guard's {split} split"):
+            contactguard_eval.run(cfg)
+        assert not (tmp_path / split).exists()
+
+
+def test_a_used_output_dir_is_refused_before_anything_is_written(guard_and_data, tmp_path):
+    guard, roots, _ = guard_and_data
+    out = tmp_path / "used"
+    out.mkdir()
+    (out / "ablations.png").write_bytes(b"an earlier run's figure")
+    with pytest.raises(FileExistsError, match="is not empty"):
+        contactguard_eval.EvalConfig(guard=guard, test=[roots["test"]], labels=LABELS, output_dir=out)
+    assert [p.name for p in out.iterdir()] == ["ablations.png"]
