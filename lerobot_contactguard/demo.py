@@ -139,8 +139,9 @@ class DemoConfig:
             ``configs/contactguard_wm_cpu.json``.
         train_steps: lerobot-train steps of each world model; None keeps the config's. Default None.
         predictor_steps: steps of the second stage (``contactguard-train-predictor``: the predictor on cached
-            latents of every non-test episode); None keeps that command's default. Default 300 (about ten
-            minutes on 2 CPU cores for the CPU configuration's predictor at batch 64, K=30).
+            latents of every non-test episode), evaluated every 25 steps on held-out episodes; None keeps that
+            command's default. Default 100: on the default benchmark the held-out error at K was lowest at
+            step 50 and rose after it (the seed-0 run of 2026-12-16, in the report of that step).
         variants: also train the single-view and with-state world models for those two baselines (each as
             long as the main one). Default False: without them their rows say "not run".
         closed_loop_episodes: seeded episodes of the closed-loop comparison. Default 40.
@@ -153,7 +154,7 @@ class DemoConfig:
     output_dir: Path = Path("outputs/demo")
     world_model_config: Path | None = None
     train_steps: int | None = None
-    predictor_steps: int | None = 300
+    predictor_steps: int | None = 100
     variants: bool = False
     closed_loop_episodes: int = 40
     closed_loop_modes: list[str] = field(default_factory=lambda: ["hold"])
@@ -237,7 +238,7 @@ def build_steps(cfg: DemoConfig) -> list[Step]:
     world_model = root / "train_predictor"
     unlabelled = ",".join(str(data / s) for s in ("world_model", "probe_train", "probe_val"))
     predictor_steps = [] if cfg.predictor_steps is None else [f"--training.steps={cfg.predictor_steps}"]
-    predictor_steps.append("--training.eval_every=50")
+    predictor_steps.append("--training.eval_every=25")
     splits = {f"--{s}.root={data / f'probe_{s}'}" for s in ("train", "val")}
     variants = []
     if cfg.variants:

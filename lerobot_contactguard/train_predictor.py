@@ -140,11 +140,15 @@ class TrainPredictorConfig:
 def cached_latents(world_model, root: Path, cache_file: Path, cfg: TrainPredictorConfig) -> EpisodeLatents:
     """The frame latents of ``root``: read from ``cache_file`` if this world model wrote it, else encoded."""
     fingerprint = world_model.fingerprint()
-    if cache_file.is_file():
+    meta = cache_file.with_suffix(".json")
+    if (
+        cache_file.is_file()
+        and meta.is_file()
+        and json.loads(meta.read_text()).get("fingerprint") == fingerprint
+    ):
+        logger.info("latents of %s read from %s", root, cache_file)
         tensors = load_file(str(cache_file))
-        if json.loads((cache_file.with_suffix(".json")).read_text()).get("fingerprint") == fingerprint:
-            logger.info("latents of %s read from %s", root, cache_file)
-            return EpisodeLatents(tensors["latents"], tensors["actions"], tensors["episode"])
+        return EpisodeLatents(tensors["latents"], tensors["actions"], tensors["episode"])
     dataset = LeRobotDataset(f"local/{root.name}", root=root)
     check_action_names(dataset, world_model)
     cache = encode_episodes(world_model, dataset, cfg.encode_batch_size, cfg.num_workers)
