@@ -65,8 +65,16 @@ def test_world_model_variants_run_on_their_own_encodings_or_report_why_not(
     ]
     res = evaluate_guard(wm, probe, splits, CFG, variants)
     names = [r.name for r in res.held_out]
-    assert names == ["ContactGuard", "Current latent", "World model, single view", "World model + state"]
-    assert isinstance(res.held_out[3], NotRun) and res.held_out[3].reason == "no checkpoint given"
+    assert names == [
+        "ContactGuard",
+        "Current latent",
+        "Future latent (oracle: reads z_{t+K})",
+        "World model, single view",
+        "World model + state",
+    ]
+    oracle = res.held_out[2]  # these attempts were encoded without their future frames: the oracle says so
+    assert isinstance(oracle, NotRun) and "without their future frames" in oracle.reason
+    assert isinstance(res.held_out[4], NotRun) and res.held_out[4].reason == "no checkpoint given"
     assert 0.0 <= res.find("World model, single view").metrics.auc <= 1.0
     shifted = dataclasses.replace(other_splits, test=other_splits.test.select(np.arange(1, 30)))
     with pytest.raises(ValueError, match="its test attempts differ"):
