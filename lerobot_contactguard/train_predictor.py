@@ -165,6 +165,11 @@ def run(cfg: TrainPredictorConfig) -> dict:
     out = cfg.output_dir
     out.mkdir(parents=True, exist_ok=True)
     world_model = load_world_model(cfg.world_model, cfg.device)
+    if world_model.config.use_state:
+        raise ValueError(
+            f"{cfg.world_model} uses state (use_state=true): the second stage caches latents only and cannot "
+            "train it; use the lerobot-train checkpoint as it is."
+        )
     source_fingerprint = world_model.fingerprint()
     caches = [
         cached_latents(world_model, root, out / LATENTS_DIR / f"{i}_{root.name}.safetensors", cfg)

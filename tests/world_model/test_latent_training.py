@@ -140,3 +140,11 @@ def test_bad_inputs_name_what_is_wrong(source, tmp_path):
         TrainPredictorConfig(world_model=source / "wm", datasets=[tmp_path], output_dir=tmp_path / "c")
     with pytest.raises(ValueError, match="horizon"):
         PredictorTrainingConfig(horizon=0)
+    with_state, _, _ = build_world_model(source / "data", use_state=True, **TINY_POLICY)
+    save_world_model(with_state.eval(), tmp_path / "with_state")
+    with pytest.raises(ValueError, match="uses state"):
+        run(
+            TrainPredictorConfig(
+                world_model=tmp_path / "with_state", datasets=[source / "data"], output_dir=tmp_path / "d"
+            )
+        )
