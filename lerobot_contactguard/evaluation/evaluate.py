@@ -108,7 +108,8 @@ def held_out(
         else evaluate_method(m, splits, threshold)
         for m in tqdm(methods, desc="held-out methods")
     ]
-    methods = [m for m, r in zip(methods, rows, strict=True) if not isinstance(r, NotRun)]
+    if missing_future:  # the oracle cannot be cross-validated or swapped either
+        methods = [m for m in methods if m.name != ORACLE]
     for variant in variants:
         if variant.world_model is None:
             rows.append(NotRun(variant.name, variant.reason))
