@@ -36,6 +36,7 @@ from lerobot_contactguard.world_model.latent_training import (
     PredictorTrainingConfig,
     TrainingState,
     WindowSampler,
+    is_trained,
     open_loop_error,
     split_episodes,
     train_predictor,
@@ -55,13 +56,9 @@ def fresh_predictor(world_model, sizes: dict[str, int]):
     predictor of the given sizes (the rest of the config unchanged)."""
     config = dataclasses.replace(world_model.config, **sizes)
     model = type(world_model)(config, dataset_stats=world_model.normalization_stats())
-    kept = {
-        k: v
-        for k, v in world_model.state_dict().items()
-        if not k.startswith(("predictor.", "action_embedder."))
-    }
+    kept = {k: v for k, v in world_model.state_dict().items() if not is_trained(k)}
     missing, unexpected = model.load_state_dict(kept, strict=False)
-    if unexpected or any(not k.startswith(("predictor.", "action_embedder.")) for k in missing):
+    if unexpected or not all(is_trained(k) for k in missing):
         raise ValueError(
             f"fresh_predictor: the encoder did not carry over (missing {missing}, unexpected {unexpected})."
         )

@@ -127,8 +127,8 @@ def future_missing(splits: Splits) -> str:
     for split, feats in splits.present().items():
         if feats.future is None:
             return f"the {split} attempts were encoded without their future frames"
-        if np.isnan(feats.future_latent()).any():
-            n = int(np.isnan(feats.future_latent()).any(axis=1).sum())
+        n = int(np.isnan(feats.future_latent()).any(axis=1).sum())
+        if n:
             return f"{n} {split} attempts end less than K frames after their anchor"
     return ""
 

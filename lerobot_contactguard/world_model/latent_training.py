@@ -165,9 +165,18 @@ def open_loop_loss(world_model, ctx: Tensor, actions: Tensor, target: Tensor, ma
     return (per_step * mask).sum() / mask.sum().clamp(min=1)
 
 
+TRAINED_MODULES = ("action_embedder", "predictor")
+"""What the second stage trains (the encoder stays frozen)."""
+
+
+def is_trained(state_key: str) -> bool:
+    """Whether a world-model state-dict key belongs to a module the second stage trains."""
+    return state_key.split(".", 1)[0] in TRAINED_MODULES
+
+
 def trainable_parameters(world_model) -> list[torch.nn.Parameter]:
-    """What the second stage trains: the action embedder and the predictor (the encoder stays frozen)."""
-    return [*world_model.action_embedder.parameters(), *world_model.predictor.parameters()]
+    """The parameters of ``TRAINED_MODULES``."""
+    return [p for name, p in world_model.named_parameters() if is_trained(name)]
 
 
 def cosine_lr(step: int, total: int, warmup: int, peak: float, final: float) -> float:
@@ -260,11 +269,7 @@ class TrainingState:
 
 def trainable_state(world_model) -> dict[str, Tensor]:
     """A detached copy of the action embedder's and predictor's weights, by the world model's key names."""
-    return {
-        k: v.detach().clone()
-        for k, v in world_model.state_dict().items()
-        if k.startswith(("action_embedder.", "predictor."))
-    }
+    return {k: v.detach().clone() for k, v in world_model.state_dict().items() if is_trained(k)}
 
 
 def evaluate_held_out(world_model, sampler: WindowSampler, step: int, train_loss: float) -> dict:
