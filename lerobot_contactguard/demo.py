@@ -147,6 +147,10 @@ class DemoConfig:
         closed_loop_episodes: seeded episodes of the closed-loop comparison. Default 40.
         closed_loop_modes: abort modes the closed loop runs (each on every episode, next to the unguarded
             run). Default ``["hold"]``.
+        closed_loop_max_episode_s: simulated seconds after which a closed-loop episode stops (s). Default 10:
+            a scripted pick is judged within about 3 s (73 frames at 25 Hz on the default benchmark), and an
+            episode the guard keeps vetoing runs to this limit with a decision every tick (at 20 s, the
+            command's default, those episodes took most of the seed-0 closed loop's 1075 s on 2026-12-16).
         sim_args: extra ``contactguard-sim`` flags (e.g. ``["--probe_test_episodes=30"]``). Default none.
         redo: steps to run again although they finished (their old output is kept aside). Default none.
     """
@@ -158,6 +162,7 @@ class DemoConfig:
     variants: bool = False
     closed_loop_episodes: int = 40
     closed_loop_modes: list[str] = field(default_factory=lambda: ["hold"])
+    closed_loop_max_episode_s: float = 10.0
     sim_args: list[str] = field(default_factory=list)
     redo: list[str] = field(default_factory=list)
 
@@ -178,6 +183,8 @@ class DemoConfig:
                 raise ValueError(f"{name}={getattr(self, name)} must be >= 1.")
         if self.closed_loop_episodes < 1:
             raise ValueError(f"closed_loop_episodes={self.closed_loop_episodes} must be >= 1.")
+        if not self.closed_loop_max_episode_s > 0:
+            raise ValueError(f"closed_loop_max_episode_s={self.closed_loop_max_episode_s} s must be > 0.")
         unknown = sorted(set(self.redo) - set(STEP_NAMES))
         if unknown:
             raise ValueError(f"redo names unknown steps {unknown}; the steps are {list(STEP_NAMES)}.")
@@ -329,6 +336,7 @@ def build_steps(cfg: DemoConfig) -> list[Step]:
                 f"--guard_dir={guard_dir}",
                 f"--n_episodes={cfg.closed_loop_episodes}",
                 f"--abort_modes=[{','.join(cfg.closed_loop_modes)}]",
+                f"--max_episode_s={cfg.closed_loop_max_episode_s}",
                 f"--output_dir={out}",
             ],
         ),

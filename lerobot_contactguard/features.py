@@ -50,6 +50,8 @@ class AttemptFeatures:
         failure_kind: (N,) object array of str, "" where none.
         state: (N, C, S) float32 normalised ``observation.state`` when the world model uses state, else None.
         future: (N, K, D) float32 real latents of frames t+1 .. t+K (NaN past the episode end), or None.
+        cause: (N,) object array of str ("" where none), what each attempt was set up to test (its
+            ``GraspAttempt.cause``), or None when no attempt has one.
         metadata: JSON (world_model_fingerprint, camera_keys, n_context, horizon, dataset root, ...).
     """
 
@@ -64,6 +66,7 @@ class AttemptFeatures:
     failure_kind: np.ndarray
     state: np.ndarray | None = None
     future: np.ndarray | None = None
+    cause: np.ndarray | None = None
     metadata: dict = field(default_factory=dict)
 
     def __post_init__(self) -> None:
@@ -73,7 +76,7 @@ class AttemptFeatures:
                 raise ValueError(
                     f"AttemptFeatures.{name} has {len(getattr(self, name))} rows, context has {n}."
                 )
-        for name in _OPTIONAL:
+        for name in (*_OPTIONAL, "cause"):
             value = getattr(self, name)
             if value is not None and len(value) != n:
                 raise ValueError(f"AttemptFeatures.{name} has {len(value)} rows, context has {n}.")
@@ -135,6 +138,7 @@ class AttemptFeatures:
             failure_kind=np.array([a.failure_kind or "" for a in attempts], dtype=object),
             state=state,
             future=future_latents,
+            cause=_causes(attempts),
             metadata={
                 "world_model_fingerprint": world_model.fingerprint(),
                 "camera_keys": list(world_model.camera_keys),
@@ -183,7 +187,8 @@ class AttemptFeatures:
         """The attempts where ``mask`` (N,) bool is True, or at integer positions ``mask``."""
         take = {name: getattr(self, name)[mask] for name in (*_ARRAYS, "failure_kind")}
         optional = {
-            name: None if getattr(self, name) is None else getattr(self, name)[mask] for name in _OPTIONAL
+            name: None if getattr(self, name) is None else getattr(self, name)[mask]
+            for name in (*_OPTIONAL, "cause")
         }
         return AttemptFeatures(**take, **optional, metadata=dict(self.metadata))
 
@@ -202,6 +207,8 @@ class AttemptFeatures:
                 tensors[name] = torch.from_numpy(np.ascontiguousarray(getattr(self, name)))
         save_file(tensors, str(directory / FEATURES_TENSORS))
         meta = {"metadata": self.metadata, "failure_kind": self.failure_kind.tolist()}
+        if self.cause is not None:
+            meta["cause"] = self.cause.tolist()
         (directory / FEATURES_META).write_text(json.dumps(meta, indent=2))
         return directory
 
@@ -219,6 +226,7 @@ class AttemptFeatures:
             failure_kind=np.array(meta["failure_kind"], dtype=object),
             state=tensors.get("state"),
             future=tensors.get("future"),
+            cause=np.array(meta["cause"], dtype=object) if "cause" in meta else None,
             metadata=meta["metadata"],
         )
 
@@ -262,6 +270,13 @@ class _FrameViews(torch.utils.data.Dataset):
 
     def __getitem__(self, i: int) -> torch.Tensor:
         return _load_views(self.dataset, int(self.rows[i]), self.camera_keys, self.size)
+
+
+def _causes(attempts: list[GraspAttempt]) -> np.ndarray | None:
+    """(N,) causes of the attempts ("" where none), or None when no attempt has one."""
+    if all(a.cause is None for a in attempts):
+        return None
+    return np.array([a.cause or "" for a in attempts], dtype=object)
 
 
 def check_action_names(dataset: LeRobotDataset, world_model) -> None:

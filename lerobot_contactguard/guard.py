@@ -780,7 +780,16 @@ def _check_recorded(info: Mapping[str, Any], world_model: ContactGuardWMPolicy, 
 def _world_model_summary(world_model: ContactGuardWMPolicy) -> dict[str, Any]:
     """The world model's main settings, for guard.json readers and the card (config.json is authoritative)."""
     config = world_model.config
-    names = ("encoder_name", "image_size", "encoder_kwargs", "n_context", "latent_dim", "depth", "use_state")
+    names = (
+        "encoder_name",
+        "image_size",
+        "encoder_kwargs",
+        "view_fusion",
+        "n_context",
+        "latent_dim",
+        "depth",
+        "use_state",
+    )
     return {name: getattr(config, name) for name in names}
 
 

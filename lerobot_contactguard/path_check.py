@@ -4,8 +4,9 @@ from the anchor), once per (encode_path, rollout_path), against the exact ``("fp
 
     rows = path_agreement("outputs/demo/fit", "outputs/demo/simulate/probe_test", [("int8", "compiled")])
 
-Each row: the paths (requested and active), attempts scored, the largest and mean |P(fail) - P_fp32(fail)|,
-and the verdicts (abort/pass at the guard's tau) that differ from the exact guard's.
+Each row: the paths (requested and active), attempts scored by both, the path's fail-safe decisions (every
+guard is loaded as saved, with its action range and frame shapes), the largest and mean
+|P(fail) - P_fp32(fail)|, and the verdicts (abort/pass at the guard's tau) that differ from the exact guard's.
 """
 
 import logging
@@ -36,16 +37,9 @@ def path_agreement(
     )
     guards = {EXACT: reference}
     for encode_path, rollout_path in paths:
-        if (encode_path, rollout_path) not in guards:
-            guards[(encode_path, rollout_path)] = ContactGuard(
-                reference.world_model,
-                reference.probe,
-                reference.trigger,
-                k_pre=reference.config.k_pre,
-                horizon=reference.config.horizon,
-                fps=reference.config.fps,
-                encode_path=encode_path,
-                rollout_path=rollout_path,
+        if (encode_path, rollout_path) not in guards:  # as saved (ranges, frame shapes), on other paths
+            guards[(encode_path, rollout_path)] = ContactGuard.from_pretrained(
+                guard_dir, device=device, encode_path=encode_path, rollout_path=rollout_path
             )
     p_fail: dict[tuple[str, str], list[float]] = {key: [] for key in guards}
     for observations, chunk in attempt_inputs(reference, dataset_root, max_attempts):
@@ -71,6 +65,7 @@ def path_agreement(
                 "active": f"{guard.active_paths['encode']}/{guard.active_paths['rollout']}",
                 "attempts": len(values),
                 "scored": int(scored.sum()),
+                "fail_safe": int(np.isnan(values).sum()),
                 "p_fail_change_max": float(change.max()) if change.size else float("nan"),
                 "p_fail_change_mean": float(change.mean()) if change.size else float("nan"),
                 "verdict_flips": flips,

@@ -62,6 +62,8 @@ def test_the_pipeline_runs_installed_commands_in_order(tmp_path):
         assert not any(a.startswith("--policy.camera_keys") for a in argv)
     evaluate = next(s for s in steps if s.name == "evaluate").command(tmp_path / "evaluate")
     assert any(a.startswith("--baselines.single_view_world_model=") for a in evaluate)
+    closed_loop = next(s for s in steps if s.name == "closed_loop").command(tmp_path / "closed_loop")
+    assert "--max_episode_s=10.0" in closed_loop and "--abort_modes=[hold]" in closed_loop
     without = [s.name for s in build_steps(DemoConfig(output_dir=tmp_path))]
     assert "train_single_view" not in without and "train_with_state" not in without
 
@@ -73,3 +75,5 @@ def test_bad_options_are_named(tmp_path):
         DemoConfig(output_dir=tmp_path, world_model_config=tmp_path / "missing.json")
     with pytest.raises(ValueError, match="train_steps=0"):
         DemoConfig(output_dir=tmp_path, train_steps=0)
+    with pytest.raises(ValueError, match="closed_loop_max_episode_s=0 s must be > 0"):
+        DemoConfig(output_dir=tmp_path, closed_loop_max_episode_s=0)

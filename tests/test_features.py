@@ -1,3 +1,4 @@
+import dataclasses
 import sys
 from pathlib import Path
 
@@ -90,6 +91,16 @@ def test_save_load_select(setup, tmp_path):
     assert loaded.failure_kind.tolist() == ["miss", "", ""] and loaded.metadata == feats.metadata
     sub = loaded.select(loaded.labels == 0)
     assert len(sub) == 2 and sub.episode_index.tolist() == [0, 1]
+    assert feats.cause is None and loaded.cause is None  # weak labels record no cause
+
+    causes = [
+        dataclasses.replace(a, cause=c) for a, c in zip(attempts, ["lateral", None, "nominal"], strict=True)
+    ]
+    feats = AttemptFeatures.from_dataset(wm, dataset, causes, horizon=K)
+    assert feats.cause.tolist() == ["lateral", "", "nominal"]
+    loaded = AttemptFeatures.load(feats.save(tmp_path / "with_cause"))
+    assert loaded.cause.tolist() == ["lateral", "", "nominal"]
+    assert loaded.select(loaded.labels == 0).cause.tolist() == ["", "nominal"]
 
 
 def test_unlabelled_and_state(setup):

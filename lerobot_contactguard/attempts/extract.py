@@ -25,6 +25,8 @@ class GraspAttempt:
         label_source: where the label came from (``sim``, ``episode_field``, ``file``, ``weak``) or None.
         weak: True for labels inferred automatically from the gripper.
         failure_kind: failure category where the label source gives one, else None.
+        cause: what the attempt was set up to test, where the label source records it (the simulated
+            benchmark's perturbation mode, a label file's ``cause`` column), else None; for either outcome.
         gripper: action dimension of the gripper that closed (the first one if several closed together).
     """
 
@@ -36,6 +38,7 @@ class GraspAttempt:
     label_source: str | None = None
     weak: bool = False
     failure_kind: str | None = None
+    cause: str | None = None
     gripper: int | None = None
 
     def to_dict(self) -> dict:

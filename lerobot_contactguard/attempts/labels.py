@@ -2,13 +2,15 @@
 
 Sources:
 - ``sim``: ``meta/contactguard_attempts.jsonl`` of a dataset written by ``contactguard-sim`` (one row per
-  attempt: episode_index, attempt_index, closure_frame, label, failure_kind, perturbation); rows are matched
-  to attempts by episode and closure frame (within ``closure_tolerance`` frames).
+  attempt: episode_index, attempt_index, closure_frame, label, failure_kind, perturbation, perturbation_mode);
+  rows are matched to attempts by episode and closure frame (within ``closure_tolerance`` frames); the
+  perturbation mode becomes the attempt's ``cause``.
 - ``episode_field``: a dataset feature such as ``episode_success`` (per frame, or a column of
   ``meta/episodes``); its value at the last frame before the episode's next closure (or episode end) is the
   outcome of the attempt. ``field_means="success"``: nonzero = success.
 - ``file``: CSV or JSON (list of objects, or JSON lines) with ``episode_index``, ``attempt_index`` and either
-  ``label`` (1 = failure) or ``outcome`` (``success``/``failure``).
+  ``label`` (1 = failure) or ``outcome`` (``success``/``failure``); optional ``failure_kind`` and ``cause``
+  (what the attempt was set up to test, e.g. ``off_centre``: evaluation reports its AUC within each cause).
 - ``weak``: after a commanded close, a lasting gap between the commanded and the measured opening (the
   gripper's dimension of ``observation.state``) means an object is held: success. Marked ``weak=True``.
 """
@@ -213,6 +215,7 @@ def _normalise_row(row: dict, path: Path, where: str) -> dict:
         "closure_frame": None if closure in (None, "") else _integer(closure, path, where, "closure_frame"),
         "label": label,
         "failure_kind": kind,
+        "cause": row.get("cause") or row.get("perturbation_mode") or None,
     }
 
 
@@ -238,7 +241,10 @@ def _apply_rows(
             continue
         used.add(id(row))
         kind = row["failure_kind"] if row["label"] == 1 else None
-        out.append(replace(att, label=row["label"], label_source=source, weak=False, failure_kind=kind))
+        cause = row.get("cause")
+        out.append(
+            replace(att, label=row["label"], label_source=source, weak=False, failure_kind=kind, cause=cause)
+        )
     unused = [(r["episode_index"], r["attempt_index"]) for r in rows if id(r) not in used]
     if unused:
         logger.warning(

@@ -25,7 +25,7 @@ def concat_features(parts: list[AttemptFeatures]) -> AttemptFeatures:
     for part in parts:
         shifted.append(dataclasses.replace(part, episode_index=part.episode_index + offset))
         offset += int(part.episode_index.max()) + 1
-    optional = ("state", "future")
+    optional = ("state", "future", "cause")
     arrays = {
         f.name: np.concatenate([getattr(p, f.name) for p in shifted])
         for f in dataclasses.fields(AttemptFeatures)

@@ -40,7 +40,7 @@ from lerobot_contactguard.evaluation.held_out import (
     evaluate_method,
 )
 from lerobot_contactguard.evaluation.methods import Method, check_same_world_model
-from lerobot_contactguard.evaluation.metrics import auc_by_kind, check_binary_labels
+from lerobot_contactguard.evaluation.metrics import auc_by_kind, auc_within_groups, check_binary_labels
 from lerobot_contactguard.evaluation.report import CVRow, EvaluationResults
 from lerobot_contactguard.probe import FailureProbe
 from lerobot_contactguard.world_model.latent_training import rollout_step_errors
@@ -146,8 +146,9 @@ def rollout_error(world_model, attempts) -> dict[str, list[float]] | None:
 
 def cross_validate(
     methods: dict[str, Method], splits: Splits, cfg: CVConfig
-) -> tuple[list[CVRow], dict[str, object]]:
-    """Seeds x folds over the pool of every present split; bootstrap of each method minus the reference."""
+) -> tuple[list[CVRow], dict[str, object], dict[str, dict[str, dict]]]:
+    """Seeds x folds over the pool of every present split; bootstrap of each method minus the reference;
+    the AUC within each cause when every split records causes."""
     present = splits.present()
     y = np.concatenate([splits.labels(s) for s in present])
     groups = np.concatenate(
@@ -158,13 +159,17 @@ def cross_validate(
         x = np.concatenate([methods[name].features(f, None) for f in present.values()])
         oof[name] = out_of_fold_scores(methods[name].make_scorer, x, y, groups, cfg, desc=f"cv {name}")
     rows = [CVRow(name, per_seed_auc(y, scores).tolist()) for name, scores in oof.items()]
+    per_cause = {}
+    if all(f.cause is not None for f in present.values()):
+        causes = np.concatenate([f.cause for f in present.values()])
+        per_cause = {name: auc_within_groups(y, scores, causes) for name, scores in oof.items()}
     boot = {}
     if cfg.reference in oof:
         for name in (n for n in oof if n != cfg.reference):
             boot[name] = paired_bootstrap_auc_difference(
                 y, oof[name], oof[cfg.reference], cfg, desc=f"bootstrap {name}"
             )
-    return rows, boot
+    return rows, boot, per_cause
 
 
 def protocol_notes(cfg: EvaluationConfig, threshold: ThresholdConfig) -> list[str]:
@@ -231,7 +236,7 @@ def cross_validate_pool(
         )
         return
     trainable = {**ran, GUARD: refit_guard_method(world_model)}
-    res.cv, res.bootstrap = cross_validate(trainable, splits, cfg)
+    res.cv, res.bootstrap, res.cv_per_cause = cross_validate(trainable, splits, cfg)
 
 
 def evaluate_guard(

@@ -71,6 +71,31 @@ def auc_by_kind(labels: np.ndarray, scores: np.ndarray, kinds: np.ndarray) -> di
     return out
 
 
+def auc_within_groups(labels: np.ndarray, scores: np.ndarray, groups: np.ndarray) -> dict[str, dict]:
+    """Per group (e.g. the cause an attempt was set up to test): the ROC AUC of its failures against its own
+    successes, averaged over the rows of ``scores`` (S, N) (one per CV seed; (N,) is one row), with the
+    group's attempts and failures. Groups with one outcome only get ``auc`` None; "" groups are left out.
+
+    Whether a monitor tells the outcomes apart once the kind of attempt is fixed: a group near 0.5 is one
+    whose outcome the monitor cannot read.
+    """
+    labels = check_binary_labels(labels, "auc_within_groups")
+    scores = np.atleast_2d(np.asarray(scores, dtype=np.float64))  # (S, N)
+    groups = np.array(["" if g is None else str(g) for g in groups], dtype=object)
+    out = {}
+    for group in sorted(set(groups) - {""}):
+        keep = groups == group
+        y = labels[keep]
+        both = 0 < y.sum() < len(y)
+        aucs = [roc_auc(y, row[keep], f"auc_within_groups[{group}]") for row in scores] if both else []
+        out[group] = {
+            "auc": float(np.mean(aucs)) if both else None,
+            "attempts": int(keep.sum()),
+            "failures": int(y.sum()),
+        }
+    return out
+
+
 @dataclass(frozen=True)
 class BinaryMetrics:
     """The paper's operating-point table row for one monitor on one split."""

@@ -55,6 +55,9 @@ class EvaluationResults:
     """Protocol facts a reader needs (how ablations were scored, what the CV pool was, what did not run)."""
     per_kind: dict[str, dict[str, tuple[float, int]]] = field(default_factory=dict)
     """Method name -> failure kind -> (test AUC of that kind's failures against every success, their count)."""
+    cv_per_cause: dict[str, dict[str, dict]] = field(default_factory=dict)
+    """Method name -> cause -> {auc, attempts, failures}: the cross-validated AUC within each cause the labels
+    record (``metrics.auc_within_groups`` of the out-of-fold scores); empty without causes."""
     rollout_error: dict[str, list[float]] | None = None
     """Per rollout step on the test attempts: MSE of the rollout and of z_t to the real latents, the cosine of
     the predicted to the real change (``rollout_step_errors``); None without the future frames."""
@@ -97,6 +100,7 @@ def results_to_dict(res: EvaluationResults) -> dict:
             name: {kind: {"auc": auc, "n_failures": n} for kind, (auc, n) in kinds.items()}
             for name, kinds in res.per_kind.items()
         },
+        "cv_auc_within_cause": res.cv_per_cause,
         "rollout_error": res.rollout_error,
         "bootstrap_vs_reference": {
             k: {**asdict(v), "excludes_zero": v.excludes_zero, "reference": res.cv_reference}
@@ -179,6 +183,30 @@ def per_kind_section(res: EvaluationResults) -> list[str]:
     return lines
 
 
+def per_cause_section(res: EvaluationResults) -> list[str]:
+    """CV AUC within each cause (its failures against its own successes), one row per method."""
+    causes = sorted({c for per in res.cv_per_cause.values() for c in per})
+    if not causes:
+        return []
+    first = next(iter(res.cv_per_cause.values()))
+    head = [f"{c} ({first[c]['failures']}/{first[c]['attempts']})" for c in causes]
+    lines = [
+        "## Which causes each method reads (cross-validated AUC within each cause)",
+        "",
+        "Each column: the attempts set up to test one cause (the simulated benchmark's perturbation mode; "
+        "failures/attempts in the CV pool), their failures against their own successes, out-of-fold scores "
+        "averaged over the CV seeds. Near 0.5: the method cannot tell that cause's outcomes apart; '-': one "
+        "outcome only.",
+        "",
+        "| Method | " + " | ".join(head) + " |",
+        "|---|" + "---|" * len(causes),
+    ]
+    for name, per in res.cv_per_cause.items():
+        cells = [_f(per[c]["auc"]) if c in per and per[c]["auc"] is not None else "-" for c in causes]
+        lines.append(f"| {name} | " + " | ".join(cells) + " |")
+    return lines
+
+
 def rollout_error_section(res: EvaluationResults) -> list[str]:
     """The rollout against the real future latents of the test attempts, per step."""
     err = res.rollout_error
@@ -242,7 +270,7 @@ def render_markdown(res: EvaluationResults, figures: dict[str, str]) -> str:
     lines += held_out_table(res)
     lines += ["", *(f"- {name}: {text}" for name, text in res.descriptions.items())]
     lines += ["", *per_kind_section(res), "", *rollout_error_section(res), ""]
-    lines += ["", *ablation_section(res), "", *cv_section(res), ""]
+    lines += ["", *ablation_section(res), "", *cv_section(res), "", *per_cause_section(res), ""]
     if res.notes:
         lines += ["## Notes", "", *(f"- {note}" for note in res.notes), ""]
     lines += [f"![{name}]({file})" for name, file in figures.items()]

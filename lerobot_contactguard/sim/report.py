@@ -40,6 +40,49 @@ def split_summary(rows: list[dict]) -> dict:
     }
 
 
+def plan_predictability(rows: list[dict], folds: int = 5, repeats: int = 5) -> dict | None:
+    """How much of the outcome the drawn perturbation decides: per perturbation mode the attempts and their
+    failure rate, and the cross-validated ROC AUC of a logistic regression on the perturbation's absolute
+    field values (``folds``-fold stratified, ``repeats`` shuffles; overall and within each mode that has
+    both outcomes). A reference for what a monitor that knew the plan's deviation exactly could reach; a
+    mode near 0.5 fails for reasons the plan does not fix (e.g. shaking after the read-out). None with
+    fewer than ``folds`` attempts of either outcome."""
+    from sklearn.linear_model import LogisticRegression
+    from sklearn.metrics import roc_auc_score
+    from sklearn.model_selection import StratifiedKFold, cross_val_predict
+    from sklearn.pipeline import make_pipeline
+    from sklearn.preprocessing import StandardScaler
+
+    labels = np.array([row["label"] for row in rows], dtype=int)
+    if min(labels.sum(), len(labels) - labels.sum()) < folds:
+        return None
+    names = sorted(rows[0]["perturbation"])
+    x = np.abs(np.array([[row["perturbation"][n] for n in names] for row in rows], dtype=float))
+    modes = np.array([row["perturbation_mode"] for row in rows])
+    scores = np.zeros(len(rows))
+    for seed in range(repeats):
+        model = make_pipeline(StandardScaler(), LogisticRegression(class_weight="balanced", max_iter=5000))
+        cv = StratifiedKFold(folds, shuffle=True, random_state=seed)
+        scores += cross_val_predict(model, x, labels, cv=cv, method="predict_proba")[:, 1] / repeats
+
+    def auc(mask: np.ndarray) -> float | None:
+        both = len(set(labels[mask])) == 2
+        return round(float(roc_auc_score(labels[mask], scores[mask])), 3) if both else None
+
+    return {
+        "features": names,
+        "auc": auc(np.ones(len(rows), dtype=bool)),
+        "modes": {
+            mode: {
+                "attempts": int((modes == mode).sum()),
+                "failure_rate": round(float(labels[modes == mode].mean()), 3),
+                "auc": auc(modes == mode),
+            }
+            for mode in sorted(set(modes))
+        },
+    }
+
+
 def _min_median_max(values: list[int]) -> dict[str, float] | None:
     if not values:
         return None
@@ -96,6 +139,7 @@ def write_report(output_dir: Path, splits: list[str], extra: dict | None = None)
     output_dir = Path(output_dir)
     report_dir = output_dir / "report"
     report: dict = {"output_dir": str(output_dir), "splits": {}, **(extra or {})}
+    every_row: list[dict] = []
     for split in splits:
         rows = read_attempts(output_dir / split)
         entry = split_summary(rows)
@@ -104,6 +148,8 @@ def write_report(output_dir: Path, splits: list[str], extra: dict | None = None)
         entry["picture"] = picture.name if shown else None
         entry["picture_episodes"] = shown
         report["splits"][split] = entry
+        every_row += rows
+    report["plan_predictability"] = plan_predictability(every_row)
     record_entry(output_dir, report_dir.name)  # overwrite=true may delete it, and only what is listed
     report_dir.mkdir(parents=True, exist_ok=True)
     (report_dir / "report.json").write_text(json.dumps(report, indent=2))
@@ -124,6 +170,7 @@ def _markdown(report: dict) -> str:
     for key in ("generation_seconds", "frames", "frames_generated", "frames_per_s"):
         if key in report:
             lines.append(f"\n{key}: {report[key]}")
+    lines += _plan_markdown(report.get("plan_predictability"))
     for split, entry in report["splits"].items():
         if entry["picture"]:
             eps = entry["picture_episodes"]
@@ -135,3 +182,25 @@ def _markdown(report: dict) -> str:
                 f"![{split}]({entry['picture']})",
             ]
     return "\n".join(lines) + "\n"
+
+
+def _plan_markdown(plan: dict | None) -> list[str]:
+    if plan is None:
+        return []
+    lines = [
+        "",
+        "## What the drawn perturbation decides",
+        "",
+        "Every split's attempts by perturbation mode; AUC: 5-fold cross-validated logistic regression on the "
+        f"absolute perturbation values ({', '.join(plan['features'])}), i.e. what a monitor that knew the "
+        "plan's deviation exactly could reach. A mode near 0.5 fails for reasons the plan does not fix.",
+        "",
+        f"All attempts: AUC {plan['auc']}",
+        "",
+        "| mode | attempts | failure rate | AUC within the mode |",
+        "|---|---|---|---|",
+    ]
+    for mode, entry in plan["modes"].items():
+        auc = "-" if entry["auc"] is None else entry["auc"]
+        lines.append(f"| {mode} | {entry['attempts']} | {entry['failure_rate']} | {auc} |")
+    return lines

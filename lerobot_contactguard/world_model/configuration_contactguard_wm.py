@@ -10,6 +10,9 @@ from lerobot.configs import NormalizationMode, PreTrainedConfig
 from lerobot.optim import AdamWConfig, CosineDecayWithWarmupSchedulerConfig
 from lerobot.utils.constants import ACTION, OBS_STATE
 
+VIEW_FUSIONS = ("mean", "concat")
+"""How ``view_fusion`` may combine the per-view embeddings."""
+
 
 @PreTrainedConfig.register_subclass("contactguard_wm")
 @dataclass
@@ -30,6 +33,10 @@ class ContactGuardWMConfig(PreTrainedConfig):
             "patch_size": 8}`` to shrink the ViT). Default ``{}``.
         camera_keys: visual features used as views, in this order; None: every visual input feature, in
             dataset order. Default None.
+        view_fusion: how the V view embeddings become one latent: ``mean`` (averaged, then projected to D:
+            the paper) or ``concat`` (side by side, then projected to D: the view where the contact is
+            visible keeps its own features; the CPU config uses it, see the README's "view fusion"
+            experiment). Default ``mean``.
         use_state: feed ``observation.state`` into the predictor and predict the next state. Default False.
         state_loss_weight: weight of the next-state MSE when ``use_state`` (unitless). Default 1.0.
         depth: predictor Transformer blocks. Default 4.
@@ -65,6 +72,7 @@ class ContactGuardWMConfig(PreTrainedConfig):
     image_size: int = 224
     encoder_kwargs: dict[str, Any] = field(default_factory=dict)
     camera_keys: list[str] | None = None
+    view_fusion: str = "mean"
 
     use_state: bool = False
     state_loss_weight: float = 1.0
@@ -139,6 +147,8 @@ class ContactGuardWMConfig(PreTrainedConfig):
             raise ValueError(f"`optimizer_lr` must be > 0, got {self.optimizer_lr}.")
         if self.camera_keys is not None and len(self.camera_keys) == 0:
             raise ValueError("`camera_keys` must name at least one view, or be None for all; got [].")
+        if self.view_fusion not in VIEW_FUSIONS:
+            raise ValueError(f"`view_fusion` must be one of {VIEW_FUSIONS}, got {self.view_fusion!r}.")
         if not isinstance(self.encoder_kwargs, dict):
             raise ValueError(f"`encoder_kwargs` must be a dict, got {self.encoder_kwargs!r}.")
 

@@ -8,22 +8,38 @@ import torch.nn.functional as F
 from einops import rearrange
 from torch import Tensor, nn
 
+from lerobot_contactguard.world_model.configuration_contactguard_wm import VIEW_FUSIONS
+
 
 class MultiViewEncoder(nn.Module):
-    """One timm backbone shared by all V views; view embeddings mean-pooled, then a linear map to D
-    followed by BatchNorm.
+    """One timm backbone shared by all V views; the V view embeddings fused into one vector (``mean``: their
+    average, the paper; ``concat``: side by side, so that no view's content is averaged away), then a linear
+    map to D followed by BatchNorm.
 
     Inputs are float images in [0, 1] of any size; they are resized to ``image_size`` (bilinear,
     antialiased) and standardised with the backbone's mean/std.
     """
 
-    def __init__(self, encoder_name: str, image_size: int, latent_dim: int, encoder_kwargs: dict[str, Any]):
+    def __init__(
+        self,
+        encoder_name: str,
+        image_size: int,
+        latent_dim: int,
+        encoder_kwargs: dict[str, Any],
+        n_views: int = 1,
+        view_fusion: str = "mean",
+    ):
         super().__init__()
+        if view_fusion not in VIEW_FUSIONS:
+            raise ValueError(f"view_fusion={view_fusion!r} is not one of {VIEW_FUSIONS}.")
         self.image_size = image_size
+        self.n_views = n_views
+        self.view_fusion = view_fusion
         self.backbone = timm.create_model(
             encoder_name, pretrained=False, num_classes=0, img_size=image_size, **encoder_kwargs
         )
-        self.proj = nn.Linear(self.backbone.num_features, latent_dim)
+        fused = self.backbone.num_features * (n_views if view_fusion == "concat" else 1)
+        self.proj = nn.Linear(fused, latent_dim)
         # BatchNorm on the latent (as LeWorldModel's projector): a from-scratch ViT maps all images to
         # nearly the same embedding, and the MSE term would shrink that further before SIGReg's
         # (vanishing near a point mass) gradient could spread it; BN (no affine: the MSE would shrink its
@@ -36,13 +52,21 @@ class MultiViewEncoder(nn.Module):
     def forward(self, images: Tensor) -> Tensor:
         """images: (N, V, 3, H, W) in [0, 1] -> (N, D)."""
         n_views = images.shape[1]
+        if self.view_fusion == "concat" and n_views != self.n_views:
+            raise ValueError(
+                f"this encoder concatenates {self.n_views} views; got images of {n_views} views "
+                f"(shape {tuple(images.shape)})."
+            )
         x = rearrange(images, "n v c h w -> (n v) c h w")  # (N*V, 3, H, W)
         if x.shape[-2:] != (self.image_size, self.image_size):
             size = (self.image_size, self.image_size)
             x = F.interpolate(x, size=size, mode="bilinear", antialias=True, align_corners=False)
         x = (x - self.pixel_mean) / self.pixel_std
         feats = self.backbone(x)  # (N*V, F)
-        feats = rearrange(feats, "(n v) f -> n v f", v=n_views).mean(dim=1)  # (N, F)
+        if self.view_fusion == "concat":
+            feats = rearrange(feats, "(n v) f -> n (v f)", v=n_views)  # (N, V*F)
+        else:
+            feats = rearrange(feats, "(n v) f -> n v f", v=n_views).mean(dim=1)  # (N, F)
         return self.norm(self.proj(feats))  # (N, D)
 
 

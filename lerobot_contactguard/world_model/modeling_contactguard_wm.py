@@ -44,6 +44,9 @@ _RUNTIME_FIELDS = (
     "pretrained_path",
     "pretrained_revision",
 )
+# Fields added after models were first saved, with the value every earlier model implicitly had: left out of
+# the fingerprint while they hold it, so that guards saved before the field existed still load.
+_LATER_FIELDS = {"view_fusion": "mean"}
 _NORM_EPS = 1e-8  # lerobot's NormalizerProcessorStep epsilon: (x - mean) / (std + eps)
 
 
@@ -85,7 +88,14 @@ class ContactGuardWMPolicy(PreTrainedPolicy):
             self._check_episode_lengths(dataset_meta)
 
         dim = config.latent_dim
-        self.encoder = MultiViewEncoder(config.encoder_name, config.image_size, dim, config.encoder_kwargs)
+        self.encoder = MultiViewEncoder(
+            config.encoder_name,
+            config.image_size,
+            dim,
+            config.encoder_kwargs,
+            n_views=len(self.camera_keys),
+            view_fusion=config.view_fusion,
+        )
         self.action_embedder = ActionEmbedder(self.action_dim, dim)
         self.predictor = Predictor(
             dim,
@@ -423,6 +433,9 @@ class ContactGuardWMPolicy(PreTrainedPolicy):
         config = draccus.encode(self.config, PreTrainedConfig)
         for key in _RUNTIME_FIELDS:
             config.pop(key, None)
+        for key, value in _LATER_FIELDS.items():
+            if config.get(key) == value:
+                config.pop(key)
         digest = hashlib.sha256(json.dumps(config, sort_keys=True, default=str).encode())
         for name, tensor in sorted(self.state_dict().items()):
             digest.update(name.encode())

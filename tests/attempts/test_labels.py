@@ -166,6 +166,7 @@ def test_sim_attempts_matched_by_closure_frame(setup, tmp_path):
             "label": 1,
             "failure_kind": "miss",
             "perturbation": "x",
+            "perturbation_mode": "lateral",
         },
         {
             "episode_index": 2,
@@ -174,6 +175,7 @@ def test_sim_attempts_matched_by_closure_frame(setup, tmp_path):
             "label": 0,
             "failure_kind": None,
             "perturbation": None,
+            "perturbation_mode": "nominal",
         },
         {
             "episode_index": 2,
@@ -189,6 +191,10 @@ def test_sim_attempts_matched_by_closure_frame(setup, tmp_path):
     labelled = label_attempts(attempts, dataset, LabelConfig(source="sim", path=path), trigger)
     assert labels_of(labelled) == {(0, 30): 1, (0, 60): None, (1, 20): None, (2, 50): 0}
     assert [a.failure_kind for a in labelled if a.label == 1] == ["miss"]
+    # the perturbation mode is each attempt's cause, whatever its outcome; unlabelled attempts have none
+    assert {(a.episode_index, a.closure_frame): a.cause for a in labelled} == {
+        (0, 30): "lateral", (0, 60): None, (1, 20): None, (2, 50): "nominal"
+    }  # fmt: skip
 
 
 def test_sim_source_without_file(setup):

@@ -112,3 +112,34 @@ def test_what_cannot_run_is_reported_not_raised(world_model_factory, attempt_fac
     )
     assert 0.0 <= res.ablations["zero"].metrics.auc <= 1.0
     assert res.cv == [] and any("cross-validation not run: 60 folds" in note for note in res.notes)
+
+
+def test_cv_reports_the_auc_within_each_cause(world_model_factory, attempt_factory):
+    """Attempts of cause "decided" fail exactly when their current latent is shifted, those of "coin" at
+    random: Current latent reads the first cause and not the second, and the report says so."""
+    from lerobot_contactguard.evaluation.report import render_markdown
+
+    wm = world_model_factory()
+    splits = _splits(attempt_factory, wm.fingerprint(), sizes=(60, 30, 40))
+    parts = {}
+    for seed, (name, part) in enumerate(splits.present().items()):
+        n = len(part)
+        cause = np.array(["decided", "coin"] * (n // 2), dtype=object)
+        coin = np.random.default_rng(10 + seed).random(n) < 0.5
+        labels = np.where(cause == "decided", part.labels, coin).astype(np.int64)
+        context = part.context.copy()  # (N, C, D): the decided outcome stands out in z_t
+        context[cause == "decided", -1, :2] += 3.0 * (2 * labels[cause == "decided", None] - 1)
+        parts[name] = dataclasses.replace(part, context=context, labels=labels, cause=cause)
+    splits = Splits(**parts)
+    cfg = dataclasses.replace(CFG, cv=CVConfig(seeds=[0, 1], n_folds=3, n_bootstrap=100))
+    res = evaluate_guard(wm, _probe(wm, splits), splits, cfg, variants=[])
+    per = res.cv_per_cause["Current latent"]
+    assert per["decided"]["auc"] > 0.85 and abs(per["coin"]["auc"] - 0.5) < 0.2
+    assert per["decided"]["attempts"] == per["coin"]["attempts"] == 65
+    assert set(res.cv_per_cause) == {r.name for r in res.cv}
+    report = render_markdown(res, {})
+    assert "## Which causes each method reads" in report and "| decided (" in report
+
+    no_cause = Splits(**{name: dataclasses.replace(p, cause=None) for name, p in parts.items()})
+    res = evaluate_guard(wm, _probe(wm, no_cause), no_cause, cfg, variants=[])
+    assert res.cv_per_cause == {} and "Which causes" not in render_markdown(res, {})

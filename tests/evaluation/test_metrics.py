@@ -75,3 +75,24 @@ def test_auc_by_kind_scores_each_failure_kind_against_every_success():
     scores = np.array([0.1, 0.2, 0.3, 0.6, 0.9, 0.8, 0.15, 0.5])  # misses above every success, slips mixed
     per_kind = auc_by_kind(labels, scores, kinds)
     assert per_kind == {"miss": (1.0, 2), "slip": (pytest.approx(0.5), 2)}
+
+
+def test_auc_within_groups_scores_each_cause_against_its_own_successes():
+    from lerobot_contactguard.evaluation.metrics import auc_within_groups
+
+    labels = np.array([0, 1, 0, 1, 0, 0, 1, 1, 0])
+    causes = np.array(["shake", "shake", "lateral", "lateral", "nominal", "nominal", "shake", "lateral", ""])
+    # seed 0 orders lateral perfectly and shake backwards; seed 1 gets shake half right
+    scores = np.array(
+        [
+            [0.9, 0.1, 0.2, 0.8, 0.0, 0.1, 0.2, 0.7, 0.5],
+            [0.5, 0.6, 0.3, 0.9, 0.2, 0.1, 0.4, 0.8, 0.5],
+        ]
+    )
+    per = auc_within_groups(labels, scores, causes)
+    assert set(per) == {"lateral", "nominal", "shake"}  # "" is no cause
+    assert per["lateral"] == {"auc": 1.0, "attempts": 3, "failures": 2}
+    assert per["shake"]["auc"] == pytest.approx((0.0 + 0.5) / 2) and per["shake"]["failures"] == 2
+    assert per["nominal"] == {"auc": None, "attempts": 2, "failures": 0}  # one outcome only
+    single = auc_within_groups(labels, scores[0], causes)  # one row of scores
+    assert single["shake"]["auc"] == 0.0

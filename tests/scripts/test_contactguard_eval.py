@@ -232,3 +232,42 @@ def test_a_used_output_dir_is_refused_before_anything_is_written(guard_and_data,
     with pytest.raises(FileExistsError, match="is not empty"):
         contactguard_eval.EvalConfig(guard=guard, test=[roots["test"]], labels=LABELS, output_dir=out)
     assert [p.name for p in out.iterdir()] == ["ablations.png"]
+
+
+def test_two_eval_runs_side_by_side_through_contactguard_compare(guard_and_data, tmp_path, capsys):
+    """Two real contactguard-eval outputs (different CV seeds): compare's table holds each run's own numbers."""
+    from lerobot_contactguard.scripts import contactguard_compare
+
+    guard, roots, _ = guard_and_data
+    runs = [tmp_path / "seed_a", tmp_path / "seed_b"]
+    for run, seeds in zip(runs, ("[0,1]", "[2,3]"), strict=True):
+        argv = [a for a in _argv(guard, roots, run) if not a.startswith("--cv.seeds")]
+        contactguard_eval.main([*argv, f"--cv.seeds={seeds}"])
+    out = tmp_path / "compare"
+    contactguard_compare.main([f"--runs=[{runs[0]},{runs[1]}]", f"--output_dir={out}"])
+    comparison = json.loads((out / "compare.json").read_text())
+    assert comparison["reference"] == "Current latent"
+    for run, summary in zip(runs, comparison["runs"], strict=True):
+        metrics = json.loads((run / "metrics.json").read_text())
+        cv = {r["name"]: r["mean"] for r in metrics["cross_validation"]}
+        assert {n: v["mean"] for n, v in summary["cv"].items()} == cv
+        ci = metrics["bootstrap_vs_reference"]["ContactGuard"]
+        assert summary["bootstrap"]["ContactGuard"]["difference"] == ci["difference"]
+    both = [r["bootstrap"]["ContactGuard"] for r in comparison["runs"]]
+    expected = all(b["excludes_zero"] for b in both) and len({b["difference"] > 0 for b in both}) == 1
+    assert comparison["replicates"]["ContactGuard"] is expected
+    table = (out / "compare.md").read_text()
+    assert (
+        "| CV seed_a | CV seed_b |" in table
+        and f"{comparison['runs'][1]['cv']['ContactGuard']['mean']:.3f}" in table
+    )
+
+    with pytest.raises(SystemExit) as exit_info:  # the same folder again: nothing is overwritten
+        contactguard_compare.main([f"--runs=[{runs[0]},{runs[1]}]", f"--output_dir={out}"])
+    assert exit_info.value.code == 2 and "exist already" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        contactguard_compare.main([f"--runs=[{runs[0]}]", f"--output_dir={tmp_path / 'one'}"])
+    assert "at least two runs" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        contactguard_compare.main([f"--runs=[{runs[0]},{tmp_path}]", f"--output_dir={tmp_path / 'no'}"])
+    assert f"run {tmp_path} has no evaluate/metrics.json or metrics.json" in capsys.readouterr().err

@@ -5,12 +5,13 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import numpy as np
 import pytest
 from PIL import Image
 
 from lerobot_contactguard.sim.constants import FAILURE_KINDS
 from lerobot_contactguard.sim.generate import SPLITS
-from lerobot_contactguard.sim.report import read_attempts, split_summary
+from lerobot_contactguard.sim.report import plan_predictability, read_attempts, split_summary
 
 
 @pytest.mark.slow
@@ -37,6 +38,8 @@ def test_report_counts_and_pictures(benchmark_root: Path):
     assert pictures >= 1
     markdown = (benchmark_root / "report" / "report.md").read_text()
     assert "| probe_train |" in markdown and "closure_" in markdown
+    plan = report["plan_predictability"]  # None where the tiny benchmark lacks either outcome
+    assert plan is None or "What the drawn perturbation decides" in markdown
 
 
 def test_split_summary_counts():
@@ -52,3 +55,27 @@ def test_split_summary_counts():
     assert summary["closure_frame"] == {"min": 21, "median": 35.0, "max": 36}
     with pytest.raises(FileNotFoundError, match="not a contactguard-sim dataset"):
         read_attempts(Path("/nonexistent"))
+
+
+def _row(mode: str, label: int, lateral: float, noise: float) -> dict:
+    perturbation = {"lateral_offset": lateral, "noise": noise, "grip": 0.0}
+    return {"label": label, "perturbation_mode": mode, "perturbation": perturbation}
+
+
+def test_plan_predictability_separates_decided_from_undecided_failures():
+    rng = np.random.default_rng(0)
+    rows = []
+    for _ in range(40):  # a lateral miss fails exactly when the offset is large, whatever its sign
+        lateral = rng.uniform(0.0, 0.06) * rng.choice([-1, 1])
+        rows.append(_row("lateral", int(abs(lateral) > 0.03), lateral, rng.uniform(0, 0.01)))
+    for _ in range(40):  # shaking: the same drawn noise level, the outcome a coin flip
+        rows.append(_row("shake", int(rng.random() < 0.5), rng.normal(0, 0.004), 0.08))
+    plan = plan_predictability(rows)
+    assert plan["features"] == ["grip", "lateral_offset", "noise"]
+    assert plan["modes"]["lateral"]["attempts"] == 40 and plan["modes"]["lateral"]["auc"] > 0.95
+    assert abs(plan["modes"]["shake"]["auc"] - 0.5) < 0.2
+    assert plan["modes"]["shake"]["failure_rate"] == pytest.approx(
+        np.mean([r["label"] for r in rows[40:]]), abs=1e-3
+    )
+    assert 0.6 < plan["auc"] < plan["modes"]["lateral"]["auc"]
+    assert plan_predictability(rows[:4]) is None  # fewer attempts of an outcome than folds

@@ -41,6 +41,7 @@ def test_delta_indices_give_context_then_targets():
         ("sigreg_weight", -0.1, "`sigreg_weight` must be >= 0, got -0.1"),
         ("optimizer_lr", 0.0, "`optimizer_lr` must be > 0, got 0.0"),
         ("camera_keys", [], "`camera_keys` must name at least one view"),
+        ("view_fusion", "max", "`view_fusion` must be one of ('mean', 'concat'), got 'max'"),
     ],
 )
 def test_bad_values_are_rejected_by_name(field, value, message):
@@ -92,3 +93,4 @@ def test_configs_parse_as_lerobot_train_configs(name):
     else:
         assert cfg.num_workers == 1 and cfg.policy.image_size < 224  # one loader process beside the update
         assert cfg.policy.residual and cfg.policy.open_loop_training
+        assert cfg.policy.view_fusion == "concat"  # the wrist view's contact must not be averaged away

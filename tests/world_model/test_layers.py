@@ -68,3 +68,19 @@ def test_encoder_takes_any_image_size_and_pools_views(size):
     swapped = encoder(images[:, [2, 0, 1]])  # mean-pooling makes the latent independent of view order
     torch.testing.assert_close(swapped, z, rtol=1e-4, atol=1e-5)
     assert not torch.allclose(encoder(images[:, :1]), z)
+
+
+def test_concat_fusion_keeps_each_view_apart_and_checks_the_view_count():
+    torch.manual_seed(0)
+    kwargs = {"depth": 1, "patch_size": 8}
+    encoder = MultiViewEncoder("vit_tiny_patch16_224", 32, D, kwargs, n_views=3, view_fusion="concat").eval()
+    assert encoder.proj.in_features == 3 * encoder.backbone.num_features
+    images = torch.rand(2, 3, 3, 32, 32)  # (N, V, 3, H, W)
+    z = encoder(images)
+    assert z.shape == (2, D)
+    # which view shows what matters: swapping two views changes the latent (the mean would not notice)
+    assert not torch.allclose(encoder(images[:, [1, 0, 2]]), z, atol=1e-3)
+    with pytest.raises(ValueError, match="concatenates 3 views; got images of 2 views"):
+        encoder(images[:, :2])
+    with pytest.raises(ValueError, match="view_fusion='sum' is not one of"):
+        MultiViewEncoder("vit_tiny_patch16_224", 32, D, kwargs, n_views=3, view_fusion="sum")

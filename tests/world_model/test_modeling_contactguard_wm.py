@@ -377,3 +377,22 @@ def test_bfloat16_weights_are_recast_when_the_parameters_change():
     assert (after - before).mean() > 0.5
     with pytest.raises(ValueError, match="rollout dtype"):
         policy.rollout(context, actions, dtype=torch.float64)
+
+
+def test_a_config_json_without_view_fusion_loads_as_mean_with_the_same_fingerprint(tmp_path):
+    """Its config.json has no view_fusion; it loads as "mean" with the fingerprint its guards recorded."""
+    import json
+
+    from helpers.tiny_guard import tiny_world_model
+
+    from lerobot_contactguard.world_model import load_world_model, save_world_model
+
+    model = tiny_world_model()
+    save_world_model(model, tmp_path / "old")
+    config = json.loads((tmp_path / "old" / "config.json").read_text())
+    assert config.pop("view_fusion") == "mean"
+    (tmp_path / "old" / "config.json").write_text(json.dumps(config))
+    old = load_world_model(tmp_path / "old")
+    assert old.config.view_fusion == "mean" and old.fingerprint() == model.fingerprint()
+    old.config.view_fusion = "concat"  # a field that changes what the model computes changes the fingerprint
+    assert old.fingerprint() != model.fingerprint()

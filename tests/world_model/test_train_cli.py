@@ -67,17 +67,19 @@ def _latents_and_rollout(policy, obs, actions) -> tuple[torch.Tensor, torch.Tens
 
 def test_lerobot_train_cli_three_cameras_then_strict_reload(tiny_dataset_root, tmp_path):
     out = tmp_path / "run"
-    log = lerobot_train(tiny_dataset_root, out, 3)
+    log = lerobot_train(tiny_dataset_root, out, 3, "--policy.view_fusion=concat")  # the CPU config's fusion
     assert "loss_pred" in log and "loss_sigreg" in log  # the policy's sub-losses reach lerobot's logger
     ckpt = out / "checkpoints" / "last" / "pretrained_model"
     config = json.loads((ckpt / "config.json").read_text())
     assert config["type"] == "contactguard_wm" and config["n_context"] == 3
+    assert config["view_fusion"] == "concat"
     assert config["action_feature_names"] == [f"joint_{i}.pos" for i in range(14)]
 
     loaded = load_world_model(out)  # the run directory resolves to checkpoints/last
     strict = ContactGuardWMPolicy.from_pretrained(ckpt, strict=True)
     cfg = PreTrainedConfig.from_pretrained(ckpt)
     assert len(loaded.camera_keys) == 3 and loaded.action_dim == 14 and not loaded.training
+    assert loaded.encoder.proj.in_features == 3 * loaded.encoder.backbone.num_features
     weights = load_file(ckpt / "model.safetensors")
     stats = json.loads((tiny_dataset_root / "meta" / "stats.json").read_text())
     torch.testing.assert_close(weights["action_mean"], torch.tensor(stats["action"]["mean"]))

@@ -1,0 +1,44 @@
+"""contactguard-compare: the results of several runs side by side, e.g. the demo on two benchmark seeds.
+
+    contactguard-compare --runs='[outputs/demo,outputs/demo4242]' --output_dir=outputs/compare
+
+Writes ``compare.json`` and ``compare.md`` (CV and test AUC, the bootstrap difference against the reference and
+whether it replicates, the closed loop and what the benchmark's perturbations decide, per run).
+"""
+
+import logging
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import draccus
+
+from lerobot_contactguard.evaluation.compare import write_comparison
+from lerobot_contactguard.scripts.cli import cli_main
+
+logger = logging.getLogger("contactguard-compare")
+
+
+@dataclass
+class CompareConfig:
+    """What contactguard-compare reads and where it writes.
+
+    Attributes:
+        runs: contactguard-demo output folders (or contactguard-eval ones), at least two.
+        output_dir: where ``compare.json`` and ``compare.md`` go. Default ``outputs/compare``.
+    """
+
+    runs: list[Path] = field(default_factory=list)
+    output_dir: Path = Path("outputs/compare")
+
+
+@cli_main("contactguard-compare")
+def main(argv: list[str] | None = None) -> None:
+    """Console entry point: parse the flags, compare, write; bad input exits with its reason."""
+    logging.basicConfig(level=logging.INFO, format="%(name)s: %(message)s", force=True)
+    cfg = draccus.parse(config_class=CompareConfig, args=argv)
+    write_comparison(cfg.runs, cfg.output_dir)
+    logger.info("wrote %s", Path(cfg.output_dir) / "compare.md")
+
+
+if __name__ == "__main__":
+    main()
