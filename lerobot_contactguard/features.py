@@ -34,7 +34,9 @@ _ARRAYS = (
     "anchor_frame",
     "weak",
 )
-_OPTIONAL = ("state", "future")
+_OPTIONAL = ("state", "future")  # saved as tensors when present
+OPTIONAL_FIELDS = (*_OPTIONAL, "cause")
+"""Per-attempt fields that may be None (``cause`` is text, saved in features.json)."""
 
 
 @dataclass
@@ -76,7 +78,7 @@ class AttemptFeatures:
                 raise ValueError(
                     f"AttemptFeatures.{name} has {len(getattr(self, name))} rows, context has {n}."
                 )
-        for name in (*_OPTIONAL, "cause"):
+        for name in OPTIONAL_FIELDS:
             value = getattr(self, name)
             if value is not None and len(value) != n:
                 raise ValueError(f"AttemptFeatures.{name} has {len(value)} rows, context has {n}.")
@@ -188,7 +190,7 @@ class AttemptFeatures:
         take = {name: getattr(self, name)[mask] for name in (*_ARRAYS, "failure_kind")}
         optional = {
             name: None if getattr(self, name) is None else getattr(self, name)[mask]
-            for name in (*_OPTIONAL, "cause")
+            for name in OPTIONAL_FIELDS
         }
         return AttemptFeatures(**take, **optional, metadata=dict(self.metadata))
 

@@ -12,7 +12,7 @@ from lerobot.datasets.lerobot_dataset import LeRobotDataset
 from lerobot_contactguard.attempts.extract import extract_attempts
 from lerobot_contactguard.attempts.labels import LabelConfig, label_attempts
 from lerobot_contactguard.attempts.trigger import GripperTrigger
-from lerobot_contactguard.features import AttemptFeatures, check_action_names
+from lerobot_contactguard.features import OPTIONAL_FIELDS, AttemptFeatures, check_action_names
 
 logger = logging.getLogger(__name__)
 
@@ -25,7 +25,7 @@ def concat_features(parts: list[AttemptFeatures]) -> AttemptFeatures:
     for part in parts:
         shifted.append(dataclasses.replace(part, episode_index=part.episode_index + offset))
         offset += int(part.episode_index.max()) + 1
-    optional = ("state", "future", "cause")
+    optional = OPTIONAL_FIELDS
     arrays = {
         f.name: np.concatenate([getattr(p, f.name) for p in shifted])
         for f in dataclasses.fields(AttemptFeatures)
