@@ -8,8 +8,7 @@ discovery, which imports this package in every CLI, does not pay for them.
 
 from . import guarded, world_model  # noqa: F401  (register the lerobot policy types)
 from .sim import config_robot, env  # noqa: F401  (register robot "contactguard_aloha_sim", env "contactguard_aloha")
-
-__version__ = "0.1.0"
+from .version import __version__
 
 _LAZY = {
     "ContactGuard": "lerobot_contactguard.guard",

@@ -36,11 +36,10 @@ from lerobot.policies.pretrained import PreTrainedPolicy
 from lerobot.processor import PolicyProcessorPipeline
 from torch import Tensor
 
-from lerobot_contactguard.guard import ContactGuard, Decision
+from lerobot_contactguard.guard import ContactGuard, Decision, DecisionLog
 from lerobot_contactguard.robots import ROBOT_PRESETS, RobotPreset
 
 from .configuration_contactguard_guarded import BASE_POLICY_DIR, GUARD_DIR, ContactGuardGuardedConfig
-from .decision_log import DecisionLog
 from .processor_contactguard_guarded import BaseActionSpace, RawObservationView, load_base_processors
 from .rerun_view import RerunDecisionView
 

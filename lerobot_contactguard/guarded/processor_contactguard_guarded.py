@@ -20,9 +20,9 @@ from lerobot.processor import (
 )
 from torch import Tensor
 
-from .configuration_contactguard_guarded import BASE_POLICY_DIR, ContactGuardGuardedConfig
+from lerobot_contactguard.guard.frames import CAMERA_PREFIX
 
-CAMERA_PREFIX = "observation.images."
+from .configuration_contactguard_guarded import BASE_POLICY_DIR, ContactGuardGuardedConfig
 
 
 def make_contactguard_guarded_pre_post_processors(

@@ -16,7 +16,7 @@ from pathlib import Path
 
 import draccus
 
-from lerobot_contactguard.guard import GUARD_JSON, read_guard_info
+from lerobot_contactguard.guard.directory import GUARD_JSON, read_guard_info
 from lerobot_contactguard.guarded.configuration_contactguard_guarded import GuardedOptions
 from lerobot_contactguard.guarded.modeling_contactguard_guarded import compose_guarded
 from lerobot_contactguard.scripts.cli import cli_main

@@ -21,7 +21,8 @@ from lerobot_contactguard.attempts import (
     label_attempts,
 )
 from lerobot_contactguard.features import AttemptFeatures
-from lerobot_contactguard.guard import ContactGuard, GuardMetadata, load_checked_world_model
+from lerobot_contactguard.guard import ContactGuard, GuardMetadata
+from lerobot_contactguard.guard.directory import load_checked_world_model
 from lerobot_contactguard.probe import FailureProbe, ProbeConfig
 from lerobot_contactguard.scripts.cli import cli_main
 

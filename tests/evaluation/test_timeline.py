@@ -10,7 +10,7 @@ import pytest
 
 from lerobot_contactguard.attempts.trigger import GripperTrigger
 from lerobot_contactguard.evaluation.timeline import apply_eval_info, plot_timeline, read_timelines
-from lerobot_contactguard.guarded.decision_log import DecisionLog
+from lerobot_contactguard.guard import DecisionLog
 
 TRIGGER = GripperTrigger.from_preset("aloha_sim")
 

@@ -1,5 +1,5 @@
-"""ContactGuard on the Hub without the Hub: local round trips, the offline Hub cache, a fresh process,
-the exact files a push uploads, the model card, and the errors of a bad guard directory."""
+"""The guard directory on the Hub without the Hub: local round trips, the offline Hub cache, a fresh process,
+the exact files a push uploads, and the errors of a bad guard directory (the card: test_model_card.py)."""
 
 import hashlib
 import json
@@ -8,24 +8,21 @@ import shutil
 import subprocess
 import sys
 import textwrap
-import tomllib
-from fnmatch import fnmatch
 from pathlib import Path
 
 import numpy as np
 import pytest
 import torch
-from helpers.tiny_guard import CAMERAS, chunk, frames, tiny_guard, tiny_probe, tiny_world_model
-from huggingface_hub import HfApi, ModelCard
+from helpers.tiny_guard import CAMERAS, chunk, frames
+from huggingface_hub import HfApi
 from huggingface_hub import constants as hub_constants
 from lerobot.processor import PolicyProcessorPipeline
 from safetensors.torch import load_file, save_file
 
-from lerobot_contactguard.guard import GUARD_JSON, ContactGuard, GuardMetadata
-from lerobot_contactguard.model_card import template_text
+from lerobot_contactguard.guard import ContactGuard
+from lerobot_contactguard.guard.directory import GUARD_JSON, relative_files
 from lerobot_contactguard.world_model import load_world_model
 
-REPO_ROOT = Path(__file__).resolve().parents[1]
 REPO_ID = "org/contactguard-tiny"
 EXPECTED_FILES = [
     "README.md",
@@ -39,26 +36,6 @@ EXPECTED_FILES = [
     "world_model/policy_preprocessor.json",
     "world_model/policy_preprocessor_step_3_normalizer_processor.safetensors",
 ]
-METADATA = GuardMetadata(
-    task="transfer the cube",
-    robot_type="contactguard_aloha_sim",
-    dataset_repo_id="local/aloha_cube",
-    world_model_training={"steps": 200, "batch_size": 8},
-    probe_training={"attempts": 32, "failures": 16},
-    offline_metrics={"test_auc": 0.9731, "balanced_accuracy": 0.91},
-    closed_loop={"success_rate_guarded": 0.8, "false_aborts": 2},
-)
-
-
-@pytest.fixture(scope="module")
-def guard():
-    world_model = tiny_world_model()
-    return tiny_guard(world_model, tiny_probe(world_model), metadata=METADATA)
-
-
-@pytest.fixture(scope="module")
-def saved(guard, tmp_path_factory) -> Path:
-    return guard.save_pretrained(tmp_path_factory.mktemp("guard") / "contactguard-tiny")
 
 
 @pytest.fixture(scope="module")
@@ -77,10 +54,6 @@ def p_fails(guard, inputs) -> list[float]:
         guard.observe(obs)
         result += [guard.check(c).p_fail for c in chunks[2 * tick : 2 * tick + 2]]
     return result
-
-
-def relative_files(root: Path) -> list[str]:
-    return sorted(p.relative_to(root).as_posix() for p in root.rglob("*") if p.is_file())
 
 
 def populate_hub_cache(cache: Path, repo_id: str, folder: Path) -> str:
@@ -150,49 +123,6 @@ def test_the_world_model_folder_loads_on_its_own_with_its_processors(guard, save
     action = torch.from_numpy(chunk("failure")[:1])  # (1, A)
     batch = pre({"action": action, **{key: torch.rand(3, 32, 32) for key in CAMERAS}})
     torch.testing.assert_close(batch["action"], world_model.normalize_actions(action))
-
-
-# ----- the model card ----------------------------------------------------------------------------------------
-def test_the_model_card_says_what_it_guards_how_it_was_trained_and_its_limits(guard, saved):
-    card = ModelCard.load(saved / "README.md")
-    text = card.text
-    assert {"robotics", "lerobot", "contactguard"} <= set(card.data.tags)
-    assert card.data.datasets == ["local/aloha_cube"] and card.data.license == "apache-2.0"
-    for needle in (
-        "# ContactGuard: transfer the cube",
-        "| Robot | contactguard_aloha_sim |",
-        "`observation.images.left_wrist`",
-        "| Frame rate | 50 Hz |",
-        "k_pre = 15 steps (0.30 s)",
-        "steps = `200`",
-        "| test_auc | 0.9731 |",
-        "(16 attempts): ROC AUC 1.000, recall 1.000",
-        "encoder `vit_tiny_patch16_224` (depth=1, patch_size=8, embed_dim=32, num_heads=2)",
-        "| success_rate_guarded | 0.8 |",
-        f"tau = {guard.tau:.4g}",
-        "It abstains, it does not recover",
-        "only as good as the probe's labelled attempts",
-        'ContactGuard.from_pretrained("path/to/this/guard")',
-    ):
-        assert needle in text, needle
-
-
-def test_a_card_without_results_says_so(tmp_path):
-    world_model = tiny_world_model()
-    bare = tiny_guard(world_model, tiny_probe(world_model))
-    text = ModelCard.load(bare.save_pretrained(tmp_path / "g") / "README.md").text
-    assert "No held-out metrics were recorded" in text and "No closed-loop runs were recorded" in text
-    assert "| Task | not recorded |" in text
-
-
-def test_the_repository_template_is_the_packaged_one():
-    assert (REPO_ROOT / "model_cards" / "guard_card.md").read_text(encoding="utf-8") == template_text()
-
-
-def test_the_template_is_package_data_so_a_wheel_ships_it():
-    setuptools = tomllib.loads((REPO_ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]
-    patterns = setuptools.get("package-data", {}).get("lerobot_contactguard", [])
-    assert any(fnmatch("templates/guard_card.md", p) for p in patterns), patterns
 
 
 # ----- push --------------------------------------------------------------------------------------------------

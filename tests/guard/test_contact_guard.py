@@ -21,7 +21,7 @@ from helpers.tiny_guard import (
 )
 
 from lerobot_contactguard.attempts.trigger import GripperTrigger
-from lerobot_contactguard.guard import ContactGuard, GuardConfig, GuardMetadata, measure_latency
+from lerobot_contactguard.guard import ContactGuard, GuardConfig, GuardMetadata
 from lerobot_contactguard.probe import FailureProbe
 
 
@@ -276,16 +276,6 @@ def test_records_are_bounded_and_the_summary_counts_every_decision(world_model, 
     assert record["verdict"] == "pass" and {"tick", "p_fail", "latency_ms", "reason"} <= set(record)
     guard.reset()  # a new episode keeps the run's records and counts
     assert guard.summary()["decisions"] == 10 and len(guard.records) == 4
-
-
-def test_measure_latency_times_encoding_and_decision(guard, rng):
-    obs = frames(rng)[0]
-    result = measure_latency(guard, obs, chunk("failure"), repeats=3, warmup=1)
-    assert result["repeats"] == 3
-    for name in ("encode", "decision"):
-        assert 0 < result[f"{name}_ms_median"] <= result[f"{name}_ms_max"]
-    with pytest.raises(ValueError, match="needs a chunk the guard scores"):
-        measure_latency(guard, obs, chunk("failure", closure=None), repeats=1, warmup=0)
 
 
 # ----- construction ------------------------------------------------------------------------------------------

@@ -1,0 +1,52 @@
+"""The guard's model card: what it says of the guard, its training and limits; the template ships in the wheel."""
+
+import tomllib
+from fnmatch import fnmatch
+
+from helpers.paths import REPO_ROOT
+from helpers.tiny_guard import tiny_guard, tiny_probe, tiny_world_model
+from huggingface_hub import ModelCard
+
+from lerobot_contactguard.guard.model_card import template_text
+
+
+def test_the_model_card_says_what_it_guards_how_it_was_trained_and_its_limits(guard, saved):
+    card = ModelCard.load(saved / "README.md")
+    text = card.text
+    assert {"robotics", "lerobot", "contactguard"} <= set(card.data.tags)
+    assert card.data.datasets == ["local/aloha_cube"] and card.data.license == "apache-2.0"
+    for needle in (
+        "# ContactGuard: transfer the cube",
+        "| Robot | contactguard_aloha_sim |",
+        "`observation.images.left_wrist`",
+        "| Frame rate | 50 Hz |",
+        "k_pre = 15 steps (0.30 s)",
+        "steps = `200`",
+        "| test_auc | 0.9731 |",
+        "(16 attempts): ROC AUC 1.000, recall 1.000",
+        "encoder `vit_tiny_patch16_224` (depth=1, patch_size=8, embed_dim=32, num_heads=2)",
+        "| success_rate_guarded | 0.8 |",
+        f"tau = {guard.tau:.4g}",
+        "It abstains, it does not recover",
+        "only as good as the probe's labelled attempts",
+        'ContactGuard.from_pretrained("path/to/this/guard")',
+    ):
+        assert needle in text, needle
+
+
+def test_a_card_without_results_says_so(tmp_path):
+    world_model = tiny_world_model()
+    bare = tiny_guard(world_model, tiny_probe(world_model))
+    text = ModelCard.load(bare.save_pretrained(tmp_path / "g") / "README.md").text
+    assert "No held-out metrics were recorded" in text and "No closed-loop runs were recorded" in text
+    assert "| Task | not recorded |" in text
+
+
+def test_the_repository_template_is_the_packaged_one():
+    assert (REPO_ROOT / "model_cards" / "guard_card.md").read_text(encoding="utf-8") == template_text()
+
+
+def test_the_template_is_package_data_so_a_wheel_ships_it():
+    setuptools = tomllib.loads((REPO_ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]
+    patterns = setuptools.get("package-data", {}).get("lerobot_contactguard", [])
+    assert any(fnmatch("templates/guard_card.md", p) for p in patterns), patterns
