@@ -19,11 +19,9 @@ and resets the base policy, which plans afresh from the then-current observation
 """
 
 import dataclasses
-import json
 import logging
 import signal
 import weakref
-from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -31,7 +29,7 @@ import numpy as np
 import torch
 from huggingface_hub import snapshot_download
 from lerobot.configs import PreTrainedConfig
-from lerobot.policies import get_policy_class, make_pre_post_processors
+from lerobot.policies import make_pre_post_processors
 from lerobot.policies.pretrained import PreTrainedPolicy
 from lerobot.processor import PolicyProcessorPipeline
 from torch import Tensor
@@ -39,6 +37,7 @@ from torch import Tensor
 from lerobot_contactguard.guard import ContactGuard, Decision, DecisionLog
 from lerobot_contactguard.robots import ROBOT_PRESETS, RobotPreset
 
+from .base_policies import BasePolicyAdapter, base_action_names, load_base_policy
 from .configuration_contactguard_guarded import BASE_POLICY_DIR, GUARD_DIR, ContactGuardGuardedConfig
 from .processor_contactguard_guarded import BaseActionSpace, RawObservationView, load_base_processors
 from .rerun_view import RerunDecisionView
@@ -94,6 +93,8 @@ class GuardedPolicy(PreTrainedPolicy):
             without a single decision says so, naming the trigger).
         viewer: the RerunDecisionView: each decision also goes to lerobot's Rerun recording when its
             visualization is on (``lerobot-rollout --display_data=true``).
+        adapter: the BasePolicyAdapter (``base_policies.py``): what is known of the base policy's planning
+            (its chunks, their full horizon, the steps it executes of each).
     """
 
     config_class = ContactGuardGuardedConfig
@@ -124,7 +125,6 @@ class GuardedPolicy(PreTrainedPolicy):
         self.raw_observation = RawObservationView(preprocessor, guard.camera_keys)
         self.fail_safe_verdict = config.fail_safe_verdict or guard.config.fail_safe_verdict
         self.pause_ticks = round(config.pause_s * (config.fps or guard.config.fps))
-        self.ensembling = getattr(base_policy.config, "temporal_ensemble_coeff", None) is not None
         self.log = DecisionLog(
             config.decision_log,
             guard.trigger,
@@ -133,9 +133,7 @@ class GuardedPolicy(PreTrainedPolicy):
         )
         self.viewer = RerunDecisionView()
         weakref.finalize(self, self.log.close)
-        self._plan_chunk = base_policy.predict_action_chunk
-        self._full_horizon = _full_horizon_hook(base_policy)
-        base_policy.predict_action_chunk = self._planned_chunk
+        self.adapter = BasePolicyAdapter(base_policy, on_chunk=self._on_planned_chunk)
         self.reset()
 
     # ----- lerobot's policy API ----------------------------------------------------------------------
@@ -145,10 +143,10 @@ class GuardedPolicy(PreTrainedPolicy):
         if getattr(self, "log", None) is not None:
             self.log.end_episode()
         self.base.reset()
+        self.adapter.reset()
         self.guard.reset()
         self._tick = -1
         self._plan: _Plan | None = None
-        self._plan_keys: dict[str, Tensor] = {}
         self._base_ran = False
         self._last_robot: Tensor | None = None  # (A,) last executed action, robot units
         self._last_pass_tick: int | None = None
@@ -220,11 +218,7 @@ class GuardedPolicy(PreTrainedPolicy):
                 f"{root / 'config.json'} is a '{config.type}' policy, not 'contactguard_guarded'."
             )
         config.pretrained_path = config.pretrained_path or root
-        base_config = PreTrainedConfig.from_pretrained(root / BASE_POLICY_DIR)
-        base_config.device = config.device
-        base = get_policy_class(base_config.type).from_pretrained(
-            root / BASE_POLICY_DIR, config=base_config, strict=True
-        )
+        base = load_base_policy(root / BASE_POLICY_DIR, device=config.device)
         guard = ContactGuard.from_pretrained(root / GUARD_DIR, device=config.device)
         preprocessor, postprocessor = load_base_processors(root)
         return cls(base, guard, preprocessor=preprocessor, postprocessor=postprocessor, config=config)
@@ -246,17 +240,13 @@ class GuardedPolicy(PreTrainedPolicy):
             observation = {}
         self.guard.observe(observation)
 
-    def _planned_chunk(self, batch: dict[str, Tensor], **kwargs: Any) -> Tensor:
-        """The base policy's predict_action_chunk, unchanged; records its chunk as the plan."""
-        chunk = self._plan_chunk(batch, **kwargs)  # (1, T, A) normalised
+    def _on_planned_chunk(self, chunk: Tensor, batch: dict[str, Tensor]) -> None:
+        """A chunk (1, T, A) normalised the base policy just planned in its select_action becomes the plan."""
         self._plan = self._new_plan(chunk)
-        self._plan_keys = batch  # the keys the base passes itself (Diffusion adds its stacked images)
-        return chunk
 
     def _new_plan(self, chunk: Tensor, owned: bool = False) -> _Plan:
-        full = self._full_horizon(chunk)[0]  # (T_full, A): the whole predicted horizon from now
-        queued = getattr(self.base.config, "n_action_steps", None) or chunk.shape[1]
-        n_exec = 1 if self.ensembling else min(queued, chunk.shape[1])  # what the base policy executes of it
+        full = self.adapter.full_horizon(chunk)[0]  # (T_full, A): the whole predicted horizon from now
+        n_exec = self.adapter.executed_steps(chunk.shape[1])  # what the base policy executes of it
         return _Plan(self.actions.to_robot(full), full, n_exec, owned)
 
     def _check_plan(self) -> Decision | None:
@@ -308,9 +298,8 @@ class GuardedPolicy(PreTrainedPolicy):
         (a chunk whose first action already closes the gripper cannot be judged and is skipped). Only at a
         tick where the base policy ran, so that its observation history (Diffusion's queues) is this tick's;
         a veto during the guarded policy's own plan holds instead."""
-        batch = {**self._plan_keys, **batch}  # this tick's values; Diffusion reads its queues (this tick's)
         for attempt in range(1, self.config.replan_attempts + 1):
-            plan = self._new_plan(self._plan_chunk(batch), owned=True)
+            plan = self._new_plan(self.adapter.sample(batch), owned=True)
             decision = self.guard.check(plan.robot)
             if decision.verdict in DECIDED:
                 self._record(decision, f"replan candidate {attempt}", "replan")
@@ -325,8 +314,7 @@ class GuardedPolicy(PreTrainedPolicy):
         plan = self._plan
         if plan is None:
             return self._hold_action()[:0]
-        end = len(plan.normalised) if self.ensembling else plan.n_exec
-        return plan.normalised[plan.index : end]
+        return plan.normalised[plan.index : self.adapter.remaining_end(len(plan.normalised), plan.n_exec)]
 
     def _hold_action(self) -> Tensor:
         """(1, A) normalised: the last executed pose (else the plan's current step), grippers open."""
@@ -431,8 +419,8 @@ def compose_guarded(
     base_dir, output_dir = Path(base_dir), Path(output_dir)
     if output_dir.exists():
         raise FileExistsError(f"{output_dir} exists; compose writes a new directory.")
-    base_config = PreTrainedConfig.from_pretrained(base_dir)
-    base = get_policy_class(base_config.type).from_pretrained(base_dir, config=base_config, strict=True)
+    base = load_base_policy(base_dir)
+    base_config = base.config
     preprocessor, postprocessor = make_pre_post_processors(base_config, pretrained_path=str(base_dir))
     guard = ContactGuard.from_pretrained(guard_dir, device=base_config.device or "cpu")
     config.setdefault("action_feature_names", None)
@@ -442,21 +430,6 @@ def compose_guarded(
     guarded = GuardedPolicy(base, guard, preprocessor=preprocessor, postprocessor=postprocessor, **config)
     guarded.save_pretrained(output_dir)
     return guarded
-
-
-def base_action_names(base_dir: Path, base_config: PreTrainedConfig) -> list[str] | None:
-    """A base policy's action names: its config's, else its training dataset's (when stored locally)."""
-    names = getattr(base_config, "action_feature_names", None)
-    if names:
-        return list(names)
-    train_config = base_dir / "train_config.json"
-    if not train_config.is_file():
-        return None
-    root = json.loads(train_config.read_text()).get("dataset", {}).get("root")
-    info = Path(root) / "meta" / "info.json" if root else None
-    if info is None or not info.is_file():
-        return None
-    return json.loads(info.read_text())["features"]["action"].get("names")
 
 
 # ----- construction helpers ------------------------------------------------------------------------------
@@ -523,37 +496,3 @@ def _check_compatible(
     if preset is not None:
         preset.check_action_names(list(names), "The base policy")
     return list(names)
-
-
-def _full_horizon_hook(base: PreTrainedPolicy) -> Callable[[Tensor], Tensor]:
-    """``full(chunk) -> (1, T_full, A)``: the policy's whole predicted horizon from the current step.
-
-    Diffusion samples ``horizon`` actions from the oldest observation and queues only ``n_action_steps`` of
-    them (``generate_actions``); its ``conditional_sample`` is wrapped on the instance to keep the rest.
-    Other policies' chunks are their full horizon already.
-    """
-    model = getattr(base, "diffusion", None)
-    sample = getattr(model, "conditional_sample", None)
-    n_obs_steps = getattr(base.config, "n_obs_steps", None)
-    if sample is None or n_obs_steps is None:
-        return lambda chunk: chunk
-    captured: dict[str, Tensor] = {}
-
-    def conditional_sample(*args: Any, **kwargs: Any) -> Tensor:
-        captured["horizon"] = sampled = sample(*args, **kwargs)  # (B, horizon, A)
-        return sampled
-
-    def full(chunk: Tensor) -> Tensor:
-        sampled = captured.pop("horizon", None)
-        if sampled is None:
-            return chunk
-        horizon = sampled[:, n_obs_steps - 1 :]  # (B, horizon - n_obs_steps + 1, A)
-        if not torch.equal(horizon[:, : chunk.shape[1]], chunk):
-            logger.warning(
-                "ContactGuard: the sampled horizon does not extend the chunk; judging the chunk only."
-            )
-            return chunk
-        return horizon
-
-    model.conditional_sample = conditional_sample
-    return full
