@@ -150,7 +150,7 @@ class ContactGuard:
         action_range: ``{"min": [...], "max": [...]}``, per action, in robot units, of the training data
             (contactguard-fit stores the dataset's); a chunk value beyond it by more than ``RANGE_MARGIN``
             x its span (normalised units, a gripper scaled by 100) gets the fail-safe verdict. None: the world
-            model's action mean +- ``DERIVED_RANGE_STDS`` std.
+            model's action mean +- ``parts.DERIVED_RANGE_STDS`` std.
         frame_shapes: camera key -> ``[H, W]`` of the training frames (contactguard-fit stores the dataset's);
             a frame of another size fails ``observe``. None: any size (views are resized).
         max_records: decisions kept in :attr:`records` (oldest dropped first). Default 1000.
@@ -460,35 +460,15 @@ class ContactGuard:
                 logger.warning("ContactGuard: on_decision callback failed: %s: %s", type(err).__name__, err)
 
     # ----- Hub -----------------------------------------------------------------------------------------------
-    def to_info(self) -> dict[str, Any]:
-        """The guard.json record."""
-        return guard_info(self)
-
-    def save_pretrained(self, save_directory: str | Path, repo_id: str | None = None) -> Path:
-        """Writes the guard directory (``directory.py``); ``repo_id`` goes into the card's usage.
-
-        ``save_directory`` must be new, empty or a guard directory (which is updated in place): the files of
-        another folder (a README.md of yours) are never overwritten."""
-        return save_guard(self, save_directory, repo_id)
+    # the guard directory's functions (directory.py), as methods: ``guard.save_pretrained(dir)``
+    to_info = guard_info
+    save_pretrained = save_guard
+    push_to_hub = push_guard
 
     def files_to_push(self) -> list[str]:
         """The exact, sorted relative paths that :meth:`push_to_hub` uploads."""
         with tempfile.TemporaryDirectory() as tmp:
             return relative_files(save_guard(self, tmp))
-
-    def push_to_hub(
-        self,
-        repo_id: str,
-        *,
-        private: bool | None = None,
-        commit_message: str = "Upload ContactGuard",
-        revision: str | None = None,
-        token: str | None = None,
-    ) -> Any:
-        """Creates the model repo if needed and uploads a fresh ``save_pretrained`` directory; the commit."""
-        return push_guard(
-            self, repo_id, private=private, commit_message=commit_message, revision=revision, token=token
-        )
 
     @classmethod
     def from_pretrained(
