@@ -16,7 +16,7 @@ _LAZY = {
     "Decision": "lerobot_contactguard.guard",
     "GuardedPolicy": "lerobot_contactguard.guarded.modeling_contactguard_guarded",
     "FailureProbe": "lerobot_contactguard.probe",
-    "GripperTrigger": "lerobot_contactguard.attempts.trigger",
+    "GripperTrigger": "lerobot_contactguard.robots.trigger",
     "AttemptFeatures": "lerobot_contactguard.features",
     "ContactGuardWMConfig": "lerobot_contactguard.world_model",
     "ContactGuardWMPolicy": "lerobot_contactguard.world_model",

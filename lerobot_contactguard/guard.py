@@ -42,9 +42,9 @@ from safetensors import SafetensorError
 from torch import Tensor
 
 from . import __version__
-from .attempts.trigger import GripperTrigger
 from .model_card import render_guard_card
 from .probe import PROBE_META, PROBE_WEIGHTS, FailureProbe
+from .robots.trigger import GripperTrigger
 from .world_model import ContactGuardWMPolicy, load_world_model, save_world_model
 from .world_model.fast import check_path, make_encoder, make_rollout
 

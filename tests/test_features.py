@@ -8,8 +8,9 @@ import torch
 from lerobot.datasets.lerobot_dataset import LeRobotDataset
 from lerobot.policies.factory import make_policy
 
-from lerobot_contactguard.attempts import GripperTrigger, LabelConfig, extract_attempts, label_attempts
+from lerobot_contactguard.attempts import LabelConfig, extract_attempts, label_attempts
 from lerobot_contactguard.features import UNLABELLED, AttemptFeatures
+from lerobot_contactguard.robots.trigger import GripperTrigger
 from lerobot_contactguard.world_model.configuration_contactguard_wm import ContactGuardWMConfig
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[0]))  # tests/: shared test helpers

@@ -20,9 +20,9 @@ from helpers.tiny_guard import (
     tiny_world_model,
 )
 
-from lerobot_contactguard.attempts.trigger import GripperTrigger
 from lerobot_contactguard.guard import ContactGuard, GuardConfig, GuardMetadata, measure_latency
 from lerobot_contactguard.probe import FailureProbe
+from lerobot_contactguard.robots.trigger import GripperTrigger
 
 
 @pytest.fixture(scope="module")

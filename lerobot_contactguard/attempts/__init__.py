@@ -1,4 +1,4 @@
-"""Grasp attempts: gripper triggers, attempt extraction from LeRobot datasets, and labels."""
+"""Grasp attempts: attempt extraction from LeRobot datasets, and labels (the trigger is in ``robots/``)."""
 
 from lerobot_contactguard.attempts.extract import (
     DatasetSource,
@@ -8,22 +8,12 @@ from lerobot_contactguard.attempts.extract import (
     extract_attempts,
 )
 from lerobot_contactguard.attempts.labels import LabelConfig, WeakLabelConfig, label_attempts
-from lerobot_contactguard.attempts.trigger import (
-    TRIGGER_PRESETS,
-    ClosureEvent,
-    GripperTrigger,
-    TriggerConfig,
-)
 
 __all__ = [
-    "TRIGGER_PRESETS",
-    "ClosureEvent",
     "DatasetSource",
     "GraspAttempt",
-    "GripperTrigger",
     "LabelConfig",
     "SkippedClosure",
-    "TriggerConfig",
     "WeakLabelConfig",
     "check_window",
     "extract_attempts",

@@ -8,7 +8,7 @@ import numpy as np
 from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
 from lerobot_contactguard.attempts.dataset_files import check_local_dataset
-from lerobot_contactguard.attempts.trigger import GripperTrigger
+from lerobot_contactguard.robots.trigger import GripperTrigger
 
 
 @dataclass(frozen=True)

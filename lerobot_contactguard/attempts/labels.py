@@ -27,7 +27,7 @@ import numpy as np
 from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
 from lerobot_contactguard.attempts.extract import GraspAttempt, episode_columns
-from lerobot_contactguard.attempts.trigger import GripperTrigger
+from lerobot_contactguard.robots.trigger import GripperTrigger
 
 logger = logging.getLogger(__name__)
 

@@ -11,8 +11,8 @@ from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
 from lerobot_contactguard.attempts.extract import extract_attempts
 from lerobot_contactguard.attempts.labels import LabelConfig, label_attempts
-from lerobot_contactguard.attempts.trigger import GripperTrigger
 from lerobot_contactguard.features import OPTIONAL_FIELDS, AttemptFeatures, check_action_names
+from lerobot_contactguard.robots.trigger import GripperTrigger
 
 logger = logging.getLogger(__name__)
 

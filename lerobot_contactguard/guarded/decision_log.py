@@ -17,7 +17,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from lerobot_contactguard.attempts.trigger import GripperTrigger
+from lerobot_contactguard.robots.trigger import GripperTrigger
 
 logger = logging.getLogger(__name__)
 

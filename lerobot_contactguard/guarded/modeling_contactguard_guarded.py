@@ -27,7 +27,6 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 import torch
 from huggingface_hub import snapshot_download
 from lerobot.configs import PreTrainedConfig
@@ -37,7 +36,8 @@ from lerobot.processor import PolicyProcessorPipeline
 from torch import Tensor
 
 from lerobot_contactguard.guard import ContactGuard, Decision
-from lerobot_contactguard.robots import ROBOT_PRESETS, RobotPreset
+from lerobot_contactguard.robots import ROBOT_PRESETS
+from lerobot_contactguard.robots.presets import RobotPreset
 
 from .configuration_contactguard_guarded import BASE_POLICY_DIR, GUARD_DIR, ContactGuardGuardedConfig
 from .decision_log import DecisionLog
@@ -383,10 +383,7 @@ class GuardedPolicy(PreTrainedPolicy):
         """A gripper goes from not closed (last executed action) to closed (this one)."""
         if self._last_robot is None:
             return False
-        grippers = list(self.guard.trigger.gripper_indices)
-        now = self.guard.trigger.is_closed(robot[grippers].cpu().numpy())
-        before = self.guard.trigger.is_closed(self._last_robot[grippers].cpu().numpy())
-        return bool(np.any(now & ~before))
+        return bool(self.guard.trigger.enters_closed(self._last_robot, robot).any())
 
     def _covered(self) -> bool:
         """A passing decision on this plan, or (plans replaced every tick) one within 2 k_pre + 1 ticks."""

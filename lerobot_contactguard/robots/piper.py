@@ -1,4 +1,4 @@
-"""AgileX Piper presets, in the action names lerobot-robot-wego-piper gives (robot type ``piper_follower``).
+"""AgileX Piper and dual Piper, in the action names lerobot-robot-wego-piper gives (robot type ``piper_follower``).
 
 ``piper_follower`` (lerobot_robot_piper/piper_follower.py): actions and joint observations
 ``joint1.pos ... joint6.pos`` scaled to -100..100 of each joint's range and ``gripper.pos`` 0..100 of the
@@ -8,10 +8,8 @@ prefixes each arm's names with ``left_`` / ``right_``, as lerobot's bimanual rob
 
 import functools
 import logging
-from collections.abc import Mapping
-from dataclasses import dataclass
 
-import numpy as np
+from lerobot_contactguard.robots.presets import RobotPreset, TriggerPreset
 
 logger = logging.getLogger(__name__)
 
@@ -20,70 +18,11 @@ PIPER_GRIPPER = "gripper.pos"
 PIPER_GRIPPER_OPEN = 100.0
 """``gripper.pos`` of a fully open Piper gripper (68 mm)."""
 
+PIPER_CLOSE_THRESHOLD = 50.0
+"""``gripper.pos`` below which a Piper gripper counts as closed (34 mm, half the stroke)."""
 
-@dataclass(frozen=True)
-class RobotPreset:
-    """How a robot names its actions and what holding still with open grippers means for it.
-
-    Attributes:
-        name: preset name (key of ``ROBOT_PRESETS``).
-        robot_type: the lerobot robot type that drives it (``piper_follower``), or ``""`` for a layout.
-        action_names: the robot's action names, in the order policies output them.
-        gripper_names: the gripper actions among ``action_names``.
-        gripper_open: gripper command of a fully open gripper (robot units).
-        trigger_preset: the GripperTrigger preset (lerobot_contactguard.attempts.trigger) for this robot.
-        fps: the usual control rate of recordings on this robot (Hz).
-    """
-
-    name: str
-    robot_type: str
-    action_names: tuple[str, ...]
-    gripper_names: tuple[str, ...]
-    gripper_open: float
-    trigger_preset: str
-    fps: float
-
-    def __post_init__(self) -> None:
-        missing = [g for g in self.gripper_names if g not in self.action_names]
-        if missing:
-            raise ValueError(
-                f"Preset {self.name!r}: grippers {missing} are not among {list(self.action_names)}."
-            )
-        if len(set(self.action_names)) != len(self.action_names):
-            raise ValueError(f"Preset {self.name!r}: duplicate action names in {list(self.action_names)}.")
-
-    @property
-    def gripper_indices(self) -> tuple[int, ...]:
-        """Positions of the grippers in ``action_names``."""
-        return tuple(self.action_names.index(g) for g in self.gripper_names)
-
-    def check_action_names(self, names: list[str] | tuple[str, ...], whose: str) -> None:
-        """Raises naming the differences when ``names`` are not this robot's action names in order."""
-        if tuple(names) == self.action_names:
-            return
-        missing = [n for n in self.action_names if n not in names]
-        extra = [n for n in names if n not in self.action_names]
-        detail = f"missing {missing}, unknown {extra}" if missing or extra else "same names, other order"
-        raise ValueError(
-            f"{whose} has actions {list(names)}, the {self.name!r} preset expects {list(self.action_names)} "
-            f"({detail})."
-        )
-
-    def hold_action(self, current: Mapping[str, float]) -> dict[str, float]:
-        """The hold (and pause) action: every joint where ``current`` has it, every gripper open."""
-        missing = [n for n in self.action_names if n not in self.gripper_names and n not in current]
-        if missing:
-            raise KeyError(f"Cannot hold: the current pose lacks {missing} (has {sorted(current)}).")
-        return {
-            n: self.gripper_open if n in self.gripper_names else float(current[n]) for n in self.action_names
-        }
-
-    def hold_vector(self, current: np.ndarray) -> np.ndarray:
-        """``hold_action`` on a vector (A,) in ``action_names`` order -> (A,)."""
-        held = np.array(current, dtype=np.float64, copy=True)
-        held[list(self.gripper_indices)] = self.gripper_open
-        return held
-
+PIPER_HYSTERESIS = 10.0
+"""Opening margin: a closure counts once ``gripper.pos`` was above 60 (41 mm)."""
 
 PIPER = RobotPreset(
     "piper",
@@ -103,6 +42,28 @@ PIPER_DUAL = RobotPreset(
     "piper_dual",
     30.0,
 )
+
+PIPER_TRIGGER = TriggerPreset(
+    "piper",
+    (PIPER_GRIPPER,),
+    PIPER_CLOSE_THRESHOLD,
+    True,
+    PIPER_HYSTERESIS,
+    None,
+    "AgileX Piper single arm, gripper.pos 0..100, 0=closed",
+    PIPER.gripper_indices,
+)
+PIPER_DUAL_TRIGGER = TriggerPreset(
+    "piper_dual",
+    PIPER_DUAL.gripper_indices,  # by index: dual-arm recordings name their 14 values in many ways
+    PIPER_CLOSE_THRESHOLD,
+    True,
+    PIPER_HYSTERESIS,
+    len(PIPER_DUAL.action_names),
+    "dual Piper / Cobot Magic, 14-d, grippers at dims 6 and 13",
+)
+
+PRESETS = (PIPER, PIPER_DUAL, PIPER_TRIGGER, PIPER_DUAL_TRIGGER)
 
 
 def disconnect_piper_cameras_too() -> bool:

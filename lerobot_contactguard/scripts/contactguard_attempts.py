@@ -16,13 +16,12 @@ from lerobot.datasets.lerobot_dataset import LeRobotDataset
 from lerobot_contactguard.attempts import (
     DatasetSource,
     GraspAttempt,
-    GripperTrigger,
     LabelConfig,
-    TriggerConfig,
     check_window,
     extract_attempts,
     label_attempts,
 )
+from lerobot_contactguard.robots.trigger import GripperTrigger, TriggerConfig
 from lerobot_contactguard.scripts.cli import cli_main
 
 logger = logging.getLogger("contactguard-attempts")

@@ -43,7 +43,12 @@ from lerobot.configs.types import FeatureType, PolicyFeature
 from torch.utils.flop_counter import FlopCounterMode
 from tqdm import tqdm
 
-from lerobot_contactguard.sim.constants import GRIPPER_ACTION_INDICES, JOINT_NAMES
+from lerobot_contactguard.robots.aloha_sim import (
+    GRIPPER_ACTION_INDICES,
+    GRIPPER_CLOSED,
+    GRIPPER_OPEN,
+    JOINT_NAMES,
+)
 from lerobot_contactguard.world_model import ContactGuardWMConfig, ContactGuardWMPolicy
 from lerobot_contactguard.world_model.fast import ENCODE_PATHS, ROLLOUT_PATHS, make_encoder, make_rollout
 
@@ -389,9 +394,9 @@ def bench_guard(cfg: BenchConfig) -> list[dict]:
     every view) and per-decision ``check`` (normalise, roll out K, probe) on a chunk closing within k_pre;
     then a loop paced at ``guard_hz`` (observe + check every tick) and the fraction of ticks within a period.
     One row per (encode_path, rollout_path) in ``guard_paths``."""
-    from lerobot_contactguard.attempts.trigger import GripperTrigger
     from lerobot_contactguard.guard import ContactGuard, measure_latency
     from lerobot_contactguard.probe import FailureProbe
+    from lerobot_contactguard.robots.trigger import GripperTrigger
 
     policy = _rollout_policy(cfg)
     gen = torch.Generator().manual_seed(cfg.seed)
@@ -406,7 +411,7 @@ def bench_guard(cfg: BenchConfig) -> list[dict]:
     probe = FailureProbe(metadata=metadata).fit(features, labels)
     if list(policy.config.action_feature_names) == list(JOINT_NAMES):
         trigger = GripperTrigger.from_preset("aloha_sim", policy.config.action_feature_names)
-        grippers, open_value, closed_value = GRIPPER_ACTION_INDICES, 1.0, 0.0
+        grippers, open_value, closed_value = GRIPPER_ACTION_INDICES, GRIPPER_OPEN, GRIPPER_CLOSED
     else:
         trigger = GripperTrigger.from_preset("custom", grippers=(0,), close_threshold=0.5)
         grippers, open_value, closed_value = (0,), 1.0, 0.0

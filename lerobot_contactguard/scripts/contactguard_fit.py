@@ -15,7 +15,6 @@ import numpy as np
 from lerobot_contactguard.attempts import (
     DatasetSource,
     LabelConfig,
-    TriggerConfig,
     check_window,
     extract_attempts,
     label_attempts,
@@ -23,6 +22,7 @@ from lerobot_contactguard.attempts import (
 from lerobot_contactguard.features import AttemptFeatures
 from lerobot_contactguard.guard import ContactGuard, GuardMetadata, load_checked_world_model
 from lerobot_contactguard.probe import FailureProbe, ProbeConfig
+from lerobot_contactguard.robots.trigger import TriggerConfig
 from lerobot_contactguard.scripts.cli import cli_main
 
 logger = logging.getLogger("contactguard-fit")

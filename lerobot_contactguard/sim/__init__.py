@@ -1,7 +1,8 @@
 """Simulated grasp benchmark on gym-aloha's bimanual ALOHA scene.
 
 Modules (light ones import no MuJoCo, so lerobot's plugin discovery stays cheap):
-    constants        names, gripper convention, file names (light)
+    constants        rates, cameras, failure kinds, file names (light); the robot's names and
+                     gripper convention are in lerobot_contactguard.robots.aloha_sim
     scene            gym-aloha physics with three cameras, shadows off, action repeat
     kinematics       IK of the right arm (our own)
     perturbations    Perturbation, presets, seeded PerturbationDistribution (light)

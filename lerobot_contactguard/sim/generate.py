@@ -26,7 +26,8 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from lerobot_contactguard.sim.constants import ATTEMPTS_FILE, JOINT_NAMES, MANIFEST_FILE, SPLITS
+from lerobot_contactguard.robots.aloha_sim import JOINT_NAMES
+from lerobot_contactguard.sim.constants import ATTEMPTS_FILE, MANIFEST_FILE, SPLITS
 from lerobot_contactguard.sim.episode import EpisodeRecord, EpisodeRunner
 from lerobot_contactguard.sim.outcome import OutcomeConfig
 from lerobot_contactguard.sim.output import RUN_MANIFEST, owned_entries, record_entry

@@ -6,7 +6,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from lerobot_contactguard.sim.constants import GRIPPER_ACTION_INDICES, GRIPPER_CLOSE_THRESHOLD
+from lerobot_contactguard.robots.aloha_sim import JOINT_NAMES
+from lerobot_contactguard.robots.trigger import GripperTrigger
+
+TRIGGER = GripperTrigger.from_preset("aloha_sim", JOINT_NAMES)
+"""The ALOHA sim's trigger; the monitor reads its closed region step by step (``enters_closed``)."""
 
 
 @dataclass
@@ -108,8 +112,9 @@ class OutcomeTracker:
 class GraspMonitor:
     """Watches an episode as it runs: the gripper commands give the closure, the tracker the outcome.
 
-    The closure is the first frame whose command of either gripper crosses ``GRIPPER_CLOSE_THRESHOLD``
-    from at-or-above to below (a gripper that starts closed does not count).
+    The closure is the first frame whose command of either gripper enters the ``aloha_sim`` trigger's
+    closed region from the frame before (``GripperTrigger.enters_closed``: below 0.5 after at or above it;
+    a gripper that starts closed does not count).
 
     Shared by the dataset generator, the sim Robot and the gym env, so all three label alike.
     """
@@ -119,22 +124,26 @@ class GraspMonitor:
         self.hold_frames = max(1, round(config.hold_s * fps))
         self.closure_frame: int | None = None
         self.n_frames = 0
-        self._was_open: np.ndarray | None = None
+        self._last_action: np.ndarray | None = None
 
     def start(self, cube_position: np.ndarray) -> None:
         """New episode; ``cube_position`` (3,) is the cube's resting position."""
         self.tracker.start(cube_position)
         self.closure_frame, self.n_frames = None, 0
-        self._was_open: np.ndarray | None = None  # (2,) per gripper: last command at or above threshold
+        self._last_action: np.ndarray | None = None  # (14,) the previous frame's action
 
     def update(self, action: np.ndarray, cube_position: np.ndarray, n_fingers: int) -> None:
         """Record the frame's 14-d action and, after it was applied, the cube centre (3,) and contacts."""
-        closed = np.asarray(action)[list(GRIPPER_ACTION_INDICES)] < GRIPPER_CLOSE_THRESHOLD  # (2,)
-        if self.closure_frame is None and self._was_open is not None and (closed & self._was_open).any():
+        action = np.array(action, dtype=float)  # (14,), a copy: callers reuse their buffer
+        if self.closure_frame is None and self._closes(action):
             self.closure_frame = self.n_frames
-        self._was_open = ~closed
+        self._last_action = action
         self.tracker.update(cube_position, n_fingers)
         self.n_frames += 1
+
+    def _closes(self, action: np.ndarray) -> bool:
+        """A gripper enters the closed region between the previous frame's action and ``action`` (14,)."""
+        return self._last_action is not None and bool(TRIGGER.enters_closed(self._last_action, action).any())
 
     def outcome(self) -> Outcome | None:
         """The judged grasp, or None until a closure happened and its hold window has elapsed."""

@@ -14,8 +14,8 @@ from lerobot.cameras.camera import Camera
 from lerobot.cameras.configs import CameraConfig
 from lerobot.robots.robot import Robot
 
+from lerobot_contactguard.robots.aloha_sim import JOINT_NAMES
 from lerobot_contactguard.sim.config_robot import ContactGuardAlohaSimConfig
-from lerobot_contactguard.sim.constants import JOINT_NAMES
 from lerobot_contactguard.sim.outcome import GraspMonitor, Outcome
 
 

@@ -2,7 +2,7 @@ import pytest
 from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
 from lerobot_contactguard.attempts.extract import GraspAttempt, episode_columns, extract_attempts
-from lerobot_contactguard.attempts.trigger import GripperTrigger
+from lerobot_contactguard.robots.trigger import GripperTrigger
 
 
 def piper_trigger(dataset):

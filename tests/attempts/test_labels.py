@@ -5,7 +5,7 @@ import pytest
 
 from lerobot_contactguard.attempts.extract import extract_attempts
 from lerobot_contactguard.attempts.labels import LabelConfig, WeakLabelConfig, label_attempts, weak_label
-from lerobot_contactguard.attempts.trigger import GripperTrigger
+from lerobot_contactguard.robots.trigger import GripperTrigger
 
 # (episode, closure) -> failure, as scripted in conftest.GRASP_EPISODES
 TRUTH = {(0, 30): 1, (0, 60): 0, (1, 20): 0, (2, 50): 1}

@@ -8,9 +8,9 @@ import sys
 
 import pytest
 
-from lerobot_contactguard.attempts.trigger import GripperTrigger
 from lerobot_contactguard.evaluation.timeline import apply_eval_info, plot_timeline, read_timelines
 from lerobot_contactguard.guarded.decision_log import DecisionLog
+from lerobot_contactguard.robots.trigger import GripperTrigger
 
 TRIGGER = GripperTrigger.from_preset("aloha_sim")
 

@@ -18,10 +18,10 @@ from lerobot.policies.act.configuration_act import ACTConfig
 from lerobot.policies.diffusion.configuration_diffusion import DiffusionConfig
 from torch import nn
 
-from lerobot_contactguard.attempts.trigger import GripperTrigger
 from lerobot_contactguard.guard import ContactGuard
 from lerobot_contactguard.probe import FailureProbe
-from lerobot_contactguard.robots import PIPER
+from lerobot_contactguard.robots.piper import PIPER
+from lerobot_contactguard.robots.trigger import GripperTrigger
 from lerobot_contactguard.world_model import ContactGuardWMConfig, ContactGuardWMPolicy
 
 PIPER_NAMES = list(PIPER.action_names)

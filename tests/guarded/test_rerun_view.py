@@ -11,9 +11,9 @@ import pytest
 import torch
 from guarded.builders import PIPER_NAMES, TOP, frames_of, piper_trigger, tiny_act, tiny_guard
 
-from lerobot_contactguard.attempts.trigger import GripperTrigger
 from lerobot_contactguard.guarded import GuardedPolicy
 from lerobot_contactguard.guarded.rerun_view import ENTITIES
+from lerobot_contactguard.robots.trigger import GripperTrigger
 
 GRIPPER = PIPER_NAMES.index("gripper.pos")
 

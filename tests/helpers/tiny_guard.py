@@ -10,9 +10,9 @@ import torch
 from lerobot.configs.types import FeatureType, PolicyFeature
 from torch import nn
 
-from lerobot_contactguard.attempts.trigger import GripperTrigger
 from lerobot_contactguard.guard import ContactGuard
 from lerobot_contactguard.probe import FailureProbe
+from lerobot_contactguard.robots.trigger import GripperTrigger
 from lerobot_contactguard.world_model import ContactGuardWMConfig, ContactGuardWMPolicy
 
 ACTION_NAMES = [

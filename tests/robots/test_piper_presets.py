@@ -4,8 +4,9 @@ import numpy as np
 import pytest
 from lerobot_robot_piper import PiperFollower, PiperFollowerConfig
 
-from lerobot_contactguard.attempts.trigger import GripperTrigger
-from lerobot_contactguard.robots import PIPER, PIPER_DUAL, ROBOT_PRESETS
+from lerobot_contactguard.robots import ROBOT_PRESETS
+from lerobot_contactguard.robots.piper import PIPER, PIPER_DUAL
+from lerobot_contactguard.robots.trigger import GripperTrigger
 
 
 class StandInInterface:

@@ -8,7 +8,8 @@ from pathlib import Path
 
 import pytest
 
-from lerobot_contactguard.attempts import DatasetSource, TriggerConfig
+from lerobot_contactguard.attempts import DatasetSource
+from lerobot_contactguard.robots.trigger import TriggerConfig
 from lerobot_contactguard.scripts.contactguard_attempts import AttemptsConfig, main, run
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # tests/: shared test helpers

@@ -14,10 +14,10 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from guarded.builders import TOP, make_robot_dataset, save_base_policy, tiny_act, tiny_guard
 
-from lerobot_contactguard.attempts.trigger import GripperTrigger
 from lerobot_contactguard.guarded import GuardedPolicy
 from lerobot_contactguard.guarded.modeling_contactguard_guarded import compose_guarded
-from lerobot_contactguard.sim.constants import JOINT_NAMES
+from lerobot_contactguard.robots.aloha_sim import JOINT_NAMES
+from lerobot_contactguard.robots.trigger import GripperTrigger
 
 ALOHA_NAMES = list(JOINT_NAMES)
 BIN = Path(sys.executable).parent

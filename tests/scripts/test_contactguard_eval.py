@@ -11,10 +11,10 @@ from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
 from lerobot_contactguard.attempts.extract import extract_attempts
 from lerobot_contactguard.attempts.labels import LabelConfig, label_attempts
-from lerobot_contactguard.attempts.trigger import GripperTrigger
 from lerobot_contactguard.features import AttemptFeatures
 from lerobot_contactguard.guard import ContactGuard
 from lerobot_contactguard.probe import FailureProbe
+from lerobot_contactguard.robots.trigger import GripperTrigger
 from lerobot_contactguard.scripts import contactguard_eval
 from lerobot_contactguard.world_model import ContactGuardWMConfig, ContactGuardWMPolicy
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from lerobot_contactguard.sim.constants import GRIPPER_CLOSE_THRESHOLD
+from lerobot_contactguard.robots.aloha_sim import GRIPPER_CLOSE_THRESHOLD
 from lerobot_contactguard.sim.perturbations import get_perturbation
 
 

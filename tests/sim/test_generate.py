@@ -10,13 +10,8 @@ import pytest
 import torch
 from helpers.sim import BENCHMARK_EPISODES, BENCHMARK_SEED, TINY_PX, assert_same_split, load_split
 
-from lerobot_contactguard.sim.constants import (
-    CAMERA_NAMES,
-    FAILURE_KINDS,
-    GRIPPER_ACTION_INDICES,
-    GRIPPER_CLOSE_THRESHOLD,
-    JOINT_NAMES,
-)
+from lerobot_contactguard.robots.aloha_sim import GRIPPER_ACTION_INDICES, GRIPPER_CLOSE_THRESHOLD, JOINT_NAMES
+from lerobot_contactguard.sim.constants import CAMERA_NAMES, FAILURE_KINDS
 from lerobot_contactguard.sim.generate import (
     SPLITS,
     GenerationConfig,

@@ -10,8 +10,8 @@ from helpers.sim import TINY_PX
 from lerobot.robots.utils import make_robot_from_config
 from lerobot.utils.feature_utils import hw_to_dataset_features
 
+from lerobot_contactguard.robots.aloha_sim import JOINT_NAMES
 from lerobot_contactguard.sim.config_robot import ContactGuardAlohaSimConfig
-from lerobot_contactguard.sim.constants import JOINT_NAMES
 from lerobot_contactguard.sim.generate import dataset_features
 from lerobot_contactguard.sim.perturbations import get_perturbation
 from lerobot_contactguard.sim.scene import SceneConfig

@@ -1,4 +1,5 @@
-"""Gripper open-to-close triggers, shared by offline attempt extraction and the online guard.
+"""Gripper open-to-close triggers, shared by offline attempt extraction, the online guard, the guarded
+policy's watchdog and the simulator's outcome monitor. Presets come from the robot files of this package.
 
 Convention (the same offline and online): a gripper *closes* at the first frame whose command is past
 ``close_threshold`` in the closing direction (``< threshold`` when ``closed_below``, else ``> threshold``).
@@ -10,6 +11,10 @@ A command that is already closed at the first frame of a sequence (or closes wit
 a closure event with ``armed=False``: it is reported by :meth:`GripperTrigger.scan`, never returned by
 :meth:`GripperTrigger.closures` or :meth:`GripperTrigger.first_closure`. Online this means a planned chunk
 whose first action is already closed has no closure to guard.
+
+Frame by frame (:meth:`GripperTrigger.enters_closed`) a closure is a step from a command that is not closed
+to one that is, without the hysteresis: what a watchdog on executed actions and the sim's outcome monitor
+check on every tick.
 """
 
 from collections.abc import Sequence
@@ -18,12 +23,8 @@ from dataclasses import dataclass, replace
 import numpy as np
 import torch
 
-from lerobot_contactguard.sim.constants import (
-    GRIPPER_ACTION_INDICES,
-    GRIPPER_CLOSE_THRESHOLD,
-    GRIPPER_CLOSED_BELOW,
-    JOINT_NAMES,
-)
+from lerobot_contactguard.robots import TRIGGER_PRESETS
+from lerobot_contactguard.robots.presets import TriggerPreset
 
 
 @dataclass(frozen=True)
@@ -90,18 +91,17 @@ class GripperTrigger:
         action_names: Sequence[str] | None = None,
         **overrides: object,
     ) -> "GripperTrigger":
-        """Builds a trigger from a preset in :data:`TRIGGER_PRESETS`, resolved against ``action_names``.
+        """Builds a trigger from a preset in ``TRIGGER_PRESETS``, resolved against ``action_names``.
 
         Args:
-            name: preset name (``aloha_sim``, ``piper``, ``piper_dual``, ``custom``).
+            name: preset name, a key of ``TRIGGER_PRESETS`` (``aloha_sim``, ``koch``, ``piper``,
+                ``piper_dual``, ``so100``, ``so101``, ``custom``).
             action_names: the dataset's / world model's action names; grippers given by name are looked up
                 in it, and indices are checked against its length. None: use the preset's indices unchecked.
             **overrides: fields of :class:`TriggerPreset` to replace (``grippers``, ``close_threshold``,
                 ``closed_below``, ``hysteresis``); ``custom`` needs ``grippers`` and ``close_threshold``.
         """
-        if name not in TRIGGER_PRESETS:
-            raise ValueError(f"Unknown trigger preset {name!r}; choose one of {sorted(TRIGGER_PRESETS)}.")
-        preset = replace(TRIGGER_PRESETS[name], **{k: v for k, v in overrides.items() if v is not None})
+        preset = replace(trigger_preset(name), **{k: v for k, v in overrides.items() if v is not None})
         if not preset.grippers or preset.close_threshold is None:
             raise ValueError(
                 f"Trigger preset {name!r} needs `grippers` (names or indices) and `close_threshold`; "
@@ -164,6 +164,14 @@ class GripperTrigger:
             return values > self.close_threshold + self.hysteresis
         return values < self.close_threshold - self.hysteresis
 
+    def enters_closed(
+        self, previous: np.ndarray | torch.Tensor, current: np.ndarray | torch.Tensor
+    ) -> np.ndarray:
+        """Per gripper (G,): closed in ``current`` but not in ``previous``, two consecutive actions (A,)."""
+        grippers = list(self.gripper_indices)
+        now, before = _as_numpy(current)[grippers], _as_numpy(previous)[grippers]  # (G,), (G,)
+        return self.is_closed(now) & ~self.is_closed(before)
+
     def scan(self, actions: np.ndarray | torch.Tensor) -> list[ClosureEvent]:
         """Every closure event in ``actions`` (T, A), ordered by frame then gripper, armed or not."""
         actions = _as_2d_numpy(actions)  # (T, A)
@@ -196,58 +204,11 @@ class GripperTrigger:
         return frames[0] if frames else None
 
 
-@dataclass(frozen=True)
-class TriggerPreset:
-    """A named trigger setting; ``grippers`` are action names (preferred) or indices.
-
-    Attributes:
-        grippers: gripper action names or indices; names are resolved against the dataset's action names.
-        close_threshold: closed when past this value (robot units); None for ``custom`` (must be given).
-        closed_below: smaller commands mean closed.
-        hysteresis: opening margin beyond the threshold before a closure can count (robot units).
-        action_dim: expected number of action values (checked when action names are known), or None.
-        description: one line for docs and ``--help``.
-        default_indices: gripper indices of the robot's standard layout, used when no action names are
-            given to resolve ``grippers``.
-    """
-
-    grippers: tuple[str | int, ...] = ()
-    close_threshold: float | None = None
-    closed_below: bool = True
-    hysteresis: float = 0.0
-    action_dim: int | None = None
-    description: str = ""
-    default_indices: tuple[int, ...] = ()
-
-
-# aloha_sim: gym_aloha's normalised gripper opening (sim/constants.py): 0 = closed, 1 = open.
-# Piper (lerobot-robot-wego-piper): gripper.pos 0..100 = 0..68 mm, 0 = closed.
-TRIGGER_PRESETS: dict[str, TriggerPreset] = {
-    "aloha_sim": TriggerPreset(
-        tuple(JOINT_NAMES[i] for i in GRIPPER_ACTION_INDICES),
-        GRIPPER_CLOSE_THRESHOLD,
-        GRIPPER_CLOSED_BELOW,
-        0.1,
-        len(JOINT_NAMES),
-        "ALOHA sim, 14-d, normalised gripper opening 0=closed 1=open",
-        GRIPPER_ACTION_INDICES,
-    ),
-    "piper": TriggerPreset(
-        ("gripper.pos",),
-        50.0,
-        True,
-        10.0,
-        None,
-        "AgileX Piper single arm, gripper.pos 0..100, 0=closed",
-        (6,),
-    ),
-    "piper_dual": TriggerPreset(
-        (6, 13), 50.0, True, 10.0, 14, "dual Piper / Cobot Magic, 14-d, grippers at dims 6 and 13"
-    ),
-    "custom": TriggerPreset(
-        description="grippers, close_threshold, closed_below, hysteresis given by the user"
-    ),
-}
+def trigger_preset(name: str) -> TriggerPreset:
+    """The preset called ``name``; an unknown name is an error that lists the known ones."""
+    if name not in TRIGGER_PRESETS:
+        raise ValueError(f"Unknown trigger preset {name!r}; choose one of {sorted(TRIGGER_PRESETS)}.")
+    return TRIGGER_PRESETS[name]
 
 
 def _resolve_grippers(
@@ -275,10 +236,14 @@ def _resolve_grippers(
     return tuple(indices), names
 
 
-def _as_2d_numpy(actions: np.ndarray | torch.Tensor) -> np.ndarray:
+def _as_numpy(actions: np.ndarray | torch.Tensor) -> np.ndarray:
     if isinstance(actions, torch.Tensor):
         actions = actions.detach().cpu().numpy()
-    actions = np.asarray(actions, dtype=np.float64)
+    return np.asarray(actions, dtype=np.float64)
+
+
+def _as_2d_numpy(actions: np.ndarray | torch.Tensor) -> np.ndarray:
+    actions = _as_numpy(actions)
     if actions.ndim != 2:
         raise ValueError(f"Expected actions of shape (T, A), got {actions.shape}.")
     return actions
@@ -289,7 +254,8 @@ class TriggerConfig:
     """Trigger options of the CLIs (``--trigger.preset=piper --trigger.close_threshold=40``).
 
     Attributes:
-        preset: one of ``aloha_sim``, ``piper``, ``piper_dual``, ``custom``. Default ``piper``.
+        preset: a key of ``TRIGGER_PRESETS``: ``aloha_sim``, ``koch``, ``piper``, ``piper_dual``, ``so100``,
+            ``so101`` or ``custom``. Default ``piper``.
         grippers: gripper action names, or indices written as numbers (``[6,13]``); overrides the preset,
             required for ``custom``.
         close_threshold: closure threshold in robot units (overrides the preset; required for ``custom``).
@@ -304,10 +270,7 @@ class TriggerConfig:
     hysteresis: float | None = None
 
     def __post_init__(self) -> None:
-        if self.preset not in TRIGGER_PRESETS:
-            raise ValueError(
-                f"Unknown trigger preset {self.preset!r}; choose one of {sorted(TRIGGER_PRESETS)}."
-            )
+        trigger_preset(self.preset)
 
     def build(self, action_names: Sequence[str] | None) -> GripperTrigger:
         """The trigger, resolved against ``action_names``."""

@@ -1,15 +1,15 @@
-import sys
-from pathlib import Path
+"""GripperTrigger: armed closures with hysteresis, step crossings, presets resolved against action names."""
 
 import numpy as np
 import pytest
 import torch
 
-from lerobot_contactguard.attempts.trigger import TRIGGER_PRESETS, GripperTrigger, TriggerConfig
-from lerobot_contactguard.sim.constants import JOINT_NAMES
+from lerobot_contactguard.robots import TRIGGER_PRESETS
+from lerobot_contactguard.robots.aloha_sim import JOINT_NAMES
+from lerobot_contactguard.robots.piper import PIPER
+from lerobot_contactguard.robots.trigger import GripperTrigger, TriggerConfig
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # tests/: shared test helpers
-from attempts.grasp_data import PIPER_NAMES
+PIPER_NAMES = list(PIPER.action_names)
 
 
 def chunk(*gripper_columns, other=0.0):
@@ -156,3 +156,14 @@ def test_presets_without_action_names_use_the_standard_layout():
     assert aloha.gripper_indices == (6, 13) and aloha.gripper_names is None
     with pytest.raises(ValueError, match="no action names are known"):
         GripperTrigger.from_preset("custom", grippers=("gripper.pos",), close_threshold=1.0)
+
+
+def test_enters_closed_is_one_step_without_hysteresis():
+    before, now = np.array([100.0, 0.0, 7.0]), np.array([49.0, 0.0, 7.0])
+    assert ONE.enters_closed(before, now).tolist() == [True]
+    assert ONE.enters_closed(now, now).tolist() == [False]  # staying closed is no new closure
+    assert ONE.enters_closed(np.array([55.0]), np.array([45.0])).tolist() == [True]  # from the band too
+    assert ONE.enters_closed(np.array([50.0]), np.array([49.9])).tolist() == [True]  # 50 is not closed
+    two = GripperTrigger((0, 1), 50.0, True, 10.0)
+    crossing = two.enters_closed(torch.tensor([100.0, 100.0]), torch.tensor([100.0, 10.0]))
+    assert crossing.tolist() == [False, True]
