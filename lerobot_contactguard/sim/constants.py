@@ -25,3 +25,12 @@ MANIFEST_FILE = "meta/contactguard_split.json"
 SPLITS = ("world_model", "probe_train", "probe_val", "probe_test")
 """Dataset splits in generation order; the index of a split enters its episode seeds."""
 
+# TEMPORARY, for the merge of issue #11 only: evaluation/closed_loop.py, sim/env.py, sim/gym_env.py and
+# sim/scripted_policy.py are being rewritten on another branch and still import these robot facts from here.
+# Once their imports read `lerobot_contactguard.robots.aloha_sim`, revert the commit that added these lines.
+from lerobot_contactguard.robots.aloha_sim import (  # noqa: E402, F401
+    GRIPPER_CLOSE_THRESHOLD,
+    GRIPPER_CLOSED,
+    GRIPPER_OPEN,
+    JOINT_NAMES,
+)
