@@ -1,4 +1,5 @@
-"""Fixtures for attempt tests: a scripted-grasp dataset and the real Piper recording (skipped if absent)."""
+"""Fixtures for attempt tests: scripted-grasp datasets (Piper- and SO-101-named) and the real Piper recording
+(skipped if absent)."""
 
 import sys
 from pathlib import Path
@@ -7,7 +8,7 @@ import pytest
 from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # tests/: shared test helpers
-from attempts.grasp_data import make_grasp_dataset, piper_root_or_skip
+from attempts.grasp_data import SO101_HELD, make_grasp_dataset, make_so101_dataset, piper_root_or_skip
 
 # k_pre=15, C=3, K=30. Episode 0: a failure then a success; 1: starts closed; 2: first closure too early;
 # 3: closure too late for K actions.
@@ -27,3 +28,8 @@ def grasp_dataset(tmp_path_factory) -> LeRobotDataset:
 @pytest.fixture(scope="session")
 def piper_dataset() -> LeRobotDataset:
     return LeRobotDataset("local/piper_pick_pen", root=piper_root_or_skip())
+
+
+@pytest.fixture(scope="session")
+def so101_dataset(tmp_path_factory) -> LeRobotDataset:
+    return make_so101_dataset(tmp_path_factory.mktemp("so101") / "ds", SO101_HELD)

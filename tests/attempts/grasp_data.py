@@ -92,6 +92,62 @@ def make_grasp_dataset(
     return dataset
 
 
+SO101_NAMES = [
+    f"{m}.pos" for m in ("shoulder_pan", "shoulder_lift", "elbow_flex", "wrist_flex", "wrist_roll")
+]
+SO101_NAMES.append("gripper.pos")  # lerobot's so101_follower action order
+SO101_HELD = (True, False, True)
+"""Episode i of the SO-101 test dataset closes on an object (success) or on nothing (failure)."""
+SO101_CLOSE_START = 25
+"""Frame at which each SO-101 episode starts closing; the command first drops below 15 three frames later."""
+
+
+def so101_gripper_tracks(held: bool, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    """(command (90,), measured (90,)) ``gripper.pos`` of one SO-101 grasp at 30 fps, as a real recording
+    shows: open ~35 with jitter, a 6-frame close to ~1 on an object (the fingers stop at ~10) or to ~2 empty
+    (they follow), a 40-frame hold, a 6-frame release."""
+    open_value, closed = 35.0, 1.0 if held else 2.0
+    command = np.concatenate(
+        [
+            open_value + rng.uniform(-2, 2, SO101_CLOSE_START),
+            np.linspace(open_value, closed, 7)[1:],
+            closed + rng.uniform(-0.2, 0.2, 40),
+            np.linspace(closed, open_value, 7)[1:],
+            open_value + rng.uniform(-2, 2, 13),
+        ]
+    )
+    floor = np.where(command < 15.0, 10.0 if held else 0.0, 0.0)  # where an object stops the fingers
+    measured = np.empty_like(command)
+    measured[0] = command[0]
+    for t in range(1, len(command)):
+        target = max(command[t - 1], floor[t - 1])
+        measured[t] = measured[t - 1] + np.clip(target - measured[t - 1], -8.0, 8.0)
+    return command, measured
+
+
+def make_so101_dataset(root: str | Path, held: Sequence[bool], seed: int = 0) -> LeRobotDataset:
+    """Writes a finalised 30 fps SO-101-named dataset (action and state, no cameras), one grasp an episode;
+    ``held[i]``: episode i's grasp closes on an object (success) or on nothing (failure)."""
+    vector = {"dtype": "float32", "shape": (6,), "names": SO101_NAMES}
+    features = {"action": dict(vector), "observation.state": dict(vector)}
+    dataset = LeRobotDataset.create("local/so101_grasps", 30, features, root=root, use_videos=False)
+    rng = np.random.default_rng(seed)
+    for grasp in held:
+        command, measured = so101_gripper_tracks(grasp, rng)
+        joints = np.cumsum(rng.normal(0, 0.5, size=(len(command), 5)), axis=0)
+        for t in range(len(command)):
+            dataset.add_frame(
+                {
+                    "action": np.append(joints[t], command[t]).astype(np.float32),
+                    "observation.state": np.append(joints[t], measured[t]).astype(np.float32),
+                    "task": "pick",
+                }
+            )
+        dataset.save_episode()
+    dataset.finalize()
+    return dataset
+
+
 PIPER_ROOT = (Path(__file__).resolve().parents[2] / ".." / "shared" / "data" / "piper_pick_pen").resolve()
 """The real Piper recording, outside the repository (``<repo>/../shared/data/piper_pick_pen``)."""
 

@@ -2,6 +2,7 @@ import json
 
 import numpy as np
 import pytest
+from attempts.grasp_data import SO101_HELD
 
 from lerobot_contactguard.attempts.extract import extract_attempts
 from lerobot_contactguard.attempts.labels import LabelConfig, WeakLabelConfig, label_attempts, weak_label
@@ -217,4 +218,13 @@ def test_piper_weak_labels_first_fails_second_succeeds(piper_dataset):
     attempts, _ = extract_attempts(piper_dataset, trigger)
     labelled = label_attempts(attempts, piper_dataset, LabelConfig(source="weak"), trigger)
     assert [a.label for a in labelled] == [1, 0]
+    assert all(a.weak for a in labelled)
+
+
+def test_so101_weak_labels_tell_an_object_from_an_empty_close(so101_dataset):
+    """Command ~1 with the fingers stopped at ~10 is a held object; ~2 with the fingers following is empty."""
+    trigger = GripperTrigger.from_preset("so101", so101_dataset.meta.names["action"])
+    attempts, _ = extract_attempts(so101_dataset, trigger)
+    labelled = label_attempts(attempts, so101_dataset, LabelConfig(source="weak"), trigger)
+    assert [a.label for a in labelled] == [0 if held else 1 for held in SO101_HELD]
     assert all(a.weak for a in labelled)
