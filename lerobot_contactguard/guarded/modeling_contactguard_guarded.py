@@ -345,11 +345,8 @@ class GuardedPolicy(PreTrainedPolicy):
                 self.preset.hold_vector(pose.cpu().numpy()), dtype=pose.dtype, device=pose.device
             )
         else:  # at least the trigger's open level
-            level = trigger.close_threshold + (
-                trigger.hysteresis if trigger.closed_below else -trigger.hysteresis
-            )
             bound = torch.clamp_min if trigger.closed_below else torch.clamp_max
-            pose[grippers] = bound(pose[grippers], level)
+            pose[grippers] = bound(pose[grippers], trigger.open_level)
         return self.actions.to_policy(pose[None])
 
     def _request_stop(self) -> None:

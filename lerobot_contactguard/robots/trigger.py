@@ -158,11 +158,14 @@ class GripperTrigger:
         """Boolean mask of commands past the threshold in the closing direction."""
         return values < self.close_threshold if self.closed_below else values > self.close_threshold
 
+    @property
+    def open_level(self) -> float:
+        """The command a gripper must pass, in the opening direction, to count as open (robot units)."""
+        return self.close_threshold + (self.hysteresis if self.closed_below else -self.hysteresis)
+
     def is_open(self, values: np.ndarray) -> np.ndarray:
-        """Boolean mask of commands past ``threshold + hysteresis`` in the opening direction."""
-        if self.closed_below:
-            return values > self.close_threshold + self.hysteresis
-        return values < self.close_threshold - self.hysteresis
+        """Boolean mask of commands past :attr:`open_level` in the opening direction."""
+        return values > self.open_level if self.closed_below else values < self.open_level
 
     def enters_closed(
         self, previous: np.ndarray | torch.Tensor, current: np.ndarray | torch.Tensor

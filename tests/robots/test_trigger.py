@@ -167,3 +167,10 @@ def test_enters_closed_is_one_step_without_hysteresis():
     two = GripperTrigger((0, 1), 50.0, True, 10.0)
     crossing = two.enters_closed(torch.tensor([100.0, 100.0]), torch.tensor([100.0, 10.0]))
     assert crossing.tolist() == [False, True]
+
+
+def test_open_level_is_past_the_threshold_in_the_opening_direction():
+    assert ONE.open_level == 60.0
+    upwards = GripperTrigger((0,), close_threshold=0.8, closed_below=False, hysteresis=0.1)
+    assert upwards.open_level == pytest.approx(0.7)
+    assert upwards.is_open(np.array([0.65, 0.75, 0.9])).tolist() == [True, False, False]
