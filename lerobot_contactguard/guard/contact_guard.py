@@ -30,7 +30,7 @@ import torch
 from lerobot.utils.constants import OBS_STATE
 from torch import Tensor
 
-from ..attempts.trigger import GripperTrigger
+from ..robots.trigger import GripperTrigger
 from ..probe import FailureProbe
 from ..world_model import ContactGuardWMPolicy
 from ..world_model.fast import check_path, make_encoder, make_rollout

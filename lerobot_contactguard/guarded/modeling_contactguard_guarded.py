@@ -25,7 +25,6 @@ import weakref
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 import torch
 from huggingface_hub import snapshot_download
 from lerobot.configs import PreTrainedConfig
@@ -35,7 +34,8 @@ from lerobot.processor import PolicyProcessorPipeline
 from torch import Tensor
 
 from lerobot_contactguard.guard import ContactGuard, Decision, DecisionLog
-from lerobot_contactguard.robots import ROBOT_PRESETS, RobotPreset
+from lerobot_contactguard.robots import ROBOT_PRESETS
+from lerobot_contactguard.robots.presets import RobotPreset
 
 from .base_policies import BasePolicyAdapter, base_action_names, load_base_policy
 from .configuration_contactguard_guarded import BASE_POLICY_DIR, GUARD_DIR, ContactGuardGuardedConfig
@@ -332,11 +332,8 @@ class GuardedPolicy(PreTrainedPolicy):
                 self.preset.hold_vector(pose.cpu().numpy()), dtype=pose.dtype, device=pose.device
             )
         else:  # at least the trigger's open level
-            level = trigger.close_threshold + (
-                trigger.hysteresis if trigger.closed_below else -trigger.hysteresis
-            )
             bound = torch.clamp_min if trigger.closed_below else torch.clamp_max
-            pose[grippers] = bound(pose[grippers], level)
+            pose[grippers] = bound(pose[grippers], trigger.open_level)
         return self.actions.to_policy(pose[None])
 
     def _request_stop(self) -> None:
@@ -370,10 +367,7 @@ class GuardedPolicy(PreTrainedPolicy):
         """A gripper goes from not closed (last executed action) to closed (this one)."""
         if self._last_robot is None:
             return False
-        grippers = list(self.guard.trigger.gripper_indices)
-        now = self.guard.trigger.is_closed(robot[grippers].cpu().numpy())
-        before = self.guard.trigger.is_closed(self._last_robot[grippers].cpu().numpy())
-        return bool(np.any(now & ~before))
+        return bool(self.guard.trigger.enters_closed(self._last_robot, robot).any())
 
     def _covered(self) -> bool:
         """A passing decision on this plan, or (plans replaced every tick) one within 2 k_pre + 1 ticks."""
