@@ -1,13 +1,13 @@
 """ContactGuard: a pre-contact execution monitor for chunked LeRobot policies.
 
-Importing the package registers its lerobot types: the policy types ``contactguard_wm`` (the world model)
-and ``contactguard_guarded`` (a guarded policy), the simulated robot ``contactguard_aloha_sim`` and the
-simulated env ``contactguard_aloha``. The public classes load lazily, so lerobot's plugin
+Importing the package registers its lerobot types: the policy types ``contactguard_wm`` (the world model),
+``contactguard_guarded`` (a guarded policy) and ``contactguard_scripted`` (the benchmark's scripted pick
+planner), the simulated robot ``contactguard_aloha_sim`` and the simulated env ``contactguard_aloha``. The public classes load lazily, so lerobot's plugin
 discovery, which imports this package in every CLI, does not pay for them.
 """
 
 from . import guarded, world_model  # noqa: F401  (register the lerobot policy types)
-from .sim import config_robot, env  # noqa: F401  (register robot "contactguard_aloha_sim", env "contactguard_aloha")
+from .sim import config_robot, configuration_contactguard_scripted, env  # noqa: F401  (register the sim's types)
 from .version import __version__
 
 _LAZY = {

@@ -30,8 +30,8 @@ import torch
 from lerobot.utils.constants import OBS_STATE
 from torch import Tensor
 
-from ..robots.trigger import GripperTrigger
 from ..probe import FailureProbe
+from ..robots.trigger import GripperTrigger
 from ..world_model import ContactGuardWMPolicy
 from ..world_model.fast import check_path, make_encoder, make_rollout
 from .directory import GuardMetadata, guard_info, load_guard_directory, push_guard, relative_files, save_guard
@@ -42,7 +42,10 @@ logger = logging.getLogger(__name__)
 
 FAIL_SAFE_VERDICTS = ("abort", "pass")
 RANGE_MARGIN = 0.5
-"""A chunk value is out of range beyond min - margin x (max - min) or max + margin x (max - min)."""
+"""A chunk value is out of range beyond min - margin x (max - min) or max + margin x (max - min)..."""
+RANGE_FLOOR = 1e-3
+"""... or beyond min - floor / max + floor (robot units), whichever is wider: an action constant in the training
+data (an idle arm) accepts float noise around its value."""
 
 Verdict = Literal["pass", "abort", "no_closure", "not_yet"]
 
@@ -149,7 +152,8 @@ class ContactGuard:
         metadata: provenance and results for guard.json and the model card (:class:`GuardMetadata` or dict).
         action_range: ``{"min": [...], "max": [...]}``, per action, in robot units, of the training data
             (contactguard-fit stores the dataset's); a chunk value beyond it by more than ``RANGE_MARGIN``
-            x its span (normalised units, a gripper scaled by 100) gets the fail-safe verdict. None: the world
+            x its span, at least ``RANGE_FLOOR`` (normalised units, a gripper scaled by 100) gets the
+            fail-safe verdict. None: the world
             model's action mean +- ``parts.DERIVED_RANGE_STDS`` std.
         frame_shapes: camera key -> ``[H, W]`` of the training frames (contactguard-fit stores the dataset's);
             a frame of another size fails ``observe``. None: any size (views are resized).
@@ -215,7 +219,8 @@ class ContactGuard:
         self.action_range = checked_action_range(action_range, world_model, self.action_names)
         self.frame_shapes = check_frame_shapes(frame_shapes, self.camera_keys)
         low, high = (torch.tensor(self.action_range[k], dtype=torch.float32) for k in ("min", "max"))
-        self._allowed = (low - RANGE_MARGIN * (high - low), high + RANGE_MARGIN * (high - low))  # 2 x (A,)
+        slack = torch.clamp_min(RANGE_MARGIN * (high - low), RANGE_FLOOR)  # (A,)
+        self._allowed = (low - slack, high + slack)  # 2 x (A,)
         self.records: deque[Decision] = deque(maxlen=max_records)
         self.on_decision = on_decision
         self._counts: Counter[str] = Counter()  # verdicts since construction

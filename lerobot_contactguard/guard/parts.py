@@ -9,8 +9,8 @@ from collections.abc import Mapping, Sequence
 
 import numpy as np
 
-from ..attempts.trigger import GripperTrigger
 from ..probe import FailureProbe
+from ..robots.trigger import GripperTrigger
 from ..world_model import ContactGuardWMPolicy
 
 DERIVED_RANGE_STDS = 10.0

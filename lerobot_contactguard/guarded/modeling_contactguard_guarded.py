@@ -272,7 +272,7 @@ class GuardedPolicy(PreTrainedPolicy):
         if replacement is not None:
             outcome = "replan"
         elif mode == "pause_resume":
-            rest = self._vetoed_rest()  # (R, A)
+            rest = self._vetoed_rest(decision.closure_offset)  # (R, A)
             steps = torch.cat([hold.expand(self.pause_ticks, -1), rest])  # (P + R, A)
             replacement = _Plan(self.actions.to_robot(steps), steps, len(steps), owned=True, decided=True)
             outcome = f"pause {self.pause_ticks} ticks, then resume {len(rest)} vetoed steps"
@@ -309,12 +309,17 @@ class GuardedPolicy(PreTrainedPolicy):
                 return plan
         return None
 
-    def _vetoed_rest(self) -> Tensor:
-        """(R, A) normalised: what the base policy would still have executed of the vetoed plan."""
+    def _vetoed_rest(self, closure_offset: int | None) -> Tensor:
+        """(R, A) normalised: what the base policy would still have executed of the vetoed plan, and at least
+        through the vetoed closure (``closure_offset`` steps from now), so that its outcome is recorded even
+        when the base policy would have planned anew before it."""
         plan = self._plan
         if plan is None:
             return self._hold_action()[:0]
-        return plan.normalised[plan.index : self.adapter.remaining_end(len(plan.normalised), plan.n_exec)]
+        end = self.adapter.remaining_end(len(plan.normalised), plan.n_exec)
+        if closure_offset is not None:
+            end = min(max(end, plan.index + closure_offset + 1), len(plan.normalised))
+        return plan.normalised[plan.index : end]
 
     def _hold_action(self) -> Tensor:
         """(1, A) normalised: the last executed pose (else the plan's current step), grippers open."""

@@ -24,4 +24,3 @@ MANIFEST_FILE = "meta/contactguard_split.json"
 
 SPLITS = ("world_model", "probe_train", "probe_val", "probe_test")
 """Dataset splits in generation order; the index of a split enters its episode seeds."""
-

@@ -12,7 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from lerobot_contactguard.sim.constants import GRIPPER_CLOSED, GRIPPER_OPEN
+from lerobot_contactguard.robots.aloha_sim import GRIPPER_CLOSED, GRIPPER_OPEN
 from lerobot_contactguard.sim.kinematics import RightArmIK, top_down_rotation
 from lerobot_contactguard.sim.perturbations import Perturbation
 
@@ -150,6 +150,13 @@ class ScriptedPickPolicy:
         knots = rng.normal(0.0, std, size=(n_frames // 10 + 2, 6))
         x = np.arange(n_frames) / 10
         return np.stack([np.interp(x, np.arange(len(knots)), knots[:, j]) for j in range(6)], axis=1)
+
+    @property
+    def plan(self) -> np.ndarray:
+        """(T, 14) the planned actions of the episode."""
+        if self._plan is None:
+            raise RuntimeError("ScriptedPickPolicy.plan read before reset().")
+        return self._plan
 
     @property
     def n_frames(self) -> int:

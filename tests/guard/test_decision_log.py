@@ -4,8 +4,8 @@ decision, and a disk that fails under it."""
 import json
 import logging
 
-from lerobot_contactguard.attempts.trigger import GripperTrigger
 from lerobot_contactguard.guard import Decision, DecisionLog
+from lerobot_contactguard.robots.trigger import GripperTrigger
 
 TRIGGER = GripperTrigger.from_preset("aloha_sim")
 

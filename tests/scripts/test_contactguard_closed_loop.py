@@ -29,23 +29,21 @@ def test_the_command_runs_every_abort_mode_and_writes_the_report(tmp_path):
         f"--guard_dir={guard_dir}", f"--output_dir={out}", "--n_episodes=1", "--pause_s=0.2",
         "--max_episode_s=4", "--replan_attempts=1", "--hold_steps=5", "--num_threads=1", *SCENE_FLAGS,
     ]  # fmt: skip
-    proc = subprocess.run([COMMAND, *flags], env=ENV, capture_output=True, text=True, timeout=300)
+    proc = subprocess.run([COMMAND, *flags], env=ENV, capture_output=True, text=True, timeout=600)
     assert proc.returncode == 0, proc.stderr[-3000:]
     report = json.loads((out / "closed_loop.json").read_text())
     assert list(report["metrics"]) == ["pause_resume", "hold", "replan"]
     assert report["config"]["pause_s"] == 0.2 and report["config"]["scene"]["cameras"] == ["top"]
     assert report["guard"]["tau"] == 0.0 and report["guard"]["fps"] == 25
-    assert report["metrics"]["replan"]["replans"] == 1
+    assert report["metrics"]["replan"]["replans"] >= 1
     assert report["metrics"]["hold"]["outcomes_guarded"] == {"no_closure": 1}
-    records = [json.loads(line) for line in (out / "decisions.jsonl").read_text().splitlines()]
-    decisions = [r for r in records if r["record"] == "decision"]
-    assert {d["abort_mode"] for d in decisions} == {"pause_resume", "hold", "replan"}
-    assert len(decisions) == sum(m["decisions"] for m in report["metrics"].values())
-    assert [r["abort_mode"] for r in records if r["record"] == "episode"] == [
-        "pause_resume",
-        "hold",
-        "replan",
-    ]
+    for mode, m in report["metrics"].items():
+        records = [
+            json.loads(line) for line in (out / "runs" / mode / "decisions.jsonl").read_text().splitlines()
+        ]
+        decisions = [r for r in records if r["record"] == "decision" and r["source"] != "replan"]
+        assert {d["abort_mode"] for d in decisions} == {mode} and len(decisions) == m["decisions"]
+        assert [r["record"] for r in records if r["record"] != "decision"] == ["episode", "summary"]
     assert "| `hold` |" in proc.stdout and (out / "closed_loop.png").is_file()
     assert [t["file"] for t in report["timelines"]] == ["timeline_0.png"] and (
         out / "timeline_0.png"
@@ -55,7 +53,7 @@ def test_the_command_runs_every_abort_mode_and_writes_the_report(tmp_path):
 @pytest.mark.parametrize(
     "flags, message",
     [
-        (["--abort_modes=[stop]"], "abort_modes"),
+        (["--abort_modes=[wait]"], "abort_modes"),
         (["--n_episodes=0"], "n_episodes=0"),
         ([], "guard_dir is required"),
         (["--guard_dir=/nonexistent/guard"], "neither a local guard directory"),
@@ -72,7 +70,7 @@ def test_ctrl_c_ends_with_130_and_leaves_the_earlier_results(tmp_path):
     guard_dir = save_guard(tmp_path / "guard", tau=0.0)
     out = tmp_path / "report"
     out.mkdir()
-    earlier = {"closed_loop.md": "# an earlier report\n", "decisions.jsonl": '{"record": "summary"}\n'}
+    earlier = {"closed_loop.md": "# an earlier report\n", "closed_loop.json": "{}\n"}
     for name, text in earlier.items():
         (out / name).write_text(text)
     flags = [
@@ -86,12 +84,12 @@ def test_ctrl_c_ends_with_130_and_leaves_the_earlier_results(tmp_path):
     )  # fmt: skip
     try:
         seen = []
-        for line in proc.stderr:  # wait until the episodes run
+        for line in proc.stderr:  # wait until the runs start
             seen.append(line)
-            if "running 20 episodes" in line:
+            if "running 20 episodes with lerobot-eval" in line:
                 break
         assert proc.poll() is None, "".join(seen)[-3000:]
-        time.sleep(2.0)
+        time.sleep(8.0)  # inside the first lerobot-eval run
         proc.send_signal(signal.SIGINT)
         stdout, rest = proc.communicate(timeout=60)
     finally:

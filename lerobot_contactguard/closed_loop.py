@@ -1,0 +1,331 @@
+"""The closed loop on the simulated benchmark: lerobot-eval runs of the scripted policy with and without
+the guard.
+
+The scripted pick policy (policy type ``contactguard_scripted``) is saved as a policy directory and composed
+with the guard once per abort mode (``contactguard-compose``'s ``compose_guarded``: the same
+``contactguard_guarded`` directory a user deploys). Each directory is run by ``lerobot-eval
+--env.type=contactguard_aloha`` on the same seeds, so episode i of every run has the same cube pose and
+perturbation; the veto handling is the guarded policy's own (``hold``, ``pause_resume``, ``replan`` =
+sample the base policy again, ``stop``). ``evaluation/closed_loop.py`` reads the runs and writes the report.
+
+Layout of ``output_dir``: closed_loop.json / .md / .png, timeline_<episode>.png, ``policies/<run>/`` (the
+policy directories) and ``runs/<run>/`` (lerobot-eval's eval_info.json and videos, the env's outcomes.jsonl,
+the guarded policy's decisions.jsonl, lerobot_eval.log), with <run> = ``unguarded`` or the abort mode.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from dataclasses import asdict, dataclass, field, fields, is_dataclass
+from pathlib import Path
+
+from tqdm import tqdm
+
+from lerobot_contactguard.evaluation.closed_loop import (
+    DECISION_LOG,
+    EVAL_INFO,
+    OUTCOME_LOG,
+    POLICIES_DIR,
+    RUNS_DIR,
+    UNGUARDED,
+    ClosedLoopReport,
+    EpisodeResult,
+    check_output_dir,
+    closed_loop_timelines,
+    commit_outputs,
+    latency_stats,
+    mode_metrics,
+    read_run,
+    sigint_deferred,
+    write_report,
+)
+from lerobot_contactguard.evaluation.timeline import write_timelines
+from lerobot_contactguard.guard.directory import read_guard_info, resolve_guard_dir
+from lerobot_contactguard.guarded.configuration_contactguard_guarded import ABORT_MODES
+from lerobot_contactguard.robots.aloha_sim import GRIPPER_OPEN
+from lerobot_contactguard.sim.configuration_contactguard_scripted import ContactGuardScriptedConfig
+from lerobot_contactguard.sim.outcome import OutcomeConfig
+from lerobot_contactguard.sim.perturbations import PerturbationDistribution
+from lerobot_contactguard.sim.scene import SceneConfig
+from lerobot_contactguard.sim.scripted_policy import ScriptedPickConfig
+
+logger = logging.getLogger(__name__)
+
+
+@dataclass
+class ClosedLoopConfig:
+    """What ``contactguard-closed-loop`` runs.
+
+    Attributes:
+        guard_dir: guard directory (contactguard-fit's output) or Hub repo id.
+        output_dir: where the report, the policy directories and the runs go: a new or empty folder, or one
+            an earlier run wrote (its results are replaced once the new ones are complete). Default
+            ``outputs/contactguard_closed_loop``.
+        n_episodes: seeded episodes; each runs unguarded once and guarded once per abort mode. Default 20.
+        seed: lerobot-eval's ``--seed``: episode i runs with env seed ``seed + i``, from which the env draws
+            the episode seed (cube pose, perturbation). Default 0.
+        abort_modes: the guarded policy's abort modes to run (distinct values of ``hold``,
+            ``pause_resume``, ``replan``, ``stop``). Default ``[pause_resume, hold, replan]``.
+        pause_s: ``pause_resume`` pause with the gripper open before the vetoed chunk resumes (s). Default 5.
+        hold_steps: ``hold`` ticks held open after a veto before the base policy plans again (>= 1).
+            Default 1.
+        replan_attempts: ``replan`` re-samples of the base policy per veto (>= 1). Default 3.
+        n_action_steps: actions executed from each chunk before the next is planned (1..chunk_size).
+            Default 20 (with 50-step chunks a closure k_pre=15 steps ahead always has K=30 steps planned).
+        max_episode_s: simulated time after which an episode is stopped (s). Default 20.
+        judge_after_s: the grasp is judged this long after the closure and the episode ends (s). Default 2.2.
+        device: torch device of the policies. Default ``cpu``.
+        num_threads: torch CPU threads of each lerobot-eval process (``OMP_NUM_THREADS``); None: torch's
+            default. One thread is several times faster on a busy CPU (README "Speed"). Default 1.
+        timelines_per_kind: timeline pictures of the first abort mode's episodes, at most this many of each
+            kind (prevented, missed, false abort, correct pass); 0: none. Default 2.
+        scene: the scene (use the image size and action repeat of the guard's training data).
+        policy: the scripted policy's timing and geometry.
+        outcome: how grasps are judged.
+        perturbations: the distribution the scripted policy draws each episode's perturbation from.
+    """
+
+    guard_dir: str | None = None
+    output_dir: Path = Path("outputs/contactguard_closed_loop")
+    n_episodes: int = 20
+    seed: int = 0
+    abort_modes: list[str] = field(default_factory=lambda: ["pause_resume", "hold", "replan"])
+    pause_s: float = 5.0
+    hold_steps: int = 1
+    replan_attempts: int = 3
+    n_action_steps: int = 20
+    max_episode_s: float = 20.0
+    judge_after_s: float = 2.2
+    device: str = "cpu"
+    num_threads: int | None = 1
+    timelines_per_kind: int = 2
+    scene: SceneConfig = field(default_factory=SceneConfig)
+    policy: ScriptedPickConfig = field(default_factory=ScriptedPickConfig)
+    outcome: OutcomeConfig = field(default_factory=OutcomeConfig)
+    perturbations: PerturbationDistribution = field(default_factory=PerturbationDistribution)
+
+    def __post_init__(self) -> None:
+        self.output_dir = Path(self.output_dir)
+        self.abort_modes = list(self.abort_modes)
+        bad = [m for m in self.abort_modes if m not in ABORT_MODES]
+        if bad or not self.abort_modes or len(set(self.abort_modes)) != len(self.abort_modes):
+            raise ValueError(
+                f"abort_modes={self.abort_modes} must be distinct values of {list(ABORT_MODES)}, at least one."
+            )
+        if self.num_threads is not None and self.num_threads < 1:
+            raise ValueError(f"num_threads={self.num_threads} must be >= 1 or None.")
+        if not isinstance(self.timelines_per_kind, int) or self.timelines_per_kind < 0:
+            raise ValueError(f"timelines_per_kind={self.timelines_per_kind!r} must be an integer >= 0.")
+        for name in ("n_episodes", "hold_steps", "replan_attempts"):
+            if not isinstance(getattr(self, name), int) or getattr(self, name) < 1:
+                raise ValueError(f"{name}={getattr(self, name)!r} must be an integer >= 1.")
+        if not 1 <= self.n_action_steps <= self.policy.chunk_size:
+            raise ValueError(
+                f"n_action_steps={self.n_action_steps} must be in 1..policy.chunk_size ({self.policy.chunk_size})."
+            )
+        if not (math.isfinite(self.pause_s) and self.pause_s >= 0):
+            raise ValueError(f"pause_s={self.pause_s} s must be finite and >= 0.")
+        for name in ("max_episode_s", "judge_after_s"):
+            if not (math.isfinite(getattr(self, name)) and getattr(self, name) > 0):
+                raise ValueError(f"{name}={getattr(self, name)} s must be finite and > 0.")
+
+    @property
+    def max_frames(self) -> int:
+        """Frames after which an episode is stopped (``max_episode_s`` at the scene's fps)."""
+        return max(1, round(self.max_episode_s * self.scene.fps))
+
+    def scripted_config(self) -> ContactGuardScriptedConfig:
+        """The scripted policy every run uses (alone or as the guarded policy's base)."""
+        return ContactGuardScriptedConfig(
+            n_action_steps=self.n_action_steps,
+            planner=self.policy,
+            perturbations=self.perturbations,
+            scene=self.scene,
+        )
+
+
+def run_closed_loop(config: ClosedLoopConfig) -> ClosedLoopReport:
+    """Runs every episode unguarded and under each abort mode (lerobot-eval), writes the report; returns it.
+
+    Everything is written into a staging folder inside ``output_dir`` and moved into place once complete
+    (an earlier run's results are replaced only then). Refuses an ``output_dir`` holding files it did not
+    write (FileExistsError). On KeyboardInterrupt the staging folder is removed and the interrupt re-raised.
+    """
+    if config.guard_dir is None:
+        raise ValueError("guard_dir is required: a guard directory (contactguard-fit) or a Hub repo id.")
+    check_output_dir(config.output_dir)
+    guard = read_guard_info(resolve_guard_dir(config.guard_dir))  # fails early on a bad directory
+    _check_guard(guard, config.scene)
+    config.output_dir.mkdir(parents=True, exist_ok=True)
+    staging = Path(tempfile.mkdtemp(prefix=".closed_loop.partial-", dir=config.output_dir))
+    try:
+        report = _run_and_report(config, guard, staging)
+        with sigint_deferred():
+            commit_outputs(staging, config.output_dir, [t["file"] for t in report.timelines])
+    finally:
+        shutil.rmtree(staging, ignore_errors=True)
+    return report
+
+
+def _run_and_report(config: ClosedLoopConfig, guard: dict, staging: Path) -> ClosedLoopReport:
+    policies = _write_policies(config, staging / POLICIES_DIR)
+    start = time.perf_counter()
+    results: dict[str | None, list[EpisodeResult]] = {}
+    runs: dict[str, dict] = {}
+    draw = config.scripted_config().draw_perturbation
+    logger.info(
+        "running %d episodes with lerobot-eval, unguarded and %s; results go to %s once complete",
+        config.n_episodes, ", ".join(config.abort_modes), config.output_dir,
+    )  # fmt: skip
+    for abort_mode in tqdm([None, *config.abort_modes], desc="contactguard-closed-loop", unit="run"):
+        name = abort_mode or UNGUARDED
+        run_dir = staging / RUNS_DIR / name
+        command = lerobot_eval_command(config, policies[name], run_dir, guarded=abort_mode is not None)
+        _run_lerobot_eval(command, run_dir, config.num_threads)
+        results[abort_mode] = read_run(run_dir, abort_mode, lambda seed: draw(seed)[0])
+        runs[name] = _run_files(staging, run_dir, policies[name], command, guarded=abort_mode is not None)
+    seconds = time.perf_counter() - start
+    mode = config.abort_modes[0]
+    timelines = closed_loop_timelines(
+        staging / RUNS_DIR / mode / DECISION_LOG, results[None], results[mode], config.timelines_per_kind
+    )
+    paths = write_timelines(timelines, staging, fps=config.scene.fps)
+    report = ClosedLoopReport(
+        config=json.loads(json.dumps(asdict(config), default=str)),
+        guard={**_guard_summary(guard), "dir": str(config.guard_dir)},
+        metrics={m: mode_metrics(results[None], results[m]) for m in config.abort_modes},
+        episodes=[_episode_row(r) for rows in results.values() for r in rows],
+        runs=runs,
+        seconds=seconds,
+        timelines=[
+            {"file": path.name, "episode": t.episode, "abort_mode": mode, "label": t.label}
+            for t, path in zip(timelines, paths, strict=True)
+        ],
+    )
+    write_report(report, staging)
+    return report
+
+
+def _write_policies(config: ClosedLoopConfig, root: Path) -> dict[str, Path]:
+    """The scripted policy's directory and one guarded composition per abort mode: run name -> directory."""
+    from lerobot_contactguard.guarded.modeling_contactguard_guarded import compose_guarded
+    from lerobot_contactguard.sim.modeling_contactguard_scripted import save_scripted_policy
+
+    dirs = {UNGUARDED: save_scripted_policy(config.scripted_config(), root / UNGUARDED)}
+    for mode in config.abort_modes:
+        dirs[mode] = root / mode
+        compose_guarded(
+            dirs[UNGUARDED],
+            config.guard_dir,
+            dirs[mode],
+            abort=mode,
+            hold_steps=config.hold_steps,
+            pause_s=config.pause_s,
+            replan_attempts=config.replan_attempts,
+            gripper_open_value=GRIPPER_OPEN,
+        )
+    return dirs
+
+
+def lerobot_eval_command(
+    config: ClosedLoopConfig, policy_dir: Path, run_dir: Path, guarded: bool
+) -> list[str]:
+    """The lerobot-eval command line of one run (the env configured as the closed loop's scene)."""
+    env = [
+        "--env.type=contactguard_aloha",
+        f"--env.task={config.scene.task}",
+        f"--env.fps={config.scene.fps}",
+        f"--env.episode_length={config.max_frames}",
+        f"--env.judge_after_s={config.judge_after_s}",
+        f"--env.outcome_log={run_dir / OUTCOME_LOG}",
+        *dotted_flags("env.scene", config.scene),
+        *dotted_flags("env.outcome", config.outcome),
+    ]
+    log = [f"--policy.decision_log={run_dir / DECISION_LOG}"] if guarded else []
+    return [
+        "lerobot-eval",
+        f"--policy.path={policy_dir}",
+        f"--policy.device={config.device}",
+        *log,
+        *env,
+        f"--eval.n_episodes={config.n_episodes}",
+        "--eval.batch_size=1",
+        f"--seed={config.seed}",
+        f"--output_dir={run_dir}",
+    ]
+
+
+def dotted_flags(prefix: str, config: object) -> list[str]:
+    """``--prefix.field=value`` for every field of a dataclass (nested ones dotted further)."""
+    flags = []
+    for f in fields(config):
+        value = getattr(config, f.name)
+        if is_dataclass(value):
+            flags += dotted_flags(f"{prefix}.{f.name}", value)
+        elif isinstance(value, list | tuple):
+            flags.append(f"--{prefix}.{f.name}=[{','.join(map(str, value))}]")
+        elif isinstance(value, bool):
+            flags.append(f"--{prefix}.{f.name}={str(value).lower()}")
+        else:
+            flags.append(f"--{prefix}.{f.name}={value}")
+    return flags
+
+
+def _run_lerobot_eval(command: list[str], run_dir: Path, num_threads: int | None) -> None:
+    """Runs lerobot-eval (as ``python -m lerobot.scripts.lerobot_eval``), its output in lerobot_eval.log;
+    a failure raises RuntimeError with the log's tail."""
+    run_dir.mkdir(parents=True, exist_ok=True)
+    env = dict(os.environ)
+    if num_threads is not None:
+        env["OMP_NUM_THREADS"] = env["MKL_NUM_THREADS"] = str(num_threads)
+    log = run_dir / "lerobot_eval.log"
+    argv = [sys.executable, "-m", "lerobot.scripts.lerobot_eval", *command[1:]]
+    with log.open("w") as out:
+        code = subprocess.run(argv, stdout=out, stderr=subprocess.STDOUT, env=env).returncode
+    if code != 0:
+        tail = "\n".join(log.read_text().splitlines()[-15:])
+        raise RuntimeError(
+            f"lerobot-eval exited with {code} ({' '.join(command)}); last lines of {log}:\n{tail}"
+        )
+
+
+def _run_files(staging: Path, run_dir: Path, policy_dir: Path, command: list[str], guarded: bool) -> dict:
+    relative = lambda path: str(path.relative_to(staging))  # noqa: E731
+    shown = [arg.replace(str(staging) + os.sep, "") for arg in command]
+    return {
+        "dir": relative(run_dir),
+        "policy": relative(policy_dir),
+        "eval_info": relative(run_dir / EVAL_INFO),
+        "outcomes": relative(run_dir / OUTCOME_LOG),
+        "decisions": relative(run_dir / DECISION_LOG) if guarded else None,
+        "command": " ".join(shown),
+    }
+
+
+def _check_guard(guard: dict, scene: SceneConfig) -> None:
+    """The guard was built for this scene: same control rate and cameras among the rendered ones."""
+    fps = guard["fps"]
+    if not math.isclose(fps, scene.fps):
+        raise ValueError(
+            f"The guard runs at fps={fps}, the scene at {scene.fps} (scene.action_repeat={scene.action_repeat}): "
+            "use the scene settings of the guard's training data."
+        )
+
+
+def _guard_summary(guard: dict) -> dict:
+    keys = ("tau", "k_pre", "horizon", "fps", "world_model_fingerprint")
+    return {key: guard.get(key) for key in keys}
+
+
+def _episode_row(result: EpisodeResult) -> dict:
+    row = asdict(result)
+    row["latency_ms"] = latency_stats(row.pop("latencies_ms"))
+    return row
