@@ -266,11 +266,16 @@ class ContactGuard:
             self._states.append(state)
         self._fault = None
 
-    def check(self, chunk: Tensor | np.ndarray) -> Decision:
-        """Judges a planned chunk (T, A) in robot units. Never raises: a failure gives the fail-safe verdict."""
+    def check(self, chunk: Tensor | np.ndarray, previous: Tensor | np.ndarray | None = None) -> Decision:
+        """Judges a planned chunk (T, A) in robot units. Never raises: a failure gives the fail-safe verdict.
+
+        ``previous``: the action executed last (A,), robot units. With it, a chunk whose first step closes a
+        gripper that ``previous`` left open is a closure 0 steps ahead (a policy that re-plans mid-closure,
+        a hold that re-opened the gripper); without it, such a chunk has no closure to judge.
+        """
         start = time.perf_counter()
         try:
-            decision = self._decide(chunk, start)
+            decision = self._decide(chunk, start, previous)
         except Exception as err:  # fail safe: the control loop must not crash
             kind = "bad_chunk" if isinstance(err, ValueError) else "error"
             decision = self._fail_safe(start, None, None, f"{type(err).__name__}: {err}", kind=kind)
@@ -333,12 +338,14 @@ class ContactGuard:
         return self.world_model.normalize_state(state)
 
     # ----- decision ------------------------------------------------------------------------------------------
-    def _decide(self, chunk: Tensor | np.ndarray, start: float) -> Decision:
+    def _decide(
+        self, chunk: Tensor | np.ndarray, start: float, previous: Tensor | np.ndarray | None
+    ) -> Decision:
         actions = self._chunk(chunk)  # (T, A) float32, robot units, on the world model's device
         problem, kind = self._unusable(actions)
         if problem:
             return self._fail_safe(start, None, None, problem, kind=kind)
-        offset = self.trigger.first_closure(actions)
+        offset = self._closure_offset(actions, previous)
         if offset is None:
             return self._decision(
                 start, None, None, "no_closure", f"no closure in the {len(actions)}-step chunk"
@@ -362,6 +369,17 @@ class ContactGuard:
             reason = f"decision took {decision.latency_ms:.1f} ms > budget {budget} ms ({reason})"
             return self._fail_safe(start, offset, p_fail, reason, padded, kind="latency")
         return decision
+
+    def _closure_offset(self, actions: Tensor, previous: Tensor | np.ndarray | None) -> int | None:
+        """Steps from the chunk's first action (T, A) to its first closure, counting a first step that closes
+        a gripper ``previous`` (A,) left open; None without a closure."""
+        if previous is None:
+            return self.trigger.first_closure(actions)
+        before = torch.as_tensor(previous, dtype=actions.dtype, device=actions.device).reshape(
+            1, -1
+        )  # (1, A)
+        offset = self.trigger.first_closure(torch.cat([before, actions]))  # (T + 1, A)
+        return None if offset is None else offset - 1
 
     def _unusable(self, actions: Tensor) -> tuple[str | None, str | None]:
         """Why a chunk (T, A) cannot be judged (a non-finite value anywhere, a value among the first K far

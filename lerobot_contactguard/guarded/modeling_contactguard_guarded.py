@@ -254,7 +254,7 @@ class GuardedPolicy(PreTrainedPolicy):
         plan = self._plan
         if plan is None or plan.decided or plan.index >= len(plan.robot):
             return None
-        decision = self.guard.check(plan.robot[plan.index :])  # (T - index, A)
+        decision = self.guard.check(plan.robot[plan.index :], self._last_robot)  # (T - index, A)
         if decision.verdict not in DECIDED:
             return None
         if decision.verdict == "pass":
@@ -300,7 +300,7 @@ class GuardedPolicy(PreTrainedPolicy):
         a veto during the guarded policy's own plan holds instead."""
         for attempt in range(1, self.config.replan_attempts + 1):
             plan = self._new_plan(self.adapter.sample(batch), owned=True)
-            decision = self.guard.check(plan.robot)
+            decision = self.guard.check(plan.robot, self._last_robot)
             if decision.verdict in DECIDED:
                 self._record(decision, f"replan candidate {attempt}", "replan")
             if decision.verdict != "abort" and not self._closes(plan.robot[0]):  # a start closed is unjudged

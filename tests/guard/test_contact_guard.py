@@ -110,6 +110,20 @@ def test_a_chunk_that_starts_closed_has_no_closure_to_guard(guard, rng):
     assert guard.check(chunk("failure", closure=0)).verdict == "no_closure"
 
 
+def test_a_chunk_that_starts_closed_after_an_open_action_closes_now(guard, rng):
+    """Given the action executed last (gripper open), a chunk whose first step is closed is a closure 0 steps
+    ahead, scored like any other; with a closed last action it is no closure."""
+    guard.observe(frames(rng)[0])
+    actions = chunk("failure")
+    offset = guard.trigger.first_closure(actions)
+    rest = actions[offset:]  # starts with the closing step
+    opened = actions[offset - 1]
+    decision = guard.check(rest, previous=opened)
+    assert (decision.closure_offset, decision.verdict) == (0, "abort") and decision.p_fail is not None
+    assert guard.check(rest, previous=rest[0]).verdict == "no_closure"
+    assert guard.check(rest).verdict == "no_closure"
+
+
 def test_each_frame_is_encoded_once(guard, world_model, rng):
     calls = []
     handle = world_model.encoder.register_forward_hook(lambda module, args, out: calls.append(args[0].shape))
@@ -481,6 +495,22 @@ def test_a_chunk_in_other_units_is_fail_safe_not_a_confident_verdict(world_model
     assert (decision.verdict, decision.fail_safe, decision.closure_offset) == ("abort", True, None), name
     assert "far outside the training action range" in decision.reason and "robot units" in decision.reason
     assert guard.summary()["fail_safe"] == {"out_of_range": 1}
+
+
+def test_an_action_constant_in_training_accepts_float_noise_only(world_model, probe, rng):
+    """An idle arm's joint was exactly 0 in every training frame: a re-plan from the measured pose (1e-7 off)
+    is judged, a value 0.01 off is not (the slack is RANGE_FLOOR, not 0)."""
+    training = np.concatenate([chunk(kind, seed=i) for i, kind in enumerate(["success", "failure"] * 4)])
+    training[:, 0] = 0.0
+    action_range = {"min": training.min(axis=0).tolist(), "max": training.max(axis=0).tolist()}
+    guard = tiny_guard(world_model, probe, action_range=action_range)
+    guard.observe(frames(rng)[0])
+    actions = chunk("success")
+    actions[:, 0] = 1e-7
+    assert not guard.check(actions).fail_safe
+    actions[:, 0] = 0.01
+    decision = guard.check(actions)
+    assert decision.fail_safe and "'left_waist.pos' = 0.01" in decision.reason
 
 
 def test_without_a_stored_range_the_world_models_stats_bound_the_chunk(guard, rng):

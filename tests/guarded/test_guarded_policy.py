@@ -94,8 +94,8 @@ def test_guard_judges_the_chunk_that_is_executed(kind, piper_dataset, frames, tm
     seen = []
     check = policy.guard.check
 
-    def spy(chunk):
-        decision = check(chunk)
+    def spy(chunk, previous=None):
+        decision = check(chunk, previous)
         seen.append((decision, chunk.clone()))
         return decision
 
@@ -142,7 +142,10 @@ def test_failing_guard_turns_every_closure_into_the_abort(kind, abort, piper_dat
     if abort == "replan":  # re-sampled chunks: vetoed ones are logged; one without a closure this soon runs
         candidates = [r for r in decided if r["source"] == "replan"]
         assert all(r["outcome"].startswith("replan candidate") for r in candidates)
-        assert all(o == "replan" or o.startswith("hold (replan: ") for o in outcomes) and "replan" in outcomes
+        assert all(o == "replan" or o.startswith("hold (replan: ") for o in outcomes)
+        # ACT's re-sample (the same chunk, from a held pose) closes later than k_pre: it runs. Diffusion's samples
+        # of this untrained model close at once, which the guard, told the executed (open) action, now judges.
+        assert ("replan" in outcomes) == (kind == "act")
         for t in {r["tick"] for r in vetoes if r["outcome"].startswith("hold")}:
             assert sum(r["tick"] == t for r in candidates) <= 2  # replan_attempts
     if abort == "stop":
@@ -159,7 +162,7 @@ def test_pause_resume_holds_then_executes_the_vetoed_chunk(piper_dataset, frames
     assert pause == 6  # 0.2 s at the guard's 30 fps
     seen = []
     check = policy.guard.check
-    policy.guard.check = lambda chunk: (seen.append(chunk.clone()), check(chunk))[1]
+    policy.guard.check = lambda chunk, previous=None: (seen.append(chunk.clone()), check(chunk, previous))[1]
     actions = run(policy, pre, post, frames, 60)
     vetoes = [r for r in records(policy) if r["verdict"] == "abort"]
     assert vetoes
@@ -185,24 +188,23 @@ def test_temporal_ensembling_still_gets_whole_chunks(p_fail, piper_dataset, fram
     assert records(policy)
 
 
-def test_unchecked_closure_gets_the_fail_safe_verdict(piper_dataset, frames, tmp_path):
-    """A new Diffusion chunk that starts closed right after an open one: no chunk ever showed the closure
-    ahead, so the guard never judged it; the watchdog applies the fail-safe verdict and logs it."""
-    for verdict, gripper_after in (("abort", 100.0), ("pass", None)):
-        log = str(tmp_path / f"watchdog_{verdict}.jsonl")
-        policy, pre, post = guarded(
-            "diffusion", piper_dataset, "pass", tmp_path, fail_safe_verdict=verdict, decision_log=log
-        )
+def test_a_chunk_that_starts_closed_is_judged_as_a_closure_now(piper_dataset, frames, tmp_path):
+    """A new Diffusion chunk that starts closed right after an open one: no chunk showed the closure ahead, but
+    the guard is told the executed (open) action, so it judges a closure 0 steps ahead: a failing guard holds
+    the gripper open, a passing one lets it close; the closure watchdog has nothing left to catch."""
+    for kind, gripper_after in (("fail", 100.0), ("pass", None)):
+        log = str(tmp_path / f"starts_closed_{kind}.jsonl")
+        policy, pre, post = guarded("diffusion", piper_dataset, kind, tmp_path, decision_log=log)
         policy.reset()
         out = []
         for t in range(9):  # first chunk (8 steps) open, the second starts closed
             noise = OPEN if t < 8 else CLOSED
             out.append(post(policy.select_action(pre(dict(frames[t])), noise=noise))[0])
-        watchdog = [r for r in records(policy) if r["source"] == "watchdog"]
-        assert len(watchdog) == 1 and watchdog[0]["tick"] == 8 and watchdog[0]["fail_safe"]
-        assert watchdog[0]["verdict"] == verdict
+        decided = records(policy)
+        assert [(r["tick"], r["closure_offset"], r["source"]) for r in decided][-1] == (8, 0, "plan")
+        assert decided[-1]["p_fail"] is not None and not [r for r in decided if r["source"] == "watchdog"]
         if gripper_after is None:
-            assert out[8][GRIPPER] < 50.0  # let through, but logged
+            assert out[8][GRIPPER] < 50.0  # judged, passed, closed
         else:
             assert out[8][GRIPPER] == pytest.approx(gripper_after)
 
