@@ -18,7 +18,10 @@ from lerobot.datasets.lerobot_dataset import LeRobotDataset
 from safetensors.torch import load_file, save_file
 from tqdm import tqdm
 
-from lerobot_contactguard.attempts.extract import GraspAttempt, episode_columns
+from lerobot_contactguard.attempts.extract import DatasetSource, GraspAttempt, episode_columns
+from lerobot_contactguard.attempts.find import find_attempts
+from lerobot_contactguard.attempts.labels import LabelConfig
+from lerobot_contactguard.robots.trigger import GripperTrigger
 from lerobot_contactguard.world_model.latent_training import EpisodeLatents
 
 FEATURES_TENSORS = "features.safetensors"
@@ -233,6 +236,40 @@ class AttemptFeatures:
         )
 
 
+def encode_labelled_attempts(
+    world_model,
+    source: DatasetSource,
+    trigger: GripperTrigger,
+    labels: LabelConfig,
+    k_pre: int,
+    horizon: int,
+    batch_size: int = 16,
+    device: str | torch.device | None = None,
+    future: bool = False,
+) -> AttemptFeatures:
+    """The labelled attempts of one dataset (``find_attempts`` at the world model's C, with its action names),
+    encoded by ``world_model`` (``AttemptFeatures.from_dataset``); unlabelled attempts are left out.
+
+    Besides ``from_dataset``'s, ``metadata`` records what a guard fit on them checks its inputs against:
+    ``action_range`` (the dataset's action min / max per dimension, robot units) and ``frame_shapes``
+    (camera key -> [H, W] pixels, the world model's cameras).
+    """
+    n_context = int(world_model.config.n_context)
+    names = world_model.config.action_feature_names or []
+    found = find_attempts(source, trigger, labels, k_pre, n_context, horizon, action_names=names)
+    dataset = found.dataset
+    feats = AttemptFeatures.from_dataset(
+        world_model, dataset, found.labelled(), batch_size, device, horizon, future=future
+    )
+    feats.metadata["action_range"] = {
+        k: np.asarray(dataset.meta.stats["action"][k]).tolist() for k in ("min", "max")
+    }
+    feats.metadata["frame_shapes"] = {
+        key: list(dataset.meta.features[key]["shape"][:2]) for key in world_model.camera_keys
+    }
+    return feats
+
+
 @torch.no_grad()
 def encode_episodes(
     world_model, dataset: LeRobotDataset, batch_size: int = 64, num_workers: int = 2
@@ -279,14 +316,6 @@ def _causes(attempts: list[GraspAttempt]) -> np.ndarray | None:
     if all(a.cause is None for a in attempts):
         return None
     return np.array([a.cause or "" for a in attempts], dtype=object)
-
-
-def check_action_names(dataset: LeRobotDataset, world_model) -> None:
-    """Raise unless the dataset's action names are the ones the world model was trained on, in order."""
-    names = list(dataset.meta.names.get("action") or [])
-    expected = list(world_model.config.action_feature_names or [])
-    if names != expected:
-        raise ValueError(f"{dataset.root} has actions {names}; the world model was trained on {expected}")
 
 
 def _check_cameras(camera_keys: list[str], dataset: LeRobotDataset) -> None:

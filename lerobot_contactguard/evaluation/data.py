@@ -3,18 +3,14 @@
 from __future__ import annotations
 
 import dataclasses
-import logging
 from pathlib import Path
 
 import numpy as np
-from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
-from lerobot_contactguard.attempts.extract import extract_attempts
-from lerobot_contactguard.attempts.labels import LabelConfig, label_attempts
-from lerobot_contactguard.features import OPTIONAL_FIELDS, AttemptFeatures, check_action_names
+from lerobot_contactguard.attempts.extract import DatasetSource
+from lerobot_contactguard.attempts.labels import LabelConfig
+from lerobot_contactguard.features import OPTIONAL_FIELDS, AttemptFeatures, encode_labelled_attempts
 from lerobot_contactguard.robots.trigger import GripperTrigger
-
-logger = logging.getLogger(__name__)
 
 
 def concat_features(parts: list[AttemptFeatures]) -> AttemptFeatures:
@@ -38,34 +34,6 @@ def concat_features(parts: list[AttemptFeatures]) -> AttemptFeatures:
     return AttemptFeatures(**arrays, metadata=metadata)
 
 
-def load_root(
-    root: Path,
-    world_model,
-    trigger: GripperTrigger,
-    k_pre: int,
-    horizon: int,
-    labels: LabelConfig,
-    future: bool = False,
-) -> AttemptFeatures:
-    """Extract, label and encode the attempts of one dataset; only labelled attempts are kept. ``future``
-    also encodes the K frames after each anchor (the diagnostics' real future latents)."""
-    dataset = LeRobotDataset(f"local/{Path(root).name}", root=root)
-    check_action_names(dataset, world_model)
-    attempts, skipped = extract_attempts(dataset, trigger, k_pre, int(world_model.config.n_context), horizon)
-    for miss in skipped:
-        logger.info("%s: closure skipped: %s", root, miss)
-    if not attempts:
-        raise ValueError(
-            f"no grasp attempts found in {root} ({len(skipped)} closures skipped as too close to an episode "
-            f"edge or never opened): check the guard's trigger, k_pre={k_pre} and horizon={horizon}"
-        )
-    attempts = [a for a in label_attempts(attempts, dataset, labels, trigger) if a.label is not None]
-    if not attempts:
-        raise ValueError(f"none of the attempts in {root} has a label from source {labels.source!r}")
-    logger.info("%s: %d labelled attempts, %d closures skipped", root, len(attempts), len(skipped))
-    return AttemptFeatures.from_dataset(world_model, dataset, attempts, horizon=horizon, future=future)
-
-
 def load_split(
     roots: list[Path],
     world_model,
@@ -75,7 +43,13 @@ def load_split(
     labels: LabelConfig,
     future: bool = False,
 ) -> AttemptFeatures:
-    """The labelled attempts of every root of a split, encoded by `world_model`."""
+    """The labelled attempts of every root of a split, encoded by `world_model` (`encode_labelled_attempts`
+    per root); ``future`` also encodes the K frames after each anchor (the diagnostics' real future latents)."""
     return concat_features(
-        [load_root(r, world_model, trigger, k_pre, horizon, labels, future) for r in roots]
+        [
+            encode_labelled_attempts(
+                world_model, DatasetSource(root=Path(r)), trigger, labels, k_pre, horizon, future=future
+            )
+            for r in roots
+        ]
     )

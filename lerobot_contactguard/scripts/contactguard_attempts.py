@@ -11,15 +11,12 @@ from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 
 import draccus
-from lerobot.datasets.lerobot_dataset import LeRobotDataset
-
 from lerobot_contactguard.attempts import (
     DatasetSource,
     GraspAttempt,
     LabelConfig,
     check_window,
-    extract_attempts,
-    label_attempts,
+    find_attempts,
 )
 from lerobot_contactguard.robots.trigger import GripperTrigger, TriggerConfig
 from lerobot_contactguard.scripts.cli import cli_main
@@ -102,19 +99,6 @@ def written_by_us(path: Path) -> bool:
         return False
 
 
-def find_attempts(cfg: AttemptsConfig) -> tuple[LeRobotDataset, GripperTrigger, list, list]:
-    """Loads the dataset, extracts and labels its attempts; raises if there are none."""
-    dataset = cfg.dataset.load()
-    trigger = cfg.trigger.build(dataset.meta.names.get("action"))
-    attempts, skipped = extract_attempts(dataset, trigger, cfg.k_pre, cfg.n_context, cfg.horizon)
-    if not attempts:
-        raise ValueError(
-            f"No grasp attempts found in {dataset.root} with trigger {trigger.to_dict()} "
-            f"(k_pre={cfg.k_pre}, C={cfg.n_context}, K={cfg.horizon}); {len(skipped)} closures skipped."
-        )
-    return dataset, trigger, label_attempts(attempts, dataset, cfg.labels, trigger), skipped
-
-
 def format_table(attempts: list, skipped: list, fps: float) -> str:
     """A plain-text table of attempts, then the skipped closures."""
     lines = [
@@ -161,8 +145,9 @@ def write_output(
 
 
 def run(cfg: AttemptsConfig) -> list:
-    dataset, trigger, attempts, skipped = find_attempts(cfg)
-    print(format_table(attempts, skipped, dataset.fps))
+    found = find_attempts(cfg.dataset, cfg.trigger, cfg.labels, cfg.k_pre, cfg.n_context, cfg.horizon)
+    attempts, skipped = found.attempts, found.skipped
+    print(format_table(attempts, skipped, found.dataset.fps))
     n_fail = sum(a.label == 1 for a in attempts)
     n_ok = sum(a.label == 0 for a in attempts)
     logger.info(
@@ -174,7 +159,7 @@ def run(cfg: AttemptsConfig) -> list:
         len(skipped),
     )
     if cfg.output is not None:
-        write_output(Path(cfg.output), cfg, trigger, attempts, skipped)
+        write_output(Path(cfg.output), cfg, found.trigger, attempts, skipped)
         logger.info("wrote %s", cfg.output)
     return attempts
 

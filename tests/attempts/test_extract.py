@@ -1,11 +1,8 @@
-import draccus
 import pytest
-from attempts.grasp_data import SO101_CLOSE_START, SO101_HELD
 from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
 from lerobot_contactguard.attempts.extract import GraspAttempt, episode_columns, extract_attempts
 from lerobot_contactguard.robots.trigger import GripperTrigger
-from lerobot_contactguard.scripts.contactguard_attempts import AttemptsConfig, find_attempts
 
 
 def piper_trigger(dataset):
@@ -85,17 +82,3 @@ def test_a_horizon_that_does_not_pass_the_closure_is_refused(grasp_dataset):
         extract_attempts(grasp_dataset, piper_trigger(grasp_dataset), k_pre=40, horizon=10)
     with pytest.raises(ValueError, match=r"must exceed `k_pre` \(15\)"):
         extract_attempts(grasp_dataset, piper_trigger(grasp_dataset), k_pre=15, horizon=15)
-
-
-def test_so101_closures_through_the_clis_trigger_factory(so101_dataset):
-    """``--trigger.preset=so101`` as contactguard-attempts parses it finds each grasp of an SO-101 recording."""
-    cfg = draccus.parse(
-        AttemptsConfig,
-        args=[f"--dataset.root={so101_dataset.root}", "--trigger.preset=so101", "--labels.source=none"],
-    )
-    _, trigger, attempts, skipped = find_attempts(cfg)
-    assert trigger.gripper_names == ("gripper.pos",) and trigger.gripper_indices == (5,)
-    assert skipped == []
-    assert [(a.episode_index, a.closure_frame, a.anchor_frame) for a in attempts] == [
-        (episode, SO101_CLOSE_START + 3, SO101_CLOSE_START + 3 - 15) for episode in range(len(SO101_HELD))
-    ]  # 35 -> 1 in six frames: 29.3, 23.7, 18.0, 12.3 (the first below 15)

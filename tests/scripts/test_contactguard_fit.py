@@ -6,42 +6,22 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-import torch
 from lerobot.datasets.lerobot_dataset import LeRobotDataset
-from lerobot.policies.factory import make_policy
 
-from lerobot_contactguard.attempts import DatasetSource, LabelConfig
 from lerobot_contactguard.guard import ContactGuard
 from lerobot_contactguard.probe import FailureProbe
-from lerobot_contactguard.scripts.contactguard_fit import FitConfig, fit, main
-from lerobot_contactguard.world_model.configuration_contactguard_wm import ContactGuardWMConfig
+from lerobot_contactguard.scripts.contactguard_fit import main
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # tests/: shared test helpers
-from attempts.grasp_data import make_grasp_dataset
 from helpers.cli import main_error
+from helpers.fit_data import make_fit_data, tiny_world_model
 
 ENV = {**os.environ, "HF_HUB_OFFLINE": "1"}
-TINY = {"depth": 1, "patch_size": 8, "embed_dim": 48, "num_heads": 2}
-
-
-def tiny_world_model(meta, seed=0):
-    torch.manual_seed(seed)
-    cfg = ContactGuardWMConfig(
-        image_size=32, encoder_kwargs=TINY, latent_dim=16, depth=1, heads=2, head_dim=8, ffn_dim=32,
-        device="cpu", push_to_hub=False,
-    )  # fmt: skip
-    return make_policy(cfg, ds_meta=meta).eval()
 
 
 @pytest.fixture(scope="module")
 def setup(tmp_path_factory):
-    base = tmp_path_factory.mktemp("fit")
-    episode = {"n_frames": 50, "closures": [(12, False), (38, True)]}
-    train = make_grasp_dataset(base / "train", [episode] * 3, seed=1)
-    make_grasp_dataset(base / "val", [episode] * 2, seed=2)
-    make_grasp_dataset(base / "val_ok", [{"n_frames": 50, "closures": [(35, True)]}], seed=3)
-    tiny_world_model(train.meta).save_pretrained(base / "wm")
-    return base
+    return make_fit_data(tmp_path_factory.mktemp("fit"))
 
 
 def fit_args(base, out, val="val"):
@@ -94,28 +74,6 @@ def test_fit_writes_a_guard_directory_the_guard_loads(setup):
     other = tiny_world_model(LeRobotDataset("local/grasps", root=setup / "train").meta, seed=1)
     with pytest.raises(ValueError, match="was fit on world model"):
         FailureProbe.load(out, expected_fingerprint=other.fingerprint())
-
-    with pytest.raises(ValueError, match="exists and is not empty"):
-        FitConfig(**_kwargs(setup, out, "val"))
-
-
-def test_single_class_validation_split_is_refused(setup):
-    cfg = FitConfig(**_kwargs(setup, setup / "guard_single", "val_ok"))
-    with pytest.raises(ValueError, match="validation split has a single class"):
-        fit(cfg)
-    assert not (setup / "guard_single").exists()
-
-
-def _kwargs(base, out, val):
-    return {
-        "world_model": base / "wm",
-        "train": DatasetSource(root=base / "train"),
-        "val": DatasetSource(root=base / val),
-        "labels": LabelConfig(source="weak"),
-        "k_pre": 5,
-        "horizon": 10,
-        "output_dir": out,
-    }
 
 
 def test_cli_refuses_a_non_empty_output_dir(capsys, tmp_path):
