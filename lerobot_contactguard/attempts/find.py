@@ -12,7 +12,12 @@ from dataclasses import dataclass
 
 from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
-from lerobot_contactguard.attempts.extract import DatasetSource, GraspAttempt, SkippedClosure, extract_attempts
+from lerobot_contactguard.attempts.extract import (
+    DatasetSource,
+    GraspAttempt,
+    SkippedClosure,
+    extract_attempts,
+)
 from lerobot_contactguard.attempts.labels import LabelConfig, label_attempts
 from lerobot_contactguard.robots.trigger import GripperTrigger, TriggerConfig
 
@@ -87,7 +92,9 @@ def find_attempts(
             f"C={n_context}, K={horizon}); {len(skipped)} closures skipped (too close to an episode edge or "
             "never opened)."
         )
-    found = FoundAttempts(dataset, trigger, labels, label_attempts(attempts, dataset, labels, trigger), skipped)
+    found = FoundAttempts(
+        dataset, trigger, labels, label_attempts(attempts, dataset, labels, trigger), skipped
+    )
     logger.info(
         "%s: %d attempts (%d labelled), %d closures skipped",
         dataset.root,
@@ -102,4 +109,6 @@ def check_action_names(dataset: LeRobotDataset, expected: Sequence[str]) -> None
     """Raises unless the dataset's action names are ``expected`` (a world model's), in order."""
     names = list(dataset.meta.names.get("action") or [])
     if names != list(expected):
-        raise ValueError(f"{dataset.root} has actions {names}; the world model was trained on {list(expected)}")
+        raise ValueError(
+            f"{dataset.root} has actions {names}; the world model was trained on {list(expected)}"
+        )

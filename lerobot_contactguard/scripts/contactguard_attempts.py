@@ -11,6 +11,7 @@ from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 
 import draccus
+
 from lerobot_contactguard.attempts import (
     DatasetSource,
     GraspAttempt,

@@ -38,7 +38,7 @@ def test_labelled_leaves_out_the_attempts_the_source_cannot_label(grasp_dataset,
     assert [a.label for a in found.attempts] == [None, 0, None, 1]
     assert [(a.episode_index, a.attempt_index, a.label) for a in found.labelled()] == [(0, 1, 0), (2, 1, 1)]
     unlabelled = find_attempts(DatasetSource(root=grasp_dataset.root), PIPER, LabelConfig(source="none"))
-    with pytest.raises(ValueError, match="None of the 4 grasp attempts .* has a label from source 'none'"):
+    with pytest.raises(ValueError, match=r"None of the 4 grasp attempts .* has a label from source 'none'"):
         unlabelled.labelled()
 
 
@@ -49,7 +49,7 @@ def test_a_dataset_with_other_actions_or_no_closures_is_refused(grasp_dataset, t
     assert find_attempts(DatasetSource(root=grasp_dataset.root), PIPER, LabelConfig(), action_names=names)
     blobs = make_dataset(tmp_path / "blobs", n_episodes=1, action_dim=7, cameras=("top",))
     never_closes = GripperTrigger.from_preset("custom", grippers=(6,), close_threshold=-5.0)
-    with pytest.raises(ValueError, match="No grasp attempts found in .*blobs with trigger"):
+    with pytest.raises(ValueError, match=r"No grasp attempts found in .*blobs with trigger"):
         find_attempts(DatasetSource(root=blobs.root), never_closes, LabelConfig(source="none"))
 
 
