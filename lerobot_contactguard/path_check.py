@@ -9,19 +9,18 @@ guard is loaded as saved, with its action range and frame shapes), the largest a
 |P(fail) - P_fp32(fail)|, and the verdicts (abort/pass at the guard's tau) that differ from the exact guard's.
 """
 
-import logging
 from collections.abc import Iterator, Sequence
 from pathlib import Path
 
 import numpy as np
 import torch
-from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
-from .attempts.extract import episode_columns, extract_attempts
+from .attempts import DatasetSource, LabelConfig, find_attempts
+from .attempts.extract import episode_columns
 from .guard import ContactGuard
 
-logger = logging.getLogger(__name__)
 EXACT = ("fp32", "fp32")
+UNLABELLED = LabelConfig(source="none")
 
 
 def path_agreement(
@@ -80,13 +79,12 @@ def attempt_inputs(
 ) -> Iterator[tuple[list[dict[str, torch.Tensor]], np.ndarray]]:
     """Per grasp attempt of the dataset (the guard's trigger, k_pre, C and K): the C observations ending at
     the anchor (camera key -> (3, H, W) float) and the recorded chunk (K, A) in robot units from the anchor."""
-    root = Path(dataset_root)
-    dataset = LeRobotDataset(f"local/{root.name}", root=root)
     n_context, horizon = int(guard.world_model.config.n_context), guard.config.horizon
-    attempts, skipped = extract_attempts(dataset, guard.trigger, guard.config.k_pre, n_context, horizon)
-    logger.info("%s: %d attempts, %d closures skipped", root, len(attempts), len(skipped))
+    source = DatasetSource(root=Path(dataset_root))
+    found = find_attempts(source, guard.trigger, UNLABELLED, guard.config.k_pre, n_context, horizon)
+    dataset = found.dataset
     columns = episode_columns(dataset, ["action"])
-    for attempt in attempts[:max_attempts]:
+    for attempt in found.attempts[:max_attempts]:
         episode = columns[attempt.episode_index]
         rows = episode["row"][attempt.anchor_frame - n_context + 1 : attempt.anchor_frame + 1]
         observations = []

@@ -189,7 +189,7 @@ def test_a_dataset_without_closures_is_a_clear_error(guard_and_data, tmp_path, m
         contactguard_eval.main()
     assert exit_info.value.code == 2
     err = capsys.readouterr().err.strip().splitlines()
-    assert err[-1].startswith("contactguard-eval: error: no grasp attempts found")
+    assert err[-1].startswith("contactguard-eval: error: No grasp attempts found")
 
 
 def test_train_without_val_is_refused(guard_and_data, tmp_path):
