@@ -8,8 +8,8 @@ import torch
 from lerobot.datasets.lerobot_dataset import LeRobotDataset
 from lerobot.policies.factory import make_policy
 
-from lerobot_contactguard.attempts import LabelConfig, extract_attempts, label_attempts
-from lerobot_contactguard.features import UNLABELLED, AttemptFeatures
+from lerobot_contactguard.attempts import DatasetSource, LabelConfig, extract_attempts, label_attempts
+from lerobot_contactguard.features import UNLABELLED, AttemptFeatures, encode_labelled_attempts
 from lerobot_contactguard.robots.trigger import GripperTrigger
 from lerobot_contactguard.world_model.configuration_contactguard_wm import ContactGuardWMConfig
 
@@ -150,3 +150,21 @@ def test_future_latents_are_the_encoded_frames_after_the_anchor(setup):
     assert loaded.select(np.array([1])).future.shape == (1, K, 16)
     with pytest.raises(ValueError, match="without future latents"):
         AttemptFeatures.from_dataset(wm, dataset, attempts, horizon=K).future_latent()
+
+
+def test_encode_labelled_attempts_is_find_then_encode_with_the_guards_input_ranges(setup, tmp_path):
+    dataset, attempts, wm = setup
+    trigger = GripperTrigger.from_preset("piper", dataset.meta.names["action"])
+    source = DatasetSource(root=Path(dataset.root))
+    feats = encode_labelled_attempts(wm, source, trigger, LabelConfig(source="weak"), 5, K, batch_size=2)
+    direct = AttemptFeatures.from_dataset(wm, dataset, attempts, horizon=K)
+    np.testing.assert_allclose(feats.context, direct.context, atol=1e-6)
+    np.testing.assert_array_equal(feats.labels, direct.labels)
+    stats = dataset.meta.stats["action"]
+    assert feats.metadata["action_range"] == {"min": stats["min"].tolist(), "max": stats["max"].tolist()}
+    assert feats.metadata["frame_shapes"] == {key: [24, 32] for key in wm.camera_keys}
+
+    labels = tmp_path / "labels.csv"
+    labels.write_text("episode_index,attempt_index,label\n1,0,1\n")  # one of the three attempts
+    only = encode_labelled_attempts(wm, source, trigger, LabelConfig("file", path=labels), 5, K)
+    assert (only.episode_index.tolist(), only.labels.tolist()) == ([1], [1])
