@@ -12,8 +12,8 @@ LAYERS = (
     ("attempts", "probe", "sim"),
     ("features",),
     ("guard", "train_predictor"),
-    ("evaluation", "guarded", "path_check"),
-    ("closed_loop", "demo"),
+    ("evaluation", "guarded", "path_check", "fit"),
+    ("closed_loop", "demo", "bench"),
     ("scripts",),
 )
 """Lowest first: a unit (a subpackage or a top-level module) may import its own layer and those below."""

@@ -16,7 +16,7 @@ from pathlib import Path
 
 import draccus
 
-from lerobot_contactguard import __version__
+from lerobot_contactguard.version import __version__
 from lerobot_contactguard.attempts.labels import LabelConfig
 from lerobot_contactguard.evaluation.ablations import AblationConfig
 from lerobot_contactguard.evaluation.baselines import SINGLE_VIEW, WITH_STATE, BaselineConfig
