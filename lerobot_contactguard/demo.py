@@ -18,6 +18,8 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from lerobot_contactguard.configs import config_path
+
 DONE_MARKER = ".done"
 
 
@@ -135,7 +137,7 @@ class DemoConfig:
 
     Attributes:
         output_dir: where every step writes its folder, the logs and ``report.md``. Default ``outputs/demo``.
-        world_model_config: the ``lerobot-train --config_path`` file. Default: the repository's
+        world_model_config: the ``lerobot-train --config_path`` file. Default: the package's
             ``configs/contactguard_wm_cpu.json``.
         train_steps: lerobot-train steps of each world model; None keeps the config's. Default None.
         predictor_steps: steps of the second stage (``contactguard-train-predictor``: the predictor on cached
@@ -169,14 +171,12 @@ class DemoConfig:
     def __post_init__(self) -> None:
         self.output_dir = Path(self.output_dir)
         if self.world_model_config is None:
-            self.world_model_config = (
-                Path(__file__).resolve().parents[1] / "configs" / "contactguard_wm_cpu.json"
-            )
+            self.world_model_config = config_path("contactguard_wm_cpu")
         self.world_model_config = Path(self.world_model_config)
         if not self.world_model_config.is_file():
             raise FileNotFoundError(
                 f"world_model_config {self.world_model_config} does not exist; pass "
-                "--world_model_config=path/to/contactguard_wm_cpu.json (it is in the repository's configs/)."
+                "--world_model_config=path/to/contactguard_wm_cpu.json (the package ships it: lerobot_contactguard/configs/)."
             )
         for name in ("train_steps", "predictor_steps"):
             if getattr(self, name) is not None and getattr(self, name) < 1:

@@ -43,6 +43,7 @@ from lerobot.configs.types import FeatureType, PolicyFeature
 from torch.utils.flop_counter import FlopCounterMode
 from tqdm import tqdm
 
+from lerobot_contactguard.configs import config_path
 from lerobot_contactguard.robots.aloha_sim import (
     GRIPPER_ACTION_INDICES,
     GRIPPER_CLOSED,
@@ -53,7 +54,6 @@ from lerobot_contactguard.world_model import ContactGuardWMConfig, ContactGuardW
 from lerobot_contactguard.world_model.fast import ENCODE_PATHS, ROLLOUT_PATHS, make_encoder, make_rollout
 
 logger = logging.getLogger("contactguard-bench")
-CONFIG_DIR = Path(__file__).resolve().parents[2] / "configs"
 DEFAULT_FPS = 50.0  # the guard's control rate (the ALOHA sim's); latency does not depend on it
 
 
@@ -98,8 +98,8 @@ class BenchConfig:
     output: Path = Path("outputs/bench/world_model.json")
     train_configs: dict[str, Path] = field(
         default_factory=lambda: {
-            "cpu": CONFIG_DIR / "contactguard_wm_cpu.json",
-            "paper": CONFIG_DIR / "contactguard_wm_paper.json",
+            "cpu": config_path("contactguard_wm_cpu"),
+            "paper": config_path("contactguard_wm_paper"),
         }
     )
     train_steps: int = 3
@@ -113,7 +113,7 @@ class BenchConfig:
     threads: int | None = None
     seed: int = 0
     only: list[str] | None = None
-    rollout_config: Path = CONFIG_DIR / "contactguard_wm_paper.json"
+    rollout_config: Path = field(default_factory=lambda: config_path("contactguard_wm_paper"))
     guard_horizon: int = 30
     guard_k_pre: int = 15
     rollout_modes: list[str] = field(default_factory=lambda: list(ROLLOUT_MODES))

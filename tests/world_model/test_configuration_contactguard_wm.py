@@ -71,15 +71,15 @@ def test_lerobot_plugin_discovery_registers_contactguard_wm():
 
 @pytest.mark.parametrize("name", ["contactguard_wm_paper.json", "contactguard_wm_cpu.json"])
 def test_configs_parse_as_lerobot_train_configs(name):
-    """configs/*.json are `lerobot-train --config_path` files: lerobot's own parser reads them."""
+    """The package's configs/*.json, found as an installed wheel finds them (importlib.resources), are
+    `lerobot-train --config_path` files: lerobot's own parser reads them."""
+    from importlib.resources import as_file, files
+
     import draccus
-    from helpers.paths import REPO_ROOT
     from lerobot.configs.train import TrainPipelineConfig
 
-    with draccus.config_type("json"):
-        cfg = draccus.parse(
-            TrainPipelineConfig, str(REPO_ROOT / "configs" / name), args=["--policy.device=cpu"]
-        )
+    with as_file(files("lerobot_contactguard.configs") / name) as path, draccus.config_type("json"):
+        cfg = draccus.parse(TrainPipelineConfig, str(path), args=["--policy.device=cpu"])
     assert isinstance(cfg.policy, ContactGuardWMConfig)
     assert cfg.policy.push_to_hub is False and cfg.policy.n_context == 3 and cfg.policy.n_targets == 5
     if "paper" in name:  # the paper's file states the paper's defaults

@@ -13,6 +13,7 @@ from helpers.paths import PIPER_DATASET, REPO_ROOT
 from lerobot.configs.policies import PreTrainedConfig
 from safetensors.torch import load_file, save_file
 
+from lerobot_contactguard.configs import config_path
 from lerobot_contactguard.world_model import ContactGuardWMPolicy, load_world_model
 
 pytestmark = pytest.mark.slow
@@ -125,10 +126,10 @@ def test_lerobot_train_on_the_real_piper_recording(tmp_path):
 
 
 def test_the_repositorys_cpu_config_trains_through_lerobot_train(tiny_dataset_root, tmp_path):
-    """`configs/contactguard_wm_cpu.json` (what `make demo` trains) parses and runs, its options included."""
+    """The package's `contactguard_wm_cpu` config (what `make demo` trains) parses and runs, its options included."""
     out = tmp_path / "cpu_config"
     run_lerobot_train(
-        f"--config_path={REPO_ROOT / 'configs' / 'contactguard_wm_cpu.json'}",
+        f"--config_path={config_path('contactguard_wm_cpu')}",
         "--dataset.repo_id=local/x",
         f"--dataset.root={tiny_dataset_root}",
         f"--output_dir={out}",

@@ -1,0 +1,37 @@
+"""The lerobot-train config files ship inside the package: found through importlib.resources, as an installed
+wheel finds them, and declared as package data so that a wheel carries them."""
+
+import tomllib
+from importlib.resources import files
+from pathlib import Path
+
+import pytest
+from helpers.paths import REPO_ROOT
+
+from lerobot_contactguard.configs import config_names, config_path
+
+SHIPPED = ["contactguard_wm_cpu", "contactguard_wm_paper"]
+
+
+def test_every_config_is_found_through_importlib_resources():
+    assert config_names() == SHIPPED
+    for name in SHIPPED:
+        resource = files("lerobot_contactguard.configs") / f"{name}.json"
+        assert resource.is_file() and config_path(name) == Path(str(resource))
+        assert '"type": "contactguard_wm"' in config_path(name).read_text()
+
+
+def test_an_unknown_config_names_the_shipped_ones():
+    with pytest.raises(
+        FileNotFoundError, match=r"no shipped config 'gpu'; the package has \['contactguard_wm_cpu'"
+    ):
+        config_path("gpu")
+
+
+def test_the_wheel_carries_the_configs_as_package_data():
+    """pyproject's setuptools package-data globs match every shipped config file."""
+    pyproject = tomllib.loads((REPO_ROOT / "pyproject.toml").read_text())
+    patterns = pyproject["tool"]["setuptools"]["package-data"]["lerobot_contactguard"]
+    package = REPO_ROOT / "lerobot_contactguard"
+    declared = {path for pattern in patterns for path in package.glob(pattern)}
+    assert {config_path(name) for name in SHIPPED} <= declared
