@@ -8,8 +8,9 @@
 Bad input (a draccus parsing error, or a ValueError / KeyError / FileNotFoundError / FileExistsError /
 NotADirectoryError raised by the package) prints one line ``<command>: error: <message>`` on stderr and exits
 with code 2; Ctrl-C or SIGTERM (a KeyboardInterrupt, or an error raised ``from`` one, such as the simulator's
-GenerationInterrupted) prints ``<command>: interrupted: <message>`` and exits with code 130. Anything else is a
-bug and keeps its traceback.
+GenerationInterrupted) prints ``<command>: interrupted: <message>`` and exits with code 130 (a command that
+catches the interrupt to say what it left behind raises a KeyboardInterrupt with that message). Anything else is
+a bug and keeps its traceback. The decorated entry point carries its command's name as ``cli_prog``.
 """
 
 from __future__ import annotations
@@ -34,6 +35,8 @@ BAD_INPUT_ERRORS: tuple[type[BaseException], ...] = (
     NotADirectoryError,
 )
 """What a user's wrong flag, file or folder raises in this package."""
+USER_INTERRUPT = "stopped by the user (Ctrl-C)"
+"""The message of an interrupt that has none of its own (Ctrl-C)."""
 
 F = TypeVar("F", bound=Callable[..., Any])
 
@@ -57,7 +60,8 @@ def _sigterm_to_interrupt(signum, frame) -> None:
 
 
 def cli_main(prog: str, errors: tuple[type[BaseException], ...] = ()) -> Callable[[F], F]:
-    """Decorates a console entry point: bad input -> one stderr line and exit 2, Ctrl-C -> exit 130.
+    """Decorates a console entry point: bad input -> one stderr line and exit 2, Ctrl-C -> exit 130; the
+    entry point's ``cli_prog`` is ``prog``.
 
     ``errors``: more exception types that mean bad input for this command (e.g. a failed pipeline step).
     SIGTERM is turned into KeyboardInterrupt while the command runs (as Ctrl-C), unless the command installed
@@ -79,7 +83,7 @@ def cli_main(prog: str, errors: tuple[type[BaseException], ...] = ()) -> Callabl
                 if isinstance(err, SystemExit):
                     raise
                 if _interrupted(err):
-                    detail = str(err) or "stopped by the user (Ctrl-C)"
+                    detail = str(err) or USER_INTERRUPT
                     print(f"{prog}: interrupted: {detail}", file=sys.stderr, flush=True)
                     raise SystemExit(EXIT_INTERRUPTED) from None
                 if isinstance(err, caught):
@@ -90,6 +94,7 @@ def cli_main(prog: str, errors: tuple[type[BaseException], ...] = ()) -> Callabl
                 if own_handler:
                     signal.signal(signal.SIGTERM, signal.SIG_DFL)
 
+        wrapper.cli_prog = prog  # type: ignore[attr-defined]
         return wrapper  # type: ignore[return-value]
 
     return decorate

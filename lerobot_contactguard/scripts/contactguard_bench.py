@@ -50,6 +50,7 @@ from lerobot_contactguard.robots.aloha_sim import (
     GRIPPER_OPEN,
     JOINT_NAMES,
 )
+from lerobot_contactguard.scripts.cli import cli_main
 from lerobot_contactguard.world_model import ContactGuardWMConfig, ContactGuardWMPolicy
 from lerobot_contactguard.world_model.fast import ENCODE_PATHS, ROLLOUT_PATHS, make_encoder, make_rollout
 
@@ -563,16 +564,14 @@ def run(cfg: BenchConfig) -> dict:
     return result
 
 
-@draccus.wrap()
-def _main(cfg: BenchConfig) -> None:
+@cli_main("contactguard-bench")
+def main(argv: list[str] | None = None) -> None:
+    """Console entry point: parse the flags, run the benchmarks, print the table, write the JSON."""
+    logging.basicConfig(level=logging.INFO, format="%(name)s: %(message)s")
+    cfg = draccus.parse(config_class=BenchConfig, args=argv)
     result = run(cfg)
     print(format_table(result["rows"]))
     logger.info("wrote %s", cfg.output)
-
-
-def main() -> None:
-    logging.basicConfig(level=logging.INFO, format="%(name)s: %(message)s")
-    _main()
 
 
 if __name__ == "__main__":

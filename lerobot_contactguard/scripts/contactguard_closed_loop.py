@@ -13,34 +13,28 @@ Ctrl-C ends it with exit status 130 and leaves the folder as it was.
 """
 
 import logging
-import sys
 
 import draccus
-from draccus.utils import ParsingError
 
 from lerobot_contactguard.closed_loop import ClosedLoopConfig, run_closed_loop
+from lerobot_contactguard.scripts.cli import USER_INTERRUPT, cli_main
 
 logger = logging.getLogger("contactguard-closed-loop")
 
 
-def main() -> None:
+@cli_main("contactguard-closed-loop", errors=(RuntimeError,))  # RuntimeError: a lerobot-eval run failed
+def main(argv: list[str] | None = None) -> None:
+    """Console entry point: parse the flags, run the closed loop, print the report; an interrupt says that
+    ``output_dir`` was left as it was."""
     logging.basicConfig(level=logging.INFO, format="%(name)s: %(message)s", force=True)  # imports set WARNING
-    cfg = None
+    cfg = draccus.parse(config_class=ClosedLoopConfig, args=argv)
     try:
-        cfg = draccus.parse(config_class=ClosedLoopConfig)
         report = run_closed_loop(cfg)
-    except ParsingError as err:  # draccus wraps the config's own ValueError
-        raise SystemExit(f"contactguard-closed-loop: error: {err.__cause__ or err}") from err
-    except (ValueError, KeyError, FileNotFoundError, FileExistsError, RuntimeError) as err:
-        raise SystemExit(f"contactguard-closed-loop: error: {err}") from err
-    except KeyboardInterrupt:
-        where = "" if cfg is None else f" to {cfg.output_dir}"
-        print(
-            f"contactguard-closed-loop: interrupted; nothing was written{where} "
-            "(the results of an earlier run there are unchanged).",
-            file=sys.stderr,
-        )
-        raise SystemExit(130) from None
+    except KeyboardInterrupt as err:
+        raise KeyboardInterrupt(
+            f"{str(err) or USER_INTERRUPT}; nothing was written to {cfg.output_dir} "
+            "(the results of an earlier run there are unchanged)"
+        ) from err
     print(report.to_markdown())
     logger.info("wrote %s", cfg.output_dir / "closed_loop.md")
 

@@ -11,12 +11,10 @@ episode's success to its title.
 
 import json
 import logging
-import sys
 from dataclasses import dataclass
 from pathlib import Path
 
 import draccus
-from draccus.utils import ParsingError
 
 from lerobot_contactguard.evaluation.timeline import (
     apply_eval_info,
@@ -24,6 +22,7 @@ from lerobot_contactguard.evaluation.timeline import (
     run_summary,
     write_timelines,
 )
+from lerobot_contactguard.scripts.cli import cli_main
 
 logger = logging.getLogger("contactguard-timeline")
 
@@ -65,25 +64,19 @@ def run(cfg: TimelineConfig) -> list[Path]:
         apply_eval_info(timelines, json.loads(Path(cfg.eval_info).read_text()))
     summary = run_summary(cfg.log)
     if summary is not None and summary.get("decisions") == 0:
-        print(
-            f"contactguard-timeline: {cfg.log}: 0 decisions in {summary.get('ticks', '?')} ticks.",
-            file=sys.stderr,
-        )
+        logger.warning("%s: 0 decisions in %s ticks.", cfg.log, summary.get("ticks", "?"))
     return write_timelines(timelines, cfg.output_dir or Path(cfg.log).parent, fps=cfg.fps)
 
 
-def main() -> None:
+@cli_main("contactguard-timeline")
+def main(argv: list[str] | None = None) -> None:
+    """Console entry point: parse the flags, draw the episodes, print the picture paths."""
     logging.basicConfig(level=logging.INFO, format="%(name)s: %(message)s", force=True)  # imports set WARNING
-    try:
-        paths = run(draccus.parse(config_class=TimelineConfig))
-    except ParsingError as err:
-        raise SystemExit(f"contactguard-timeline: error: {err.__cause__ or err}") from err
-    except (ValueError, KeyError, FileNotFoundError) as err:
-        raise SystemExit(f"contactguard-timeline: error: {err}") from err
+    paths = run(draccus.parse(config_class=TimelineConfig, args=argv))
     for path in paths:
         print(path)
     if not paths:
-        print("contactguard-timeline: no episode in the log.", file=sys.stderr)
+        logger.warning("no episode in the log.")
 
 
 if __name__ == "__main__":

@@ -7,6 +7,7 @@ import subprocess
 import sys
 
 import pytest
+from helpers.cli import command_error
 
 from lerobot_contactguard.evaluation.timeline import apply_eval_info, plot_timeline, read_timelines
 from lerobot_contactguard.guard import DecisionLog
@@ -85,4 +86,4 @@ def test_the_command_draws_every_episode_of_a_log(tmp_path):
     proc = subprocess.run(
         [*argv, "--episodes=[7]"], capture_output=True, text=True, timeout=120, env=os.environ
     )
-    assert proc.returncode != 0 and "episodes [7] are not in" in proc.stderr
+    assert "episodes [7] are not in" in command_error(proc, "contactguard-timeline")

@@ -1,13 +1,16 @@
 """Every console command (issue 13, case 14): a bad flag is one line ``<command>: error: ...`` on stderr and
 exit code 2, never draccus's 40-line "Couldn't instantiate class" traceback; Ctrl-C is exit code 130."""
 
+import importlib
 import signal
 import subprocess
 import sys
 import time
+import tomllib
 
 import pytest
-from helpers.cli import ENV, command_error, run_module
+from helpers.cli import ENV, command_error, main_error, run_module
+from helpers.paths import REPO_ROOT
 
 from lerobot_contactguard.scripts.cli import cli_main
 
@@ -38,6 +41,20 @@ def test_a_bad_flag_is_one_line_and_exit_code_2(tmp_path, module, prog, flags, m
     result = run_module(module, *flags)
     assert message in command_error(result, prog)
     assert "ParsingError" not in result.stderr and "Couldn't instantiate" not in result.stderr
+
+
+CONSOLE_SCRIPTS = tomllib.loads((REPO_ROOT / "pyproject.toml").read_text())["project"]["scripts"]
+
+
+@pytest.mark.parametrize(("prog", "entry_point"), sorted(CONSOLE_SCRIPTS.items()))
+def test_every_console_script_is_wrapped_by_cli_main(prog, entry_point, capsys):
+    """Each [project.scripts] entry point is cli_main's wrapper under its own name and takes ``argv``: a
+    config file that does not exist is one error line and exit code 2, in this process."""
+    module, _, name = entry_point.partition(":")
+    main = getattr(importlib.import_module(module), name)
+    assert getattr(main, "cli_prog", None) == prog
+    missing = "/nonexistent/flags.json"
+    assert missing in main_error(main, [f"--config_path={missing}"], capsys, prog)
 
 
 def test_user_errors_exit_2_interrupts_130_and_bugs_keep_their_traceback(capsys):

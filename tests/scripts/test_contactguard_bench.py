@@ -6,13 +6,10 @@ No timing assertions: the numbers depend on the machine and its load.
 from __future__ import annotations
 
 import json
-import os
-import sys
 from pathlib import Path
 
 import pytest
-
-os.environ.setdefault("HF_HUB_OFFLINE", "1")
+from helpers.cli import main_error
 
 from lerobot_contactguard.scripts import contactguard_bench
 
@@ -41,9 +38,8 @@ TINY_TRAIN_CONFIG = {
 HORIZONS = [2, 5]
 
 
-def _run_cli(monkeypatch, capsys, args: list[str]) -> str:
-    monkeypatch.setattr(sys, "argv", ["contactguard-bench", *args])
-    contactguard_bench.main()
+def _run_cli(capsys, args: list[str]) -> str:
+    contactguard_bench.main(args)
     return capsys.readouterr().out
 
 
@@ -52,12 +48,11 @@ def _positive(row: dict, keys: list[str]) -> None:
         assert isinstance(row[key], int | float) and row[key] > 0, (key, row)
 
 
-def test_tiny_bench_writes_every_row_with_positive_numbers(tmp_path: Path, monkeypatch, capsys):
+def test_tiny_bench_writes_every_row_with_positive_numbers(tmp_path: Path, capsys):
     config = tmp_path / "tiny.json"
     config.write_text(json.dumps(TINY_TRAIN_CONFIG))
     output = tmp_path / "bench" / "tiny.json"
     stdout = _run_cli(
-        monkeypatch,
         capsys,
         [
             f"--output={output}",
@@ -115,11 +110,10 @@ def test_tiny_bench_writes_every_row_with_positive_numbers(tmp_path: Path, monke
         assert kind in stdout  # the table names every benchmark that ran
 
 
-def test_sim_benchmark_row(tmp_path: Path, monkeypatch, capsys):
+def test_sim_benchmark_row(tmp_path: Path, capsys):
     pytest.importorskip("mujoco")
     output = tmp_path / "sim.json"
     _run_cli(
-        monkeypatch,
         capsys,
         [f"--output={output}", "--only=[sim]", "--sim_episodes=1", "--sim_workers=1", "--sim_image_size=32"],
     )
@@ -128,9 +122,6 @@ def test_sim_benchmark_row(tmp_path: Path, monkeypatch, capsys):
     _positive(row, ["frames", "seconds", "frames_per_s", "episodes_per_s"])
 
 
-def test_unknown_benchmark_name_is_rejected(monkeypatch):
-    monkeypatch.setattr(sys, "argv", ["contactguard-bench", "--only=[rollout,warp]"])
-    with pytest.raises(Exception) as error:  # draccus wraps the config's ValueError
-        contactguard_bench.main()
-    cause = error.value if isinstance(error.value, ValueError) else error.value.__cause__
-    assert "unknown benchmark(s) ['warp']" in str(cause)
+def test_unknown_benchmark_name_is_rejected(capsys):
+    message = main_error(contactguard_bench.main, ["--only=[rollout,warp]"], capsys, "contactguard-bench")
+    assert message.startswith("`only`: unknown benchmark(s) ['warp']")

@@ -9,14 +9,15 @@ import time
 from pathlib import Path
 
 import pytest
-
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # tests/: shared test helpers
+from helpers.cli import main_error
 from helpers.closed_loop_guard import save_guard
 
+from lerobot_contactguard.scripts import contactguard_closed_loop
 from lerobot_contactguard.scripts.contactguard_closed_loop import main
 
 ENV = {**os.environ, "HF_HUB_OFFLINE": "1", "MUJOCO_GL": "egl"}
-COMMAND = str(Path(sys.executable).with_name("contactguard-closed-loop"))
+PROG = "contactguard-closed-loop"
+COMMAND = str(Path(sys.executable).with_name(PROG))
 SCENE_FLAGS = ["--scene.image_height=16", "--scene.image_width=16", "--scene.cameras=[top]"]
 
 pytestmark = pytest.mark.slow
@@ -59,10 +60,40 @@ def test_the_command_runs_every_abort_mode_and_writes_the_report(tmp_path):
         (["--guard_dir=/nonexistent/guard"], "neither a local guard directory"),
     ],
 )
-def test_bad_flags_end_with_a_message(flags, message, monkeypatch, tmp_path):
-    monkeypatch.setattr(sys, "argv", ["contactguard-closed-loop", f"--output_dir={tmp_path}", *flags])
-    with pytest.raises(SystemExit, match=message):
-        main()
+def test_bad_flags_end_with_a_message(flags, message, capsys, tmp_path):
+    assert message in main_error(main, [f"--output_dir={tmp_path}", *flags], capsys, PROG)
+
+
+def test_a_failed_lerobot_eval_run_is_one_error_line_and_exit_code_2(tmp_path, capsys, monkeypatch):
+    def failed_run(config):
+        raise RuntimeError(
+            f"lerobot-eval exited with 1 (lerobot-eval ...); last lines of {config.output_dir}/log"
+        )
+
+    monkeypatch.setattr(contactguard_closed_loop, "run_closed_loop", failed_run)
+    message = main_error(main, [f"--output_dir={tmp_path}", "--guard_dir=x"], capsys, PROG)
+    assert message == f"lerobot-eval exited with 1 (lerobot-eval ...); last lines of {tmp_path}/log"
+
+
+@pytest.mark.parametrize(
+    ("interrupt", "cause"),
+    [
+        (KeyboardInterrupt(), "stopped by the user (Ctrl-C)"),
+        (KeyboardInterrupt("signal SIGTERM"), "signal SIGTERM"),
+    ],
+)
+def test_an_interrupt_says_that_nothing_was_written(interrupt, cause, tmp_path, capsys, monkeypatch):
+    def interrupted_run(config):
+        raise interrupt
+
+    monkeypatch.setattr(contactguard_closed_loop, "run_closed_loop", interrupted_run)
+    with pytest.raises(SystemExit) as info:
+        main([f"--output_dir={tmp_path}", "--guard_dir=x"])
+    assert info.value.code == 130
+    assert capsys.readouterr().err.strip().splitlines()[-1] == (
+        f"{PROG}: interrupted: {cause}; nothing was written to {tmp_path} "
+        "(the results of an earlier run there are unchanged)"
+    )
 
 
 def test_ctrl_c_ends_with_130_and_leaves_the_earlier_results(tmp_path):
@@ -96,20 +127,18 @@ def test_ctrl_c_ends_with_130_and_leaves_the_earlier_results(tmp_path):
         proc.kill()
     stderr = "".join(seen) + rest
     assert proc.returncode == 130, stderr[-3000:]
-    assert "contactguard-closed-loop: interrupted; nothing was written" in stderr
+    interrupted = (
+        f"{PROG}: interrupted: stopped by the user (Ctrl-C); nothing was written to {out} (the results"
+    )
+    assert interrupted in stderr
     assert "KeyboardInterrupt" not in stderr and "| `hold` |" not in stdout
     assert {
         p.name: p.read_text() for p in out.iterdir()
     } == earlier  # no staging folder, nothing half-written
 
 
-def test_a_folder_with_other_files_is_refused(tmp_path, monkeypatch):
+def test_a_folder_with_other_files_is_refused(tmp_path, capsys):
     (tmp_path / "notes.txt").write_text("mine")
-    monkeypatch.setattr(
-        sys, "argv", ["contactguard-closed-loop", f"--output_dir={tmp_path}", "--guard_dir=x"]
-    )
-    with pytest.raises(
-        SystemExit, match=r"holds files contactguard-closed-loop did not write \(notes\.txt\)"
-    ):
-        main()
+    message = main_error(main, [f"--output_dir={tmp_path}", "--guard_dir=x"], capsys, PROG)
+    assert "holds files contactguard-closed-loop did not write (notes.txt)" in message
     assert [p.name for p in tmp_path.iterdir()] == ["notes.txt"]
