@@ -1,10 +1,10 @@
 import dataclasses
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
 import torch
+from attempts.grasp_data import make_grasp_dataset, piper_root_or_skip
 from lerobot.datasets.lerobot_dataset import LeRobotDataset
 from lerobot.policies.factory import make_policy
 
@@ -12,9 +12,6 @@ from lerobot_contactguard.attempts import LabelConfig, extract_attempts, label_a
 from lerobot_contactguard.features import UNLABELLED, AttemptFeatures
 from lerobot_contactguard.robots.trigger import GripperTrigger
 from lerobot_contactguard.world_model.configuration_contactguard_wm import ContactGuardWMConfig
-
-sys.path.insert(0, str(Path(__file__).resolve().parents[0]))  # tests/: shared test helpers
-from attempts.grasp_data import make_grasp_dataset, piper_root_or_skip
 
 TINY = {"depth": 1, "patch_size": 8, "embed_dim": 48, "num_heads": 2}
 K = 10

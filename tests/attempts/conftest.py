@@ -1,14 +1,9 @@
 """Fixtures for attempt tests: scripted-grasp datasets (Piper- and SO-101-named) and the real Piper recording
 (skipped if absent)."""
 
-import sys
-from pathlib import Path
-
 import pytest
-from lerobot.datasets.lerobot_dataset import LeRobotDataset
-
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # tests/: shared test helpers
 from attempts.grasp_data import SO101_HELD, make_grasp_dataset, make_so101_dataset, piper_root_or_skip
+from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
 # k_pre=15, C=3, K=30. Episode 0: a failure then a success; 1: starts closed; 2: first closure too early;
 # 3: closure too late for K actions.

@@ -1,12 +1,6 @@
 """Fixtures for robot tests: the tiny Piper-named dataset of the guarded-policy tests."""
 
-import sys
-from pathlib import Path
-
 import pytest
-
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
 from guarded.builders import PIPER_NAMES, make_robot_dataset
 
 

@@ -15,10 +15,6 @@ from pathlib import Path
 import cv2
 import numpy as np
 import pytest
-import torch
-
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
 from guarded.builders import (
     PIPER_NAMES,
     TOP,
@@ -133,12 +129,11 @@ class FramePublisher(threading.Thread):
 
 
 @pytest.mark.slow
-def test_lerobot_rollout_on_the_piper_sends_the_hold_when_the_guard_vetoes(tmp_path, piper_dataset):
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
+def test_lerobot_rollout_on_the_piper_sends_the_hold_when_the_guard_vetoes(
+    tmp_path, piper_dataset, one_torch_thread
+):
     base = save_base_policy(tiny_act(piper_dataset), tmp_path / "base")
     guard = tiny_guard(PIPER_NAMES, [TOP], piper_dataset.meta.stats, "fail", piper_trigger())
-    torch.set_num_threads(threads)
     composed = tmp_path / "guarded"
     compose_guarded(
         base, guard.save_pretrained(tmp_path / "guard"), composed, abort="hold", hold_steps=3,

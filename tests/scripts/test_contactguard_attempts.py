@@ -7,14 +7,12 @@ import sys
 from pathlib import Path
 
 import pytest
+from attempts.grasp_data import make_grasp_dataset, piper_root_or_skip
+from helpers.cli import command_error, main_error
 
 from lerobot_contactguard.attempts import DatasetSource
 from lerobot_contactguard.robots.trigger import TriggerConfig
 from lerobot_contactguard.scripts.contactguard_attempts import AttemptsConfig, main, run
-
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # tests/: shared test helpers
-from attempts.grasp_data import make_grasp_dataset, piper_root_or_skip
-from helpers.cli import command_error, main_error
 
 PROG = "contactguard-attempts"
 

@@ -8,10 +8,6 @@ import sys
 from pathlib import Path
 
 import pytest
-import torch
-
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
 from guarded.builders import TOP, make_robot_dataset, save_base_policy, tiny_act, tiny_guard
 
 from lerobot_contactguard.guarded import GuardedPolicy
@@ -36,12 +32,10 @@ def cli(*args: str, timeout: int = 300) -> subprocess.CompletedProcess:
 
 
 @pytest.fixture(scope="module")
-def parts(tmp_path_factory):
+def parts(tmp_path_factory, one_torch_thread):
     """A saved ACT (ALOHA names, 'top' camera) and two saved guards: one judging its actions with the top
     camera (probe: always fail), one needing a wrist camera the ACT does not have."""
     root = tmp_path_factory.mktemp("compose")
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
     dataset = make_robot_dataset(
         root / "ds", ALOHA_NAMES, {"top": (48, 64)}, n_frames=20, fps=50, gripper_open=1.0, joint_step=0.01
     )
@@ -52,7 +46,6 @@ def parts(tmp_path_factory):
     stats = dataset.meta.stats
     guard = tiny_guard(ALOHA_NAMES, [TOP], stats, "fail", trigger, fps=50).save_pretrained(root / "guard")
     wrist = tiny_guard(ALOHA_NAMES, [TOP, "observation.images.left_wrist"], stats, "fail", trigger, fps=50)
-    torch.set_num_threads(threads)
     return {"root": root, "base": base, "guard": guard, "wrist_guard": wrist.save_pretrained(root / "wrist")}
 
 

@@ -6,6 +6,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
+from attempts.grasp_data import PIPER_NAMES, make_grasp_dataset
+from helpers.datasets import make_dataset
 from lerobot.configs.types import FeatureType, PolicyFeature
 from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
@@ -17,10 +19,6 @@ from lerobot_contactguard.probe import FailureProbe
 from lerobot_contactguard.robots.trigger import GripperTrigger
 from lerobot_contactguard.scripts import contactguard_eval
 from lerobot_contactguard.world_model import ContactGuardWMConfig, ContactGuardWMPolicy
-
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # tests/: shared test helpers
-from attempts.grasp_data import PIPER_NAMES, make_grasp_dataset
-from helpers.datasets import make_dataset
 
 K_PRE, HORIZON, FPS = 15, 30, 15
 LABELS = LabelConfig(source="episode_field")

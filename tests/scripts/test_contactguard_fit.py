@@ -2,11 +2,12 @@ import json
 import os
 import subprocess
 import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
 import torch
+from attempts.grasp_data import make_grasp_dataset
+from helpers.cli import main_error
 from lerobot.datasets.lerobot_dataset import LeRobotDataset
 from lerobot.policies.factory import make_policy
 
@@ -15,10 +16,6 @@ from lerobot_contactguard.guard import ContactGuard
 from lerobot_contactguard.probe import FailureProbe
 from lerobot_contactguard.scripts.contactguard_fit import FitConfig, fit, main
 from lerobot_contactguard.world_model.configuration_contactguard_wm import ContactGuardWMConfig
-
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # tests/: shared test helpers
-from attempts.grasp_data import make_grasp_dataset
-from helpers.cli import main_error
 
 ENV = {**os.environ, "HF_HUB_OFFLINE": "1"}
 TINY = {"depth": 1, "patch_size": 8, "embed_dim": 48, "num_heads": 2}

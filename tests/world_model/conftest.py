@@ -1,15 +1,8 @@
 """Fixtures for the world-model tests: tiny real LeRobot datasets and tiny configurations."""
 
-import os
-import sys
 from pathlib import Path
 
 import pytest
-
-os.environ.setdefault("HF_HUB_OFFLINE", "1")
-# `tests` is shadowed by draccus' own top-level `tests` package: import the helpers by folder.
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
 from helpers.datasets import make_dataset
 
 

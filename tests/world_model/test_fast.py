@@ -2,13 +2,9 @@
 weights: each within a stated tolerance; a path that cannot be built falls back to fp32 with a warning."""
 
 import logging
-import sys
-from pathlib import Path
 
 import pytest
 import torch
-
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from helpers.tiny_guard import tiny_world_model
 
 from lerobot_contactguard.world_model import fast

@@ -7,6 +7,8 @@ from pathlib import Path
 
 import pytest
 import torch
+from helpers.datasets import make_dataset
+from helpers.world_model import TINY_POLICY, build_world_model
 from lerobot.policies.act.configuration_act import ACTConfig
 from safetensors.torch import load_file
 
@@ -18,10 +20,6 @@ from lerobot_contactguard.world_model.latent_training import (
     PredictorTrainingConfig,
     WindowSampler,
 )
-
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from helpers.datasets import make_dataset
-from helpers.world_model import TINY_POLICY, build_world_model
 
 SMALL = PredictorTrainingConfig(
     horizon=5, steps=120, batch_size=32, eval_every=40, val_fraction=0.25, lr=1e-3
