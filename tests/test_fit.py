@@ -1,15 +1,12 @@
-import sys
 from pathlib import Path
 
 import pytest
+from helpers.fit_data import make_fit_data
 
 from lerobot_contactguard.attempts import DatasetSource, LabelConfig
 from lerobot_contactguard.fit import FitConfig, fit_guard
 from lerobot_contactguard.guard import ContactGuard
 from lerobot_contactguard.robots.trigger import TriggerConfig
-
-sys.path.insert(0, str(Path(__file__).resolve().parents[0]))  # tests/: shared test helpers
-from helpers.fit_data import make_fit_data
 
 
 @pytest.fixture(scope="module")

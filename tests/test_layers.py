@@ -8,7 +8,7 @@ import lerobot_contactguard
 
 ROOT = Path(lerobot_contactguard.__file__).parent
 LAYERS = (
-    ("version", "robots", "world_model"),
+    ("version", "configs", "robots", "world_model"),
     ("attempts", "probe", "sim"),
     ("features",),
     ("guard", "train_predictor"),

@@ -14,6 +14,7 @@ import logging
 import draccus
 
 from lerobot_contactguard.bench import BenchConfig, run_benchmarks
+from lerobot_contactguard.scripts.cli import cli_main
 
 logger = logging.getLogger("contactguard-bench")
 
@@ -41,16 +42,14 @@ def run(cfg: BenchConfig) -> dict:
     return result
 
 
-@draccus.wrap()
-def _main(cfg: BenchConfig) -> None:
+@cli_main("contactguard-bench")
+def main(argv: list[str] | None = None) -> None:
+    """Console entry point: parse the flags, run the benchmarks, print the table, write the JSON."""
+    logging.basicConfig(level=logging.INFO, format="%(name)s: %(message)s")
+    cfg = draccus.parse(config_class=BenchConfig, args=argv)
     result = run(cfg)
     print(format_table(result["rows"]))
     logger.info("wrote %s", cfg.output)
-
-
-def main() -> None:
-    logging.basicConfig(level=logging.INFO, format="%(name)s: %(message)s")
-    _main()
 
 
 if __name__ == "__main__":

@@ -16,7 +16,6 @@ from pathlib import Path
 
 import draccus
 
-from lerobot_contactguard.version import __version__
 from lerobot_contactguard.attempts.labels import LabelConfig
 from lerobot_contactguard.evaluation.ablations import AblationConfig
 from lerobot_contactguard.evaluation.baselines import SINGLE_VIEW, WITH_STATE, BaselineConfig
@@ -27,6 +26,7 @@ from lerobot_contactguard.evaluation.held_out import SPLIT_NAMES, Splits, Thresh
 from lerobot_contactguard.evaluation.report import EvaluationResults, write_outputs
 from lerobot_contactguard.guard import ContactGuard
 from lerobot_contactguard.scripts.cli import cli_main
+from lerobot_contactguard.version import __version__
 from lerobot_contactguard.world_model import load_world_model
 
 logger = logging.getLogger("contactguard-eval")

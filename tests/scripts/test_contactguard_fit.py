@@ -2,19 +2,16 @@ import json
 import os
 import subprocess
 import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
+from helpers.cli import main_error
+from helpers.fit_data import make_fit_data, tiny_world_model
 from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
 from lerobot_contactguard.guard import ContactGuard
 from lerobot_contactguard.probe import FailureProbe
 from lerobot_contactguard.scripts.contactguard_fit import main
-
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # tests/: shared test helpers
-from helpers.cli import main_error
-from helpers.fit_data import make_fit_data, tiny_world_model
 
 ENV = {**os.environ, "HF_HUB_OFFLINE": "1"}
 
