@@ -56,6 +56,8 @@ def test_a_passing_guard_changes_nothing_episode_for_episode(passing):
     unguarded, guarded = _rows(report, None), _rows(report, "hold")
     assert [{k: e[k] for k in keys} for e in guarded] == [{k: e[k] for k in keys} for e in unguarded]
     assert all(e["verdict"] == "pass" and e["aborts"] == 0 and e["unchecked_closures"] == 0 for e in guarded)
+    # one decision per closure: the pass also covers the chunks re-planned (every 20 ticks) before it runs
+    assert all(e["decisions"] == 1 for e in guarded)
     assert report.metrics["hold"]["correct_passes"] + report.metrics["hold"]["missed_failures"] == 2
 
 

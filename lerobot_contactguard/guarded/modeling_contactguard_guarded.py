@@ -9,8 +9,11 @@ How it runs, per control tick (``select_action``; the batch is the base policy's
    every new chunk becomes the *plan*, converted to robot units with the base postprocessor's stats. For
    Diffusion the plan is the full predicted horizon (``horizon - n_obs_steps + 1`` steps from now), not only
    the ``n_action_steps`` it queues.
-3. ``guard.check`` on the rest of the plan, from the action executed this tick, every tick until the guard
-   decides (a closure at most ``k_pre`` steps ahead): "pass" runs the plan on; "abort" applies ``abort``.
+3. ``guard.check`` on the rest of the plan, from the action executed this tick (and told the action executed
+   last, so a plan that starts closing now is a closure 0 steps ahead), every tick until the guard decides (a
+   closure at most ``k_pre`` steps ahead): "pass" runs the plan on; "abort" applies ``abort``. A pass covers
+   its closure for up to ``2 k_pre + 1`` ticks, also across the base policy's re-plans (a queue refill,
+   temporal ensembling), so each closure is decided once.
 4. A closure watchdog on the executed actions: a gripper crossing into the closed region without a passing
    decision (e.g. a new chunk that starts closed, or a blend of ensembled chunks) gets the fail-safe verdict.
 
@@ -253,6 +256,9 @@ class GuardedPolicy(PreTrainedPolicy):
         """The guard's verdict on the rest of the plan, once it decides ("pass" / "abort"); else None."""
         plan = self._plan
         if plan is None or plan.decided or plan.index >= len(plan.robot):
+            return None
+        if self._covered():  # a pass on an earlier plan covers its closure: one decision per closure
+            plan.decided = True
             return None
         decision = self.guard.check(plan.robot[plan.index :], self._last_robot)  # (T - index, A)
         if decision.verdict not in DECIDED:
