@@ -6,31 +6,21 @@ import numpy as np
 import pytest
 import torch
 from lerobot.datasets.lerobot_dataset import LeRobotDataset
-from lerobot.policies.factory import make_policy
 
 from lerobot_contactguard.attempts import DatasetSource, LabelConfig, extract_attempts, label_attempts
 from lerobot_contactguard.features import UNLABELLED, AttemptFeatures, encode_labelled_attempts
 from lerobot_contactguard.robots.trigger import GripperTrigger
-from lerobot_contactguard.world_model.configuration_contactguard_wm import ContactGuardWMConfig
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[0]))  # tests/: shared test helpers
 from attempts.grasp_data import make_grasp_dataset, piper_root_or_skip
+from helpers.tiny_guard import tiny_world_model
 
-TINY = {"depth": 1, "patch_size": 8, "embed_dim": 48, "num_heads": 2}
 K = 10
 
 
-def tiny_world_model(meta, **overrides):
-    torch.manual_seed(0)
-    cfg = ContactGuardWMConfig(
-        image_size=32, encoder_kwargs=TINY, latent_dim=16, depth=1, heads=2, head_dim=8, ffn_dim=32,
-        device="cpu", push_to_hub=False, **overrides,
-    )  # fmt: skip
-    model = make_policy(cfg, ds_meta=meta).eval()
-    with torch.no_grad():  # AdaLN-zero starts action-blind: perturb so actions matter, as after training
-        for param in model.parameters():
-            param.add_(0.05 * torch.randn_like(param))
-    return model
+def tiny_features_model(meta, **overrides):
+    """The tiny world model for ``meta``, every weight perturbed so that actions matter, as after training."""
+    return tiny_world_model(meta, adaln_std=None, perturb_std=0.05, **overrides)
 
 
 @pytest.fixture(scope="module")
@@ -43,7 +33,7 @@ def setup(tmp_path_factory):
     trigger = GripperTrigger.from_preset("piper", dataset.meta.names["action"])
     attempts, _ = extract_attempts(dataset, trigger, k_pre=5, n_context=3, horizon=K)
     attempts = label_attempts(attempts, dataset, LabelConfig(source="weak"), trigger)
-    return dataset, attempts, tiny_world_model(dataset.meta)
+    return dataset, attempts, tiny_features_model(dataset.meta)
 
 
 def test_shapes_labels_and_metadata(setup):
@@ -106,7 +96,7 @@ def test_save_load_select(setup, tmp_path):
 
 def test_unlabelled_and_state(setup):
     dataset, attempts, _ = setup
-    wm = tiny_world_model(dataset.meta, use_state=True)
+    wm = tiny_features_model(dataset.meta, use_state=True)
     unlabelled = [a.__class__(**{**a.to_dict(), "label": None}) for a in attempts]
     feats = AttemptFeatures.from_dataset(wm, dataset, unlabelled, horizon=K)
     assert (feats.labels == UNLABELLED).all() and len(feats.labelled()) == 0
@@ -126,7 +116,7 @@ def test_piper_recording_video_frames():
     dataset = LeRobotDataset("local/piper_pick_pen", root=piper_root_or_skip())
     trigger = GripperTrigger.from_preset("piper", dataset.meta.names["action"])
     attempts, _ = extract_attempts(dataset, trigger, k_pre=15, n_context=3, horizon=30)
-    wm = tiny_world_model(dataset.meta)
+    wm = tiny_features_model(dataset.meta)
     feats = AttemptFeatures.from_dataset(wm, dataset, attempts, horizon=30)
     assert feats.context.shape == (2, 3, 16) and np.isfinite(feats.context).all()
     assert not np.allclose(feats.context[0], feats.context[1])

@@ -1,5 +1,8 @@
+from functools import partial
+
 import numpy as np
 import pytest
+from helpers.tiny_guard import tiny_world_model
 
 
 def separable_latents(n: int, dim: int, shift: float, seed: int) -> tuple[np.ndarray, np.ndarray]:
@@ -52,35 +55,6 @@ def make_attempt_features(
     )
 
 
-def tiny_world_model(action_dim: int = 4, latent_dim: int = 16, seed: int = 0):
-    """A real, untrained ContactGuardWMPolicy small enough for CPU tests (32 px, 1-block ViT and predictor)."""
-    import torch
-    from lerobot.configs.types import FeatureType, PolicyFeature
-
-    from lerobot_contactguard.world_model.configuration_contactguard_wm import ContactGuardWMConfig
-    from lerobot_contactguard.world_model.modeling_contactguard_wm import ContactGuardWMPolicy
-
-    torch.manual_seed(seed)
-    cfg = ContactGuardWMConfig(
-        input_features={"observation.images.top": PolicyFeature(FeatureType.VISUAL, (3, 32, 32))},
-        output_features={"action": PolicyFeature(FeatureType.ACTION, (action_dim,))},
-        image_size=32,
-        latent_dim=latent_dim,
-        depth=1,
-        heads=2,
-        head_dim=8,
-        ffn_dim=32,
-        encoder_kwargs={"depth": 1, "embed_dim": 32, "num_heads": 2},
-        sigreg_directions=8,
-        device="cpu",
-    )
-    wm = ContactGuardWMPolicy(cfg).eval()
-    with torch.no_grad():  # AdaLN-zero starts every block as the identity: give the actions a real effect
-        for block in wm.predictor.blocks:
-            block.ada[1].weight.normal_(0.0, 0.5)
-    return wm
-
-
 def deafen_to_actions(wm) -> None:
     """Zero the action embedder's output layer: every chunk then gives the same AdaLN modulation."""
     import torch
@@ -97,7 +71,9 @@ def attempt_factory():
 
 @pytest.fixture
 def world_model_factory():
-    return tiny_world_model
+    """A real, untrained tiny world model over one 32-px view and 4 unnamed actions (no stats), with AdaLN
+    weights that give the actions a real effect; takes ``seed``, ``latent_dim`` ... (``tiny_world_model``)."""
+    return partial(tiny_world_model, cameras=["observation.images.top"], action_names=4, stats=None)
 
 
 @pytest.fixture

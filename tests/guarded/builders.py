@@ -2,32 +2,27 @@
 from it with lerobot's factory, and a real ContactGuard (tiny contactguard_wm + a FailureProbe).
 
 The base policies are untrained; ACT's action head gets a wider random init so that its chunks swing the
-gripper across the trigger threshold (closures to guard). The probe's weights are set, not fitted:
-``p_fail="fail"`` gives P(fail) ~ 1 for every chunk, ``"pass"`` ~ 0, ``"mixed"`` depends on the latent.
+gripper across the trigger threshold (closures to guard). The guards are ``helpers.tiny_guard``'s, with a
+probe whose weights are set, not fitted (``tiny_guard(world_model, "fail" | "pass" | "mixed")``).
 """
 
 from pathlib import Path
 
 import numpy as np
 import torch
-from helpers.tiny_guard import TINY_SIZES
-from lerobot.configs.types import FeatureType, PolicyFeature
 from lerobot.datasets.lerobot_dataset import LeRobotDataset
 from lerobot.policies import make_policy, make_pre_post_processors
 from lerobot.policies.act.configuration_act import ACTConfig
 from lerobot.policies.diffusion.configuration_diffusion import DiffusionConfig
 from torch import nn
 
-from lerobot_contactguard.guard import ContactGuard
-from lerobot_contactguard.probe import FailureProbe
 from lerobot_contactguard.robots.piper import PIPER
 from lerobot_contactguard.robots.trigger import GripperTrigger
-from lerobot_contactguard.world_model import ContactGuardWMConfig, ContactGuardWMPolicy
 
 PIPER_NAMES = list(PIPER.action_names)
 TOP = "observation.images.top"
-WM_IMAGE = 32
-LATENT = TINY_SIZES["latent_dim"]
+GUARD_TIMING = {"k_pre": 5, "horizon": 10, "fps": 30}
+"""k_pre, K and fps of the guards over these short episodes (``helpers.tiny_guard.tiny_guard``)."""
 
 
 def make_robot_dataset(
@@ -132,58 +127,6 @@ def tiny_diffusion(dataset: LeRobotDataset, seed: int = 0, **overrides):
     policy = make_policy(config, ds_meta=dataset.meta)
     preprocessor, postprocessor = make_pre_post_processors(config, dataset_stats=dataset.meta.stats)
     return policy.eval(), preprocessor, postprocessor
-
-
-def tiny_world_model(
-    action_names: list[str], camera_keys: list[str], stats: dict, seed: int = 0
-) -> ContactGuardWMPolicy:
-    """A real contactguard_wm (32-px views, one-block ViT, D=16) with the dataset's action stats."""
-    config = ContactGuardWMConfig(
-        n_context=3,
-        image_size=WM_IMAGE,
-        **TINY_SIZES,
-        device="cpu",
-        push_to_hub=False,
-        input_features={
-            key: PolicyFeature(FeatureType.VISUAL, (3, WM_IMAGE, WM_IMAGE)) for key in camera_keys
-        },
-        output_features={"action": PolicyFeature(FeatureType.ACTION, (len(action_names),))},
-        action_feature_names=list(action_names),
-    )
-    torch.manual_seed(seed)
-    action_stats = {"action": {k: np.asarray(stats["action"][k]) for k in ("mean", "std")}}
-    world_model = ContactGuardWMPolicy(config, dataset_stats=action_stats)
-    for block in world_model.predictor.blocks:  # AdaLN-zero starts as the identity: make actions matter
-        nn.init.normal_(block.ada[1].weight, std=0.5)
-    return world_model.eval()
-
-
-def tiny_guard(
-    action_names: list[str],
-    camera_keys: list[str],
-    stats: dict,
-    p_fail: str,
-    trigger: GripperTrigger,
-    k_pre: int = 5,
-    horizon: int = 10,
-    fps: float = 30,
-    **kwargs,
-) -> ContactGuard:
-    """A real ContactGuard whose probe says fail (P~1), pass (P~0) or depends on the latent ("mixed")."""
-    world_model = tiny_world_model(action_names, camera_keys, stats)
-    coef = {"fail": np.zeros(LATENT), "pass": np.zeros(LATENT)}.get(p_fail)
-    intercept = {"fail": 20.0, "pass": -20.0, "mixed": 0.0}[p_fail]
-    if coef is None:
-        coef = 4.0 * np.random.default_rng(1).normal(size=LATENT)
-    probe = FailureProbe(
-        tau=0.5,
-        metadata={"world_model_fingerprint": world_model.fingerprint(), "k_pre": k_pre, "horizon": horizon},
-        mean=np.zeros(LATENT),
-        scale=np.full(LATENT, 0.05),
-        coef=coef,
-        intercept=intercept,
-    )
-    return ContactGuard(world_model, probe, trigger, k_pre=k_pre, horizon=horizon, fps=fps, **kwargs)
 
 
 def piper_trigger() -> GripperTrigger:

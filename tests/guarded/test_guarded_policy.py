@@ -8,7 +8,16 @@ import json
 import numpy as np
 import pytest
 import torch
-from guarded.builders import PIPER_NAMES, TOP, frames_of, piper_trigger, tiny_act, tiny_diffusion, tiny_guard
+from guarded.builders import (
+    GUARD_TIMING,
+    PIPER_NAMES,
+    TOP,
+    frames_of,
+    piper_trigger,
+    tiny_act,
+    tiny_diffusion,
+)
+from helpers.tiny_guard import tiny_guard, tiny_world_model
 
 from lerobot_contactguard.guarded import GuardedPolicy
 
@@ -35,9 +44,8 @@ def build(kind: str, dataset, **overrides):
 
 def guarded(kind, dataset, p_fail, tmp_path, policy=None, guard_kwargs=None, **config):
     base, pre, post = policy or build(kind, dataset)
-    guard = tiny_guard(
-        PIPER_NAMES, [TOP], dataset.meta.stats, p_fail, piper_trigger(), **(guard_kwargs or {})
-    )
+    world_model = tiny_world_model(cameras=[TOP], action_names=PIPER_NAMES, stats=dataset.meta.stats)
+    guard = tiny_guard(world_model, p_fail, piper_trigger(), **GUARD_TIMING | (guard_kwargs or {}))
     config.setdefault("robot_preset", "piper")
     config.setdefault("action_feature_names", PIPER_NAMES)
     config.setdefault("decision_log", str(tmp_path / f"{kind}_{p_fail}.jsonl"))
@@ -223,10 +231,13 @@ def test_guard_over_its_latency_budget_aborts_without_crashing(piper_dataset, fr
 def test_refuses_a_guard_the_base_policy_cannot_feed(piper_dataset, tmp_path):
     base, pre, post = tiny_act(piper_dataset)
     wrist = "observation.images.wrist"
-    guard = tiny_guard(PIPER_NAMES, [TOP, wrist], piper_dataset.meta.stats, "pass", piper_trigger())
+    stats = piper_dataset.meta.stats
+    world_model = tiny_world_model(cameras=[TOP, wrist], action_names=PIPER_NAMES, stats=stats)
+    guard = tiny_guard(world_model, "pass", piper_trigger(), **GUARD_TIMING)
     with pytest.raises(ValueError, match=r"lacks camera\(s\) \['observation.images.wrist'\]"):
         GuardedPolicy(base, guard, preprocessor=pre, postprocessor=post)
-    guard = tiny_guard(PIPER_NAMES, [TOP], piper_dataset.meta.stats, "pass", piper_trigger())
+    world_model = tiny_world_model(cameras=[TOP], action_names=PIPER_NAMES, stats=stats)
+    guard = tiny_guard(world_model, "pass", piper_trigger(), **GUARD_TIMING)
     renamed = [n.replace("joint6", "wrist_roll") for n in PIPER_NAMES]
     with pytest.raises(ValueError, match=r"lacks \['joint6.pos'\] and has \['wrist_roll.pos'\]"):
         GuardedPolicy(base, guard, preprocessor=pre, postprocessor=post, action_feature_names=renamed)

@@ -9,7 +9,8 @@ import types
 
 import pytest
 import torch
-from guarded.builders import PIPER_NAMES, TOP, frames_of, piper_trigger, tiny_act, tiny_guard
+from guarded.builders import GUARD_TIMING, PIPER_NAMES, TOP, frames_of, piper_trigger, tiny_act
+from helpers.tiny_guard import tiny_guard, tiny_world_model
 
 from lerobot_contactguard.guarded import GuardedPolicy
 from lerobot_contactguard.guarded.rerun_view import ENTITIES
@@ -30,7 +31,8 @@ def act(piper_dataset):
 
 def guarded(act, dataset, p_fail, log_path, trigger=None, **config):
     base, pre, post = act
-    guard = tiny_guard(PIPER_NAMES, [TOP], dataset.meta.stats, p_fail, trigger or piper_trigger())
+    world_model = tiny_world_model(cameras=[TOP], action_names=PIPER_NAMES, stats=dataset.meta.stats)
+    guard = tiny_guard(world_model, p_fail, trigger or piper_trigger(), **GUARD_TIMING)
     policy = GuardedPolicy(
         base, guard, preprocessor=pre, postprocessor=post, robot_preset="piper",
         action_feature_names=PIPER_NAMES, decision_log=str(log_path), **config,

@@ -7,25 +7,16 @@ and a world model ``wm`` built on train's features.
 
 from pathlib import Path
 
-import torch
 from attempts.grasp_data import make_grasp_dataset
 from lerobot.datasets.lerobot_dataset import LeRobotDatasetMetadata
-from lerobot.policies.factory import make_policy
 
+from helpers.tiny_guard import tiny_world_model
 from lerobot_contactguard.world_model import ContactGuardWMPolicy
-from lerobot_contactguard.world_model.configuration_contactguard_wm import ContactGuardWMConfig
-
-TINY = {"depth": 1, "patch_size": 8, "embed_dim": 48, "num_heads": 2}
 
 
-def tiny_world_model(meta: LeRobotDatasetMetadata, seed: int = 0) -> ContactGuardWMPolicy:
-    """A one-block contactguard_wm (32 px, D=16) for the dataset described by ``meta``."""
-    torch.manual_seed(seed)
-    cfg = ContactGuardWMConfig(
-        image_size=32, encoder_kwargs=TINY, latent_dim=16, depth=1, heads=2, head_dim=8, ffn_dim=32,
-        device="cpu", push_to_hub=False,
-    )  # fmt: skip
-    return make_policy(cfg, ds_meta=meta).eval()
+def fit_world_model(meta: LeRobotDatasetMetadata, seed: int = 0) -> ContactGuardWMPolicy:
+    """The tiny world model (as built, AdaLN-zero) for the dataset described by ``meta``."""
+    return tiny_world_model(meta, seed=seed, adaln_std=None)
 
 
 def make_fit_data(base: Path) -> Path:
@@ -34,5 +25,5 @@ def make_fit_data(base: Path) -> Path:
     train = make_grasp_dataset(base / "train", [episode] * 3, seed=1)
     make_grasp_dataset(base / "val", [episode] * 2, seed=2)
     make_grasp_dataset(base / "val_ok", [{"n_frames": 50, "closures": [(35, True)]}], seed=3)
-    tiny_world_model(train.meta).save_pretrained(base / "wm")
+    fit_world_model(train.meta).save_pretrained(base / "wm")
     return base

@@ -20,13 +20,14 @@ import torch
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from guarded.builders import (
+    GUARD_TIMING,
     PIPER_NAMES,
     TOP,
     piper_trigger,
     save_base_policy,
     tiny_act,
-    tiny_guard,
 )
+from helpers.tiny_guard import tiny_guard, tiny_world_model
 
 from lerobot_contactguard.guarded.modeling_contactguard_guarded import compose_guarded
 
@@ -137,7 +138,8 @@ def test_lerobot_rollout_on_the_piper_sends_the_hold_when_the_guard_vetoes(tmp_p
     threads = torch.get_num_threads()
     torch.set_num_threads(1)
     base = save_base_policy(tiny_act(piper_dataset), tmp_path / "base")
-    guard = tiny_guard(PIPER_NAMES, [TOP], piper_dataset.meta.stats, "fail", piper_trigger())
+    world_model = tiny_world_model(cameras=[TOP], action_names=PIPER_NAMES, stats=piper_dataset.meta.stats)
+    guard = tiny_guard(world_model, "fail", piper_trigger(), **GUARD_TIMING)
     torch.set_num_threads(threads)
     composed = tmp_path / "guarded"
     compose_guarded(

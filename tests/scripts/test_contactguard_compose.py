@@ -12,7 +12,8 @@ import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from guarded.builders import TOP, make_robot_dataset, save_base_policy, tiny_act, tiny_guard
+from guarded.builders import GUARD_TIMING, TOP, make_robot_dataset, save_base_policy, tiny_act
+from helpers.tiny_guard import tiny_guard, tiny_world_model
 
 from lerobot_contactguard.guarded import GuardedPolicy
 from lerobot_contactguard.guarded.modeling_contactguard_guarded import compose_guarded
@@ -50,10 +51,19 @@ def parts(tmp_path_factory):
     (base / "train_config.json").write_text(json.dumps({"dataset": {"root": str(dataset.root)}}))
     trigger = GripperTrigger.from_preset("aloha_sim", ALOHA_NAMES)
     stats = dataset.meta.stats
-    guard = tiny_guard(ALOHA_NAMES, [TOP], stats, "fail", trigger, fps=50).save_pretrained(root / "guard")
-    wrist = tiny_guard(ALOHA_NAMES, [TOP, "observation.images.left_wrist"], stats, "fail", trigger, fps=50)
+    timing = GUARD_TIMING | {"fps": 50}
+    world_model = tiny_world_model(cameras=[TOP], action_names=ALOHA_NAMES, stats=stats)
+    tiny_guard(world_model, "fail", trigger, save_to=root / "guard", **timing)
+    cameras = [TOP, "observation.images.left_wrist"]
+    world_model = tiny_world_model(cameras=cameras, action_names=ALOHA_NAMES, stats=stats)
+    wrist = tiny_guard(world_model, "fail", trigger, **timing)
     torch.set_num_threads(threads)
-    return {"root": root, "base": base, "guard": guard, "wrist_guard": wrist.save_pretrained(root / "wrist")}
+    return {
+        "root": root,
+        "base": base,
+        "guard": root / "guard",
+        "wrist_guard": wrist.save_pretrained(root / "wrist"),
+    }
 
 
 @pytest.fixture(scope="module")

@@ -5,8 +5,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-import torch
-from lerobot.configs.types import FeatureType, PolicyFeature
 from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
 from lerobot_contactguard.attempts.extract import extract_attempts
@@ -16,11 +14,11 @@ from lerobot_contactguard.guard import ContactGuard
 from lerobot_contactguard.probe import FailureProbe
 from lerobot_contactguard.robots.trigger import GripperTrigger
 from lerobot_contactguard.scripts import contactguard_eval
-from lerobot_contactguard.world_model import ContactGuardWMConfig, ContactGuardWMPolicy
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # tests/: shared test helpers
 from attempts.grasp_data import PIPER_NAMES, make_grasp_dataset
 from helpers.datasets import make_dataset
+from helpers.tiny_guard import tiny_world_model
 
 K_PRE, HORIZON, FPS = 15, 30, 15
 LABELS = LabelConfig(source="episode_field")
@@ -31,28 +29,6 @@ def _episodes(n: int, seed: int) -> list[dict]:
     held = np.random.default_rng(seed).random((n, 2)) < 0.5
     held[0], held[1] = (True, False), (False, True)
     return [{"n_frames": 100, "closures": [(30, bool(a)), (65, bool(b))]} for a, b in held]
-
-
-def _world_model(dataset) -> ContactGuardWMPolicy:
-    torch.manual_seed(0)
-    cfg = ContactGuardWMConfig(
-        input_features={
-            f"observation.images.{c}": PolicyFeature(FeatureType.VISUAL, (3, 24, 32))
-            for c in ("top", "wrist")
-        },
-        output_features={"action": PolicyFeature(FeatureType.ACTION, (7,))},
-        action_feature_names=PIPER_NAMES,
-        image_size=32,
-        latent_dim=16,
-        depth=1,
-        heads=2,
-        head_dim=8,
-        ffn_dim=32,
-        encoder_kwargs={"depth": 1, "embed_dim": 32, "num_heads": 2},
-        sigreg_directions=8,
-        device="cpu",
-    )
-    return ContactGuardWMPolicy(cfg, dataset_stats=dataset.meta.stats).eval()
 
 
 def _features(wm, dataset, trigger) -> AttemptFeatures:
@@ -71,7 +47,7 @@ def guard_and_data(tmp_path_factory):
         make_grasp_dataset(tmp / split, _episodes(n, seed=i), fps=FPS, seed=i)
         roots[split] = tmp / split
     datasets = {s: LeRobotDataset(f"local/{s}", root=r) for s, r in roots.items()}
-    wm = _world_model(datasets["train"])
+    wm = tiny_world_model(datasets["train"].meta, adaln_std=None)
     trigger = GripperTrigger.from_preset("piper", PIPER_NAMES)
     train, val = (_features(wm, datasets[s], trigger) for s in ("train", "val"))
     probe = FailureProbe(

@@ -14,7 +14,7 @@ from lerobot_contactguard.scripts.contactguard_fit import main
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # tests/: shared test helpers
 from helpers.cli import main_error
-from helpers.fit_data import make_fit_data, tiny_world_model
+from helpers.fit_data import fit_world_model, make_fit_data
 
 ENV = {**os.environ, "HF_HUB_OFFLINE": "1"}
 
@@ -71,7 +71,7 @@ def test_fit_writes_a_guard_directory_the_guard_loads(setup):
     probe = FailureProbe.load(out, expected_fingerprint=guard.world_model.fingerprint())
     assert 0.0 <= probe.tau <= 1.0 and np.isfinite(probe.coef).all()
 
-    other = tiny_world_model(LeRobotDataset("local/grasps", root=setup / "train").meta, seed=1)
+    other = fit_world_model(LeRobotDataset("local/grasps", root=setup / "train").meta, seed=1)
     with pytest.raises(ValueError, match="was fit on world model"):
         FailureProbe.load(out, expected_fingerprint=other.fingerprint())
 
