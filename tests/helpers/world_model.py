@@ -1,4 +1,8 @@
-"""Build a ``contactguard_wm`` the way lerobot-train does (make_policy + processors + delta timestamps)."""
+"""Build a ``contactguard_wm`` the way lerobot-train does (make_policy + processors + delta timestamps).
+
+For the world model's own training / config tests (sizes of their choosing, e.g. ``TINY_POLICY``, not in eval
+mode, with the dataset and preprocessor to train on). Every other test builds its tiny world model with
+``helpers.tiny_guard.tiny_world_model``."""
 
 from pathlib import Path
 from typing import Any

@@ -10,7 +10,6 @@ from lerobot.datasets.lerobot_dataset import LeRobotDataset
 from lerobot_contactguard.attempts.extract import extract_attempts
 from lerobot_contactguard.attempts.labels import LabelConfig, label_attempts
 from lerobot_contactguard.features import AttemptFeatures
-from lerobot_contactguard.guard import ContactGuard
 from lerobot_contactguard.probe import FailureProbe
 from lerobot_contactguard.robots.trigger import GripperTrigger
 from lerobot_contactguard.scripts import contactguard_eval
@@ -18,7 +17,7 @@ from lerobot_contactguard.scripts import contactguard_eval
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # tests/: shared test helpers
 from attempts.grasp_data import PIPER_NAMES, make_grasp_dataset
 from helpers.datasets import make_dataset
-from helpers.tiny_guard import tiny_world_model
+from helpers.tiny_guard import tiny_guard, tiny_world_model
 
 K_PRE, HORIZON, FPS = 15, 30, 15
 LABELS = LabelConfig(source="episode_field")
@@ -55,7 +54,7 @@ def guard_and_data(tmp_path_factory):
     )
     probe.fit(train.predicted_latent(wm), train.labels)
     probe.choose_threshold(val.predicted_latent(wm), val.labels)
-    ContactGuard(wm, probe, trigger, k_pre=K_PRE, horizon=HORIZON, fps=FPS).save_pretrained(tmp / "guard")
+    tiny_guard(wm, probe, trigger, save_to=tmp / "guard", k_pre=K_PRE, horizon=HORIZON, fps=FPS)
     return tmp / "guard", roots, probe.tau
 
 
