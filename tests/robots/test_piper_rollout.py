@@ -16,13 +16,14 @@ import cv2
 import numpy as np
 import pytest
 from guarded.builders import (
+    GUARD_TIMING,
     PIPER_NAMES,
     TOP,
     piper_trigger,
     save_base_policy,
     tiny_act,
-    tiny_guard,
 )
+from helpers.tiny_guard import tiny_guard, tiny_world_model
 
 from lerobot_contactguard.guarded.modeling_contactguard_guarded import compose_guarded
 
@@ -133,7 +134,8 @@ def test_lerobot_rollout_on_the_piper_sends_the_hold_when_the_guard_vetoes(
     tmp_path, piper_dataset, one_torch_thread
 ):
     base = save_base_policy(tiny_act(piper_dataset), tmp_path / "base")
-    guard = tiny_guard(PIPER_NAMES, [TOP], piper_dataset.meta.stats, "fail", piper_trigger())
+    world_model = tiny_world_model(cameras=[TOP], action_names=PIPER_NAMES, stats=piper_dataset.meta.stats)
+    guard = tiny_guard(world_model, "fail", piper_trigger(), **GUARD_TIMING)
     composed = tmp_path / "guarded"
     compose_guarded(
         base, guard.save_pretrained(tmp_path / "guard"), composed, abort="hold", hold_steps=3,

@@ -6,7 +6,7 @@ import sys
 import numpy as np
 import pytest
 from helpers.cli import main_error
-from helpers.fit_data import make_fit_data, tiny_world_model
+from helpers.fit_data import fit_world_model, make_fit_data
 from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
 from lerobot_contactguard.guard import ContactGuard
@@ -68,7 +68,7 @@ def test_fit_writes_a_guard_directory_the_guard_loads(setup):
     probe = FailureProbe.load(out, expected_fingerprint=guard.world_model.fingerprint())
     assert 0.0 <= probe.tau <= 1.0 and np.isfinite(probe.coef).all()
 
-    other = tiny_world_model(LeRobotDataset("local/grasps", root=setup / "train").meta, seed=1)
+    other = fit_world_model(LeRobotDataset("local/grasps", root=setup / "train").meta, seed=1)
     with pytest.raises(ValueError, match="was fit on world model"):
         FailureProbe.load(out, expected_fingerprint=other.fingerprint())
 
