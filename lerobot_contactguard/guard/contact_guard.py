@@ -296,26 +296,30 @@ class ContactGuard:
             "max_latency_ms": self._scored_ms_max if scored else None,
         }
 
-    def check_compatible(self, observation_keys: Iterable[str], action_names: Sequence[str]) -> None:
-        """Raises ValueError naming the cameras missing from ``observation_keys`` (dataset or robot keys)
-        and the action names that differ from the world model's, e.g. for a policy the guard is to wrap."""
-        keys = set(observation_keys)
+    def check_compatible(
+        self, observation_keys: Iterable[str], action_names: Sequence[str], whose: str = "The input"
+    ) -> None:
+        """Raises ValueError naming what ``whose`` (a dataset, a robot, a policy the guard is to wrap) lacks:
+        the cameras missing from ``observation_keys`` (dataset or robot keys), a different number of actions, or
+        action names that differ from the world model's (the ones missing, the extra ones, or the order)."""
+        keys = list(observation_keys)
         missing = [k for k in self.camera_keys if k not in keys and k.removeprefix(CAMERA_PREFIX) not in keys]
-        problems = [f"no camera {missing} (the observations have {sorted(keys)})"] if missing else []
-        if list(action_names) != self.action_names:
-            differ = [
-                f"{i}: {theirs!r} != {ours!r}"
-                for i, (theirs, ours) in enumerate(zip(action_names, self.action_names, strict=False))
-                if theirs != ours
-            ]
-            problems.append(
-                f"actions differ: {len(action_names)} given, {len(self.action_names)} expected; at index {differ}"
-            )
-        if problems:
+        if missing:
             raise ValueError(
-                f"The guard needs cameras {self.camera_keys} and actions {self.action_names}: "
-                + "; ".join(problems)
-                + "."
+                f"{whose} lacks camera(s) {missing} that the guard's world model needs ({self.camera_keys}); "
+                f"its cameras are {keys}."
+            )
+        if len(action_names) != len(self.action_names):
+            raise ValueError(
+                f"{whose} has {len(action_names)} action values, the guard's world model judges "
+                f"{len(self.action_names)}: {self.action_names}."
+            )
+        if list(action_names) != self.action_names:
+            absent = [n for n in self.action_names if n not in action_names]
+            extra = [n for n in action_names if n not in self.action_names]
+            detail = f"lacks {absent} and has {extra}" if absent or extra else "same names, other order"
+            raise ValueError(
+                f"{whose}'s actions {list(action_names)} differ from the guard's {self.action_names} ({detail})."
             )
 
     # ----- observation ---------------------------------------------------------------------------------------

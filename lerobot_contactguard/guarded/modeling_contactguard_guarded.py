@@ -465,20 +465,8 @@ def _saved_processors(base: PreTrainedPolicy) -> tuple[PolicyProcessorPipeline, 
 def _check_compatible(
     base: PreTrainedPolicy, guard: ContactGuard, config: ContactGuardGuardedConfig, preset: RobotPreset | None
 ) -> list[str]:
-    """Refuses a guard whose cameras or actions the base policy does not have; returns the action names."""
-    cameras = list(base.config.image_features)
-    missing = [key for key in guard.camera_keys if key not in cameras]
-    if missing:
-        raise ValueError(
-            f"The base policy lacks camera(s) {missing} that the guard's world model needs "
-            f"({guard.camera_keys}); the base policy's cameras are {cameras}."
-        )
-    action_dim = base.config.action_feature.shape[0]
-    if action_dim != len(guard.action_names):
-        raise ValueError(
-            f"The base policy outputs {action_dim} action values, the guard's world model judges "
-            f"{len(guard.action_names)}: {guard.action_names}."
-        )
+    """Refuses a guard whose cameras or actions the base policy does not have (``guard.check_compatible``);
+    returns the action names."""
     names = config.action_feature_names or getattr(base.config, "action_feature_names", None)
     if names is None:
         logger.warning(
@@ -486,18 +474,13 @@ def _check_compatible(
             "(contactguard-compose --action_names=... records them).",
             guard.action_names,
         )
-        names = list(guard.action_names)
-    if list(names) != list(guard.action_names):
-        missing = [n for n in guard.action_names if n not in names]
-        extra = [n for n in names if n not in guard.action_names]
-        detail = (
-            f"the base policy lacks {missing} and has {extra}"
-            if missing or extra
-            else "same names, other order"
-        )
+        names = list(guard.action_names)[: base.config.action_feature.shape[0]]
+    if len(names) != base.config.action_feature.shape[0]:
         raise ValueError(
-            f"The base policy's actions {list(names)} differ from the guard's {guard.action_names} ({detail})."
+            f"The base policy outputs {base.config.action_feature.shape[0]} action values but names {len(names)}: "
+            f"{list(names)}."
         )
+    guard.check_compatible(list(base.config.image_features), list(names), whose="The base policy")
     if preset is not None:
         preset.check_action_names(list(names), "The base policy")
     return list(names)

@@ -351,12 +351,15 @@ def test_action_names_and_cameras_come_from_the_world_model(guard):
 def test_check_compatible_names_missing_cameras_and_differing_actions(guard):
     guard.check_compatible(["top", "left_wrist", "observation.images.right_wrist"], ACTION_NAMES)
     renamed = [*ACTION_NAMES[:6], "left_claw.pos", *ACTION_NAMES[7:]]
-    with pytest.raises(ValueError) as info:
-        guard.check_compatible(CAMERAS[:2], renamed)
-    message = str(info.value)
-    assert "no camera ['observation.images.right_wrist']" in message
-    assert "6: 'left_claw.pos' != 'left_gripper.pos'" in message
-    with pytest.raises(ValueError, match="13 given, 14 expected"):
+    with pytest.raises(
+        ValueError, match=r"The input lacks camera\(s\) \['observation\.images\.right_wrist'\]"
+    ):
+        guard.check_compatible(CAMERAS[:2], ACTION_NAMES)
+    with pytest.raises(ValueError, match=r"lacks \['left_gripper\.pos'\] and has \['left_claw\.pos'\]"):
+        guard.check_compatible(CAMERAS, renamed, whose="The robot")
+    with pytest.raises(ValueError, match="same names, other order"):
+        guard.check_compatible(CAMERAS, ACTION_NAMES[::-1])
+    with pytest.raises(ValueError, match="has 13 action values, the guard's world model judges 14"):
         guard.check_compatible(CAMERAS, ACTION_NAMES[:13])
 
 
