@@ -127,10 +127,7 @@ class ClosedLoopConfig:
         for name in ("n_episodes", "hold_steps", "replan_attempts"):
             if not isinstance(getattr(self, name), int) or getattr(self, name) < 1:
                 raise ValueError(f"{name}={getattr(self, name)!r} must be an integer >= 1.")
-        if not 1 <= self.n_action_steps <= self.policy.chunk_size:
-            raise ValueError(
-                f"n_action_steps={self.n_action_steps} must be in 1..policy.chunk_size ({self.policy.chunk_size})."
-            )
+        self.scripted_config()  # checks n_action_steps against the planner's chunk size
         if not (math.isfinite(self.pause_s) and self.pause_s >= 0):
             raise ValueError(f"pause_s={self.pause_s} s must be finite and >= 0.")
         for name in ("max_episode_s", "judge_after_s"):
@@ -180,7 +177,6 @@ def _run_and_report(config: ClosedLoopConfig, guard: dict, staging: Path) -> Clo
     start = time.perf_counter()
     results: dict[str | None, list[EpisodeResult]] = {}
     runs: dict[str, dict] = {}
-    draw = config.scripted_config().draw_perturbation
     logger.info(
         "running %d episodes with lerobot-eval, unguarded and %s; results go to %s once complete",
         config.n_episodes, ", ".join(config.abort_modes), config.output_dir,
@@ -190,7 +186,7 @@ def _run_and_report(config: ClosedLoopConfig, guard: dict, staging: Path) -> Clo
         run_dir = staging / RUNS_DIR / name
         command = lerobot_eval_command(config, policies[name], run_dir, guarded=abort_mode is not None)
         _run_lerobot_eval(command, run_dir, config.num_threads)
-        results[abort_mode] = read_run(run_dir, abort_mode, lambda seed: draw(seed)[0])
+        results[abort_mode] = read_run(run_dir, abort_mode, lambda seed: config.perturbations.draw(seed)[0])
         runs[name] = _run_files(staging, run_dir, policies[name], command, guarded=abort_mode is not None)
     seconds = time.perf_counter() - start
     mode = config.abort_modes[0]
@@ -311,7 +307,7 @@ def _run_files(staging: Path, run_dir: Path, policy_dir: Path, command: list[str
 
 
 def _check_guard(guard: dict, scene: SceneConfig) -> None:
-    """The guard was built for this scene: same control rate and cameras among the rendered ones."""
+    """The guard was built for this scene's control rate (cameras and actions: ``compose_guarded`` checks them)."""
     fps = guard["fps"]
     if not math.isclose(fps, scene.fps):
         raise ValueError(

@@ -301,7 +301,8 @@ class GuardedPolicy(PreTrainedPolicy):
 
     def _replan(self, batch: dict[str, Tensor]) -> _Plan | None:
         """Samples the base policy up to ``replan_attempts`` times; the first chunk the guard does not veto
-        (a chunk whose first action already closes the gripper cannot be judged and is skipped). Only at a
+        (a chunk whose first action already closes the gripper is skipped, though the guard, told the executed
+        action, does judge it). Only at a
         tick where the base policy ran, so that its observation history (Diffusion's queues) is this tick's;
         a veto during the guarded policy's own plan holds instead."""
         for attempt in range(1, self.config.replan_attempts + 1):

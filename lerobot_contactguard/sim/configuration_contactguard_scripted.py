@@ -8,14 +8,13 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-import numpy as np
 from lerobot.configs import FeatureType, NormalizationMode, PolicyFeature, PreTrainedConfig
 from lerobot.optim import AdamWConfig
 from lerobot.utils.constants import ACTION, OBS_ENV_STATE, OBS_IMAGES, OBS_STATE
 
 from lerobot_contactguard.robots.aloha_sim import JOINT_NAMES
 from lerobot_contactguard.sim.env import ENV_STATE_NAMES
-from lerobot_contactguard.sim.perturbations import Perturbation, PerturbationDistribution
+from lerobot_contactguard.sim.perturbations import PerturbationDistribution
 from lerobot_contactguard.sim.scene import SceneConfig
 from lerobot_contactguard.sim.scripted_policy import ScriptedPickConfig
 
@@ -86,11 +85,6 @@ class ContactGuardScriptedConfig(PreTrainedConfig):
             )
 
     @property
-    def chunk_size(self) -> int:
-        """Actions per planned chunk (frames)."""
-        return self.planner.chunk_size
-
-    @property
     def observation_delta_indices(self) -> None:
         return None
 
@@ -124,9 +118,3 @@ class ContactGuardScriptedConfig(PreTrainedConfig):
                         f"contactguard_scripted needs {name} feature {key!r} of shape {feature.shape}; "
                         f"got {found} (run it on --env.type=contactguard_aloha)."
                     )
-
-    def draw_perturbation(self, episode_seed: int, sample: int = 0) -> tuple[str, Perturbation]:
-        """(mode, perturbation) of an episode: sample 0 as ``contactguard-sim`` draws it from the episode
-        seed; sample s > 0 is the s-th fresh draw (a re-sample after a veto)."""
-        key = episode_seed if sample == 0 else [episode_seed, sample]
-        return self.perturbations.sample(np.random.default_rng(key))

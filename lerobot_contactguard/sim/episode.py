@@ -67,7 +67,7 @@ class EpisodeRunner:
             raise ValueError("Give exactly one of distribution and perturbation.")
         mode = "preset"
         if distribution is not None:
-            mode, perturbation = distribution.sample(np.random.default_rng(seed))
+            mode, perturbation = distribution.draw(seed)
         cube = sample_cube_position(seed)
         scene, policy = self.scene, self.policy
         scene.reset(cube)

@@ -129,7 +129,5 @@ class ContactGuardAlohaGymEnv(gym.Env):
 
     def render(self) -> np.ndarray:
         """(H, W, 3) uint8 image of the first configured camera."""
-        cfg = self.scene.config
-        return self.scene.physics.render(
-            height=cfg.image_height, width=cfg.image_width, camera_id=cfg.cameras[0]
-        )
+        first = self.scene.config.cameras[0]
+        return self.scene.render((first,))[first]

@@ -45,7 +45,6 @@ class ContactGuardScriptedPolicy(PreTrainedPolicy):
     """The scripted pick policy; one environment at a time (batch size 1).
 
     Attributes:
-        mode: the perturbation mode of the current plan (``nominal``, ``lateral``, ...).
         samples: fresh samples drawn this episode (direct ``predict_action_chunk`` calls).
     """
 
@@ -61,7 +60,6 @@ class ContactGuardScriptedPolicy(PreTrainedPolicy):
         self._episode_seed: int | None = None
         self._from_select = False
         self._chunk_frame = 0
-        self.mode: str | None = None
         self.samples = 0
         self.reset()
 
@@ -137,7 +135,7 @@ class ContactGuardScriptedPolicy(PreTrainedPolicy):
         self._plan(start, env_state, seed, sample=self.samples)
 
     def _plan(self, state: np.ndarray, env_state: np.ndarray, seed: int, sample: int) -> None:
-        self.mode, perturbation = self.config.draw_perturbation(seed, sample)
+        _, perturbation = self.config.perturbations.draw(seed, sample)
         self.planner.reset(state, _cube_position(env_state, seed), perturbation, seed + sample)
         self._clock = 0
 

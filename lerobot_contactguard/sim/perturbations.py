@@ -160,6 +160,11 @@ class PerturbationDistribution:
                 f"jitter_offset={self.jitter_offset} and jitter_noise={self.jitter_noise} must be >= 0."
             )
 
+    def draw(self, seed: int, sample: int = 0) -> tuple[str, Perturbation]:
+        """(mode, perturbation) of the episode with ``seed``: sample 0 is the one ``contactguard-sim`` records;
+        sample s > 0 the s-th fresh draw for the same episode (a re-sample after a veto)."""
+        return self.sample(np.random.default_rng(seed if sample == 0 else [seed, sample]))
+
     def sample(self, rng: np.random.Generator) -> tuple[str, Perturbation]:
         """Draw (mode name, perturbation) using ``rng`` only (deterministic for a seeded generator)."""
         modes = sorted(self.mode_weights)

@@ -125,12 +125,12 @@ class AlohaScene:
         """Measured 14-d state: joint angles (rad) and normalised gripper openings (1 open, 0 closed)."""
         return self._task.get_qpos(self.physics).astype(np.float32)
 
-    def render(self) -> dict[str, np.ndarray]:
-        """Camera name -> (H, W, 3) uint8 image."""
+    def render(self, cameras: tuple[str, ...] | None = None) -> dict[str, np.ndarray]:
+        """Camera name -> (H, W, 3) uint8 image, for ``cameras`` (None: every configured camera)."""
         cfg = self.config
         return {
             cam: self.physics.render(height=cfg.image_height, width=cfg.image_width, camera_id=cam)
-            for cam in cfg.cameras
+            for cam in (cameras or cfg.cameras)
         }
 
     def cube_position(self) -> np.ndarray:

@@ -171,6 +171,6 @@ def test_a_direct_chunk_request_is_a_fresh_sample_from_the_measured_arm(config, 
     assert np.array_equal(first[:, :7], np.repeat(actions[:1, :7], len(first), axis=0))
     again = ContactGuardScriptedPolicy(config)  # the same draws in another process
     assert (
-        again.config.draw_perturbation(int(batch["observation.environment_state"][0, 3]), 2)[1]
-        == (policy.config.draw_perturbation(int(batch["observation.environment_state"][0, 3]), 2)[1])
+        again.config.perturbations.draw(int(batch["observation.environment_state"][0, 3]), 2)[1]
+        == (policy.config.perturbations.draw(int(batch["observation.environment_state"][0, 3]), 2)[1])
     )
