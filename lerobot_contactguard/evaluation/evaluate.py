@@ -40,7 +40,12 @@ from lerobot_contactguard.evaluation.held_out import (
     evaluate_method,
 )
 from lerobot_contactguard.evaluation.methods import Method, check_same_world_model
-from lerobot_contactguard.evaluation.metrics import auc_by_kind, auc_within_groups, check_binary_labels
+from lerobot_contactguard.evaluation.metrics import (
+    auc_by_kind,
+    auc_within_groups,
+    check_binary_labels,
+    roc_auc,
+)
 from lerobot_contactguard.evaluation.report import CVRow, EvaluationResults
 from lerobot_contactguard.probe import FailureProbe
 from lerobot_contactguard.world_model.latent_training import rollout_step_errors
@@ -142,6 +147,55 @@ def rollout_error(world_model, attempts) -> dict[str, list[float]] | None:
     mask = torch.from_numpy(~np.isnan(attempts.future).any(-1))  # (N, K)
     context, actions = torch.from_numpy(attempts.context), torch.from_numpy(attempts.actions)
     return rollout_step_errors(world_model, context, actions, future, mask)
+
+
+MEMORISED_RATIO = 0.75
+"""A split reads as memorised when its rollout/z_t error ratio at step K is below this fraction of the test
+split's: the world model predicts the futures of those episodes far better than those of new ones."""
+
+
+def rollout_error_by_split(world_model, splits: Splits) -> dict[str, dict[str, float]]:
+    """Per split whose attempts carry their future latents: the rollout's and z_t's MSE to the real z_{t+K},
+    their ratio and the attempts counted (those with a frame K steps ahead)."""
+    out = {}
+    for split, feats in splits.present().items():
+        err = rollout_error(world_model, feats)
+        if err is None or not err["count"][-1]:
+            continue
+        rollout, persistence = err["rollout"][-1], err["persistence"][-1]
+        out[split] = {
+            "rollout_mse_at_k": rollout,
+            "persistence_mse_at_k": persistence,
+            "ratio": rollout / persistence if persistence else float("nan"),
+            "attempts": int(err["count"][-1]),
+        }
+    return out
+
+
+def memorised_splits(by_split: dict[str, dict[str, float]]) -> list[str]:
+    """The splits other than test whose rollout/z_t ratio is below ``MEMORISED_RATIO`` times the test
+    split's (``rollout_error_by_split``): their episodes were in the world model's training data and it
+    has learned their futures, so a cross-validation that pools them overstates what it does on new ones."""
+    if "test" not in by_split:
+        return []
+    bound = MEMORISED_RATIO * by_split["test"]["ratio"]
+    return [s for s, e in by_split.items() if s != "test" and e["ratio"] < bound]
+
+
+def outcome_direction_on_rollout(world_model, probe: FailureProbe, splits: Splits) -> dict[str, float] | None:
+    """Does the rollout move along the direction that separates the real outcomes? A probe with the guard's
+    settings, fit on the train attempts' real z_{t+K} (the oracle's feature), scores the test attempts'
+    z_hat_{t+K} and their real z_{t+K}. Near 0.5 on the rollout while high on the real future: the predicted
+    latent does not carry what the real one shows. None without train attempts or their future latents."""
+    if splits.train is None or future_missing(splits):
+        return None
+    future_probe = FailureProbe(probe.config).fit(splits.train.future_latent(), splits.train.labels)
+    labels = splits.labels("test")
+    score = future_probe.predict_proba
+    return {
+        "auc_on_rollout": roc_auc(labels, score(splits.test.predicted_latent(world_model))),
+        "auc_on_real_future": roc_auc(labels, score(splits.test.future_latent())),
+    }
 
 
 def cross_validate(
@@ -271,6 +325,15 @@ def evaluate_guard(
     ablate(res, ran, world_model, splits, cfg, threshold)
     res.per_kind = {r.name: auc_by_kind(r.labels, r.scores, splits.test.failure_kind) for r in res.run()}
     res.rollout_error = rollout_error(world_model, splits.test)
+    res.rollout_by_split = rollout_error_by_split(world_model, splits)
+    res.outcome_direction = outcome_direction_on_rollout(world_model, probe, splits)
+    res.memorised = memorised_splits(res.rollout_by_split)
+    if res.memorised:
+        logger.warning(
+            "the world model's rollouts of the %s attempts are much closer to their real futures than those of "
+            "the test attempts: it trained on those episodes; read the test split, not the pooled CV",
+            " and ".join(res.memorised),
+        )
     if cfg.cv.enabled:
         cross_validate_pool(res, ran, world_model, splits, cfg.cv)
     logger.info("guard test AUC %.3f", res.find(GUARD).metrics.auc)

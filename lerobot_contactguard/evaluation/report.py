@@ -61,6 +61,13 @@ class EvaluationResults:
     rollout_error: dict[str, list[float]] | None = None
     """Per rollout step on the test attempts: MSE of the rollout and of z_t to the real latents, the cosine of
     the predicted to the real change (``rollout_step_errors``); None without the future frames."""
+    rollout_by_split: dict[str, dict[str, float]] = field(default_factory=dict)
+    """Split -> the rollout's and z_t's MSE at step K on its attempts, their ratio, the attempts counted."""
+    memorised: list[str] = field(default_factory=list)
+    """Splits whose futures the world model predicts far better than the test split's (it trained on them)."""
+    outcome_direction: dict[str, float] | None = None
+    """Test AUC of a probe fit on the train attempts' real z_{t+K}, on the rollout's z_hat_{t+K}
+    (``auc_on_rollout``) and on the real z_{t+K} (``auc_on_real_future``); None without future latents."""
 
     def run(self) -> list[MethodResult]:
         return [r for r in self.held_out if isinstance(r, MethodResult)]
@@ -102,6 +109,9 @@ def results_to_dict(res: EvaluationResults) -> dict:
         },
         "cv_auc_within_cause": res.cv_per_cause,
         "rollout_error": res.rollout_error,
+        "rollout_error_by_split": res.rollout_by_split,
+        "memorised_splits": res.memorised,
+        "outcome_direction_on_rollout": res.outcome_direction,
         "bootstrap_vs_reference": {
             k: {**asdict(v), "excludes_zero": v.excludes_zero, "reference": res.cv_reference}
             for k, v in res.bootstrap.items()
@@ -228,7 +238,56 @@ def rollout_error_section(res: EvaluationResults) -> list[str]:
         lines.append(
             f"| {k} | {r:.4f} | {p:.4f} | {r / p if p else float('nan'):.2f} | {err['cosine'][k - 1]:.3f} |"
         )
-    return lines
+    return [*lines, "", *outcome_direction_section(res), *memorisation_section(res)]
+
+
+def outcome_direction_section(res: EvaluationResults) -> list[str]:
+    """The real futures' outcome direction, read off the rollout."""
+    d = res.outcome_direction
+    if d is None:
+        return []
+    return [
+        "Does the rollout carry the outcome? A probe fit on the train attempts' *real* z_{t+K}, applied to the "
+        f"test attempts: AUC {d['auc_on_real_future']:.3f} on their real z_{{t+K}}, "
+        f"**{d['auc_on_rollout']:.3f} on the rollout's z_hat_{{t+K}}** (near 0.5: the rollout does not move "
+        "along the direction that separates the real outcomes).",
+        "",
+    ]
+
+
+def memorisation_section(res: EvaluationResults) -> list[str]:
+    """The rollout's error at step K per split: a world model that trained on a split's episodes and learned
+    their futures predicts them far better than the test split's."""
+    if len(res.rollout_by_split) < 2:
+        return []
+    lines = [
+        "Does the world model remember the episodes it trained on? The rollout's MSE to the real z_{t+K}, per "
+        "split (the probe's train and val episodes may be in its unlabelled training data, the test ones are not):",
+        "",
+        "| split | attempts | rollout MSE at K | z_t MSE at K | rollout / z_t |",
+        "|---|---|---|---|---|",
+    ]
+    for split, e in res.rollout_by_split.items():
+        lines.append(
+            f"| {split} | {e['attempts']} | {e['rollout_mse_at_k']:.4f} | {e['persistence_mse_at_k']:.4f} | "
+            f"{e['ratio']:.2f} |"
+        )
+    warning = memorisation_warning(res)
+    return [*lines, *(["", *warning] if warning else [])]
+
+
+def memorisation_warning(res: EvaluationResults) -> list[str]:
+    """One line when some split reads as memorised, for the rollout and the cross-validation sections."""
+    if not res.memorised:
+        return []
+    test = res.rollout_by_split["test"]["ratio"]
+    named = ", ".join(f"{s} {res.rollout_by_split[s]['ratio']:.2f}" for s in res.memorised)
+    return [
+        f"**Memorised:** the rollout/z_t ratio of the {' and '.join(res.memorised)} attempts ({named}) is far "
+        f"below the test attempts' ({test:.2f}): the world model learned the futures of those episodes, so "
+        "the cross-validation, which pools them, overstates what the guard does on new episodes. Read the "
+        "held-out test split, or train the world model without those episodes."
+    ]
 
 
 def cv_section(res: EvaluationResults) -> list[str]:
@@ -253,7 +312,8 @@ def cv_section(res: EvaluationResults) -> list[str]:
             else ""
         )
         lines.append(f"| {row.name} | {row.mean:.3f} +- {row.std:.3f} | {ci_text} |")
-    return lines
+    warning = memorisation_warning(res)
+    return lines + (["", *warning] if warning else [])
 
 
 def render_markdown(res: EvaluationResults, figures: dict[str, str]) -> str:

@@ -143,3 +143,79 @@ def test_cv_reports_the_auc_within_each_cause(world_model_factory, attempt_facto
     no_cause = Splits(**{name: dataclasses.replace(p, cause=None) for name, p in parts.items()})
     res = evaluate_guard(wm, _probe(wm, no_cause), no_cause, cfg, variants=[])
     assert res.cv_per_cause == {} and "Which causes" not in render_markdown(res, {})
+
+
+def test_a_split_whose_futures_the_world_model_reproduces_is_flagged_as_memorised(
+    world_model_factory, attempt_factory
+):
+    """Train attempts whose recorded futures are the world model's own rollouts (it "learned" them) read as
+    memorised against test attempts with other futures, and the report's CV section warns; with the same kind
+    of futures in every split nothing is flagged."""
+    import torch
+
+    from lerobot_contactguard.evaluation.report import render_markdown
+
+    wm = world_model_factory()
+    splits = _splits(attempt_factory, wm.fingerprint(), sizes=(40, 20, 30))
+
+    def with_future(part, exact: bool, seed: int):
+        with torch.no_grad():
+            rollout = wm.rollout(torch.from_numpy(part.context), torch.from_numpy(part.actions)).numpy()
+        noise = np.random.default_rng(seed).normal(size=rollout.shape).astype(np.float32)
+        return dataclasses.replace(part, future=rollout if exact else rollout + noise)
+
+    cfg = dataclasses.replace(CFG, cv=CVConfig(seeds=[0], n_folds=3, n_bootstrap=100))
+    learned = Splits(
+        train=with_future(splits.train, True, 0),
+        val=with_future(splits.val, False, 1),
+        test=with_future(splits.test, False, 2),
+    )
+    res = evaluate_guard(wm, _probe(wm, learned), learned, cfg, variants=[])
+    assert res.memorised == ["train"]
+    assert res.rollout_by_split["train"]["ratio"] < 1e-6 < res.rollout_by_split["test"]["ratio"]
+    assert res.rollout_by_split["test"]["attempts"] == 30
+    report = render_markdown(res, {})
+    cv_part = report.split("## Cross-validation")[1]
+    assert "**Memorised:** the rollout/z_t ratio of the train attempts" in cv_part
+
+    alike = Splits(**{s: with_future(p, False, i) for i, (s, p) in enumerate(splits.present().items())})
+    res = evaluate_guard(wm, _probe(wm, alike), alike, cfg, variants=[])
+    assert res.memorised == [] and set(res.rollout_by_split) == {"train", "val", "test"}
+    assert "**Memorised:**" not in render_markdown(res, {})
+
+
+def test_the_outcome_direction_of_real_futures_is_read_off_the_rollout(world_model_factory, attempt_factory):
+    """Real futures that differ from the rollout only by a failure shift separate the outcomes, yet the
+    rollout does not carry it: the probe fit on real futures reads near chance on the rollout. When the
+    outcome is a direction of the rollout itself, the same probe reads it there too."""
+    import torch
+
+    from lerobot_contactguard.evaluation.report import render_markdown
+
+    wm = world_model_factory()
+    splits = _splits(attempt_factory, wm.fingerprint(), sizes=(60, 30, 60))
+
+    def rollout_of(part):
+        with torch.no_grad():
+            return wm.rollout(torch.from_numpy(part.context), torch.from_numpy(part.actions)).numpy()
+
+    def hidden(part, seed):  # labels at random, shown only by the real future
+        labels = (np.random.default_rng(seed).random(len(part)) < 0.5).astype(np.int64)
+        future = rollout_of(part)
+        future[:, -1, 0] += 4.0 * (2 * labels - 1) * future[:, -1].std()
+        return dataclasses.replace(part, labels=labels, future=future)
+
+    def carried(part, seed):  # labels = a direction of the rollout's own final latent
+        future = rollout_of(part)
+        labels = (future[:, -1, 0] > np.median(future[:, -1, 0])).astype(np.int64)
+        return dataclasses.replace(part, labels=labels, future=future)
+
+    for make, on_rollout in ((hidden, lambda auc: abs(auc - 0.5) < 0.2), (carried, lambda auc: auc > 0.9)):
+        parts = Splits(**{s: make(p, i) for i, (s, p) in enumerate(splits.present().items())})
+        res = evaluate_guard(wm, _probe(wm, parts), parts, CFG, variants=[])
+        d = res.outcome_direction
+        assert d["auc_on_real_future"] > 0.9 and on_rollout(d["auc_on_rollout"]), (make.__name__, d)
+        assert f"**{d['auc_on_rollout']:.3f} on the rollout's z_hat_{{t+K}}**" in render_markdown(res, {})
+
+    no_future = evaluate_guard(wm, _probe(wm, splits), splits, CFG, variants=[])
+    assert no_future.outcome_direction is None and no_future.rollout_by_split == {}
