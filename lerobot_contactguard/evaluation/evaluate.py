@@ -11,6 +11,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import torch
+from scipy.stats import mannwhitneyu
 from tqdm.auto import tqdm
 
 from lerobot_contactguard.evaluation.ablations import AblationConfig, counterfactual_swap, run_ablations
@@ -149,37 +150,49 @@ def rollout_error(world_model, attempts) -> dict[str, list[float]] | None:
     return rollout_step_errors(world_model, context, actions, future, mask)
 
 
-MEMORISED_RATIO = 0.75
-"""A split reads as memorised when its rollout/z_t error ratio at step K is below this fraction of the test
-split's: the world model predicts the futures of those episodes far better than those of new ones."""
+MEMORISED_P = 0.01
+"""A split reads as memorised when its attempts' rollout/z_t error ratios at step K are smaller than the test
+split's with one-sided Mann-Whitney p below this: the world model predicts those episodes' futures better than
+those of new ones."""
+
+
+def error_ratios_at_k(world_model, attempts) -> np.ndarray:
+    """(N',) per attempt with a frame K steps ahead: the rollout's MSE to the real z_{t+K} over z_t's."""
+    future = attempts.future_latent()  # (N, D), NaN past an episode end
+    keep = ~np.isnan(future).any(axis=1)
+    future = future[keep]
+    rollout = attempts.predicted_latent(world_model)[keep]  # (N', D)
+    persistence = attempts.current_latent()[keep]
+    return ((rollout - future) ** 2).mean(1) / np.maximum(((persistence - future) ** 2).mean(1), 1e-12)
 
 
 def rollout_error_by_split(world_model, splits: Splits) -> dict[str, dict[str, float]]:
     """Per split whose attempts carry their future latents: the rollout's and z_t's MSE to the real z_{t+K},
-    their ratio and the attempts counted (those with a frame K steps ahead)."""
-    out = {}
+    the median per-attempt ratio of the two, the attempts counted (those with a frame K steps ahead) and, for
+    train and val, the one-sided Mann-Whitney p that their ratios are smaller than the test split's."""
+    ratios, out = {}, {}
     for split, feats in splits.present().items():
         err = rollout_error(world_model, feats)
         if err is None or not err["count"][-1]:
             continue
-        rollout, persistence = err["rollout"][-1], err["persistence"][-1]
+        ratios[split] = error_ratios_at_k(world_model, feats)
         out[split] = {
-            "rollout_mse_at_k": rollout,
-            "persistence_mse_at_k": persistence,
-            "ratio": rollout / persistence if persistence else float("nan"),
+            "rollout_mse_at_k": err["rollout"][-1],
+            "persistence_mse_at_k": err["persistence"][-1],
+            "median_ratio": float(np.median(ratios[split])),
             "attempts": int(err["count"][-1]),
         }
+    for split in (s for s in out if s != "test" and "test" in out):
+        test = mannwhitneyu(ratios[split], ratios["test"], alternative="less")
+        out[split]["p_smaller_than_test"] = float(test.pvalue)
     return out
 
 
 def memorised_splits(by_split: dict[str, dict[str, float]]) -> list[str]:
-    """The splits other than test whose rollout/z_t ratio is below ``MEMORISED_RATIO`` times the test
-    split's (``rollout_error_by_split``): their episodes were in the world model's training data and it
-    has learned their futures, so a cross-validation that pools them overstates what it does on new ones."""
-    if "test" not in by_split:
-        return []
-    bound = MEMORISED_RATIO * by_split["test"]["ratio"]
-    return [s for s, e in by_split.items() if s != "test" and e["ratio"] < bound]
+    """The splits whose rollout/z_t ratios are smaller than the test split's at p < ``MEMORISED_P``
+    (``rollout_error_by_split``): their episodes were in the world model's training data and it has learned
+    their futures, so a cross-validation that pools them overstates what it does on new ones."""
+    return [s for s, e in by_split.items() if e.get("p_smaller_than_test", 1.0) < MEMORISED_P]
 
 
 def outcome_direction_on_rollout(world_model, probe: FailureProbe, splits: Splits) -> dict[str, float] | None:

@@ -62,7 +62,8 @@ class EvaluationResults:
     """Per rollout step on the test attempts: MSE of the rollout and of z_t to the real latents, the cosine of
     the predicted to the real change (``rollout_step_errors``); None without the future frames."""
     rollout_by_split: dict[str, dict[str, float]] = field(default_factory=dict)
-    """Split -> the rollout's and z_t's MSE at step K on its attempts, their ratio, the attempts counted."""
+    """Split -> the rollout's and z_t's MSE at step K on its attempts, the median per-attempt ratio, the attempts
+    counted, and (train, val) the one-sided Mann-Whitney p that its ratios are below the test split's."""
     memorised: list[str] = field(default_factory=list)
     """Splits whose futures the world model predicts far better than the test split's (it trained on them)."""
     outcome_direction: dict[str, float] | None = None
@@ -264,13 +265,14 @@ def memorisation_section(res: EvaluationResults) -> list[str]:
         "Does the world model remember the episodes it trained on? The rollout's MSE to the real z_{t+K}, per "
         "split (the probe's train and val episodes may be in its unlabelled training data, the test ones are not):",
         "",
-        "| split | attempts | rollout MSE at K | z_t MSE at K | rollout / z_t |",
-        "|---|---|---|---|---|",
+        "| split | attempts | rollout MSE at K | z_t MSE at K | median rollout / z_t | p (ratios below the test split's) |",
+        "|---|---|---|---|---|---|",
     ]
     for split, e in res.rollout_by_split.items():
+        p = e.get("p_smaller_than_test")
         lines.append(
             f"| {split} | {e['attempts']} | {e['rollout_mse_at_k']:.4f} | {e['persistence_mse_at_k']:.4f} | "
-            f"{e['ratio']:.2f} |"
+            f"{e['median_ratio']:.2f} | {'' if p is None else f'{p:.3g}'} |"
         )
     warning = memorisation_warning(res)
     return [*lines, *(["", *warning] if warning else [])]
@@ -280,10 +282,13 @@ def memorisation_warning(res: EvaluationResults) -> list[str]:
     """One line when some split reads as memorised, for the rollout and the cross-validation sections."""
     if not res.memorised:
         return []
-    test = res.rollout_by_split["test"]["ratio"]
-    named = ", ".join(f"{s} {res.rollout_by_split[s]['ratio']:.2f}" for s in res.memorised)
+    test = res.rollout_by_split["test"]["median_ratio"]
+    named = ", ".join(
+        f"{s} {res.rollout_by_split[s]['median_ratio']:.2f}, p = {res.rollout_by_split[s]['p_smaller_than_test']:.2g}"
+        for s in res.memorised
+    )
     return [
-        f"**Memorised:** the rollout/z_t ratio of the {' and '.join(res.memorised)} attempts ({named}) is far "
+        f"**Memorised:** the rollout/z_t ratios of the {' and '.join(res.memorised)} attempts (median {named}) are "
         f"below the test attempts' ({test:.2f}): the world model learned the futures of those episodes, so "
         "the cross-validation, which pools them, overstates what the guard does on new episodes. Read the "
         "held-out test split, or train the world model without those episodes."

@@ -172,11 +172,13 @@ def test_a_split_whose_futures_the_world_model_reproduces_is_flagged_as_memorise
     )
     res = evaluate_guard(wm, _probe(wm, learned), learned, cfg, variants=[])
     assert res.memorised == ["train"]
-    assert res.rollout_by_split["train"]["ratio"] < 1e-6 < res.rollout_by_split["test"]["ratio"]
-    assert res.rollout_by_split["test"]["attempts"] == 30
+    by_split = res.rollout_by_split
+    assert by_split["train"]["median_ratio"] < 1e-6 < by_split["test"]["median_ratio"]
+    assert by_split["train"]["p_smaller_than_test"] < 1e-6 and by_split["val"]["p_smaller_than_test"] > 0.01
+    assert by_split["test"]["attempts"] == 30 and "p_smaller_than_test" not in by_split["test"]
     report = render_markdown(res, {})
     cv_part = report.split("## Cross-validation")[1]
-    assert "**Memorised:** the rollout/z_t ratio of the train attempts" in cv_part
+    assert "**Memorised:** the rollout/z_t ratios of the train attempts" in cv_part
 
     alike = Splits(**{s: with_future(p, False, i) for i, (s, p) in enumerate(splits.present().items())})
     res = evaluate_guard(wm, _probe(wm, alike), alike, cfg, variants=[])
