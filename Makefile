@@ -6,6 +6,8 @@ PY := $(VENV)/bin/python
 # lerobot 0.6 needs Python 3.12: the first of pyenv's 3.12, ~/.pyenv/versions/3.12*, python3.12 that runs.
 PYTHON312 ?= $(shell for p in "$$(pyenv prefix 3.12.1 2>/dev/null)/bin/python" $(HOME)/.pyenv/versions/3.12*/bin/python "$$(command -v python3.12)"; do "$$p" -c 'import sys; assert sys.version_info[:2] == (3, 12)' 2>/dev/null && { echo "$$p"; break; }; done)
 DEMO_DIR ?= outputs/demo
+# pytest-xdist workers of `make test` (tests are grouped by file; 0 runs the suite in this one process).
+TEST_WORKERS ?= 2
 
 .PHONY: setup test demo lint bench clean-venv
 
@@ -15,14 +17,14 @@ $(VENV)/.installed: pyproject.toml
 	  echo "warning: could not install ffmpeg; lerobot will fall back to PyAV"; }
 	@test -n "$(PYTHON312)" || { echo "error: Python 3.12 not found (pyenv install 3.12 or set PYTHON312=/path/to/python3.12)"; exit 1; }
 	@test -x $(PY) || $(PYTHON312) -m venv $(VENV)
-	$(PY) -m pip install -q -U pip 'setuptools>=69.0.3' wheel
+	$(PY) -m pip install -q -U pip 'setuptools>=69.0.3,<82' wheel
 	$(PY) -m pip install -q -e '.[sim,dev]'
 	@touch $@
 
 setup: $(VENV)/.installed
 
 test: setup
-	MUJOCO_GL=egl HF_HUB_OFFLINE=1 $(PY) -m pytest -q
+	MUJOCO_GL=egl HF_HUB_OFFLINE=1 $(PY) -m pytest -q -n $(TEST_WORKERS) --dist loadfile
 
 lint: setup
 	$(VENV)/bin/ruff check . && $(VENV)/bin/ruff format --check .
