@@ -156,14 +156,14 @@ split's with one-sided Mann-Whitney p below this: the world model predicts those
 those of new ones."""
 
 
-def error_ratios_at_k(world_model, attempts) -> np.ndarray:
-    """(N',) per attempt with a frame K steps ahead: the rollout's MSE to the real z_{t+K} over z_t's."""
-    future = attempts.future_latent()  # (N, D), NaN past an episode end
+def errors_at_k(world_model, attempts) -> tuple[np.ndarray, np.ndarray]:
+    """(N',), (N',) per attempt with a frame K steps ahead: the rollout's and z_t's MSE to the real z_{t+K}."""
+    future = attempts.future_latent().astype(np.float64)  # (N, D), NaN past an episode end
     keep = ~np.isnan(future).any(axis=1)
     future = future[keep]
     rollout = attempts.predicted_latent(world_model)[keep]  # (N', D)
     persistence = attempts.current_latent()[keep]
-    return ((rollout - future) ** 2).mean(1) / np.maximum(((persistence - future) ** 2).mean(1), 1e-12)
+    return ((rollout - future) ** 2).mean(1), ((persistence - future) ** 2).mean(1)
 
 
 def rollout_error_by_split(world_model, splits: Splits) -> dict[str, dict[str, float]]:
@@ -172,15 +172,17 @@ def rollout_error_by_split(world_model, splits: Splits) -> dict[str, dict[str, f
     train and val, the one-sided Mann-Whitney p that their ratios are smaller than the test split's."""
     ratios, out = {}, {}
     for split, feats in splits.present().items():
-        err = rollout_error(world_model, feats)
-        if err is None or not err["count"][-1]:
+        if feats.future is None:
             continue
-        ratios[split] = error_ratios_at_k(world_model, feats)
+        rollout, persistence = errors_at_k(world_model, feats)  # (N',), (N',)
+        if not len(rollout):
+            continue
+        ratios[split] = rollout / np.maximum(persistence, 1e-12)
         out[split] = {
-            "rollout_mse_at_k": err["rollout"][-1],
-            "persistence_mse_at_k": err["persistence"][-1],
+            "rollout_mse_at_k": float(rollout.mean()),
+            "persistence_mse_at_k": float(persistence.mean()),
             "median_ratio": float(np.median(ratios[split])),
-            "attempts": int(err["count"][-1]),
+            "attempts": len(rollout),
         }
     for split in (s for s in out if s != "test" and "test" in out):
         test = mannwhitneyu(ratios[split], ratios["test"], alternative="less")

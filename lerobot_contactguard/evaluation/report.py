@@ -274,12 +274,11 @@ def memorisation_section(res: EvaluationResults) -> list[str]:
             f"| {split} | {e['attempts']} | {e['rollout_mse_at_k']:.4f} | {e['persistence_mse_at_k']:.4f} | "
             f"{e['median_ratio']:.2f} | {'' if p is None else f'{p:.3g}'} |"
         )
-    warning = memorisation_warning(res)
-    return [*lines, *(["", *warning] if warning else [])]
+    return [*lines, *memorisation_warning(res)]
 
 
 def memorisation_warning(res: EvaluationResults) -> list[str]:
-    """One line when some split reads as memorised, for the rollout and the cross-validation sections."""
+    """A blank line and a warning when some split reads as memorised (for the rollout and the CV sections)."""
     if not res.memorised:
         return []
     test = res.rollout_by_split["test"]["median_ratio"]
@@ -288,10 +287,11 @@ def memorisation_warning(res: EvaluationResults) -> list[str]:
         for s in res.memorised
     )
     return [
+        "",
         f"**Memorised:** the rollout/z_t ratios of the {' and '.join(res.memorised)} attempts (median {named}) are "
         f"below the test attempts' ({test:.2f}): the world model learned the futures of those episodes, so "
         "the cross-validation, which pools them, overstates what the guard does on new episodes. Read the "
-        "held-out test split, or train the world model without those episodes."
+        "held-out test split, or train the world model without those episodes.",
     ]
 
 
@@ -317,8 +317,7 @@ def cv_section(res: EvaluationResults) -> list[str]:
             else ""
         )
         lines.append(f"| {row.name} | {row.mean:.3f} +- {row.std:.3f} | {ci_text} |")
-    warning = memorisation_warning(res)
-    return lines + (["", *warning] if warning else [])
+    return [*lines, *memorisation_warning(res)]
 
 
 def render_markdown(res: EvaluationResults, figures: dict[str, str]) -> str:
