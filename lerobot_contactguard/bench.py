@@ -233,6 +233,11 @@ def _weight_bytes_per_step(policy: ContactGuardWMPolicy, itemsize: int) -> int:
     return itemsize * sum(t.numel() for t in (*(t for b in weights.blocks for t in b), *weights.head))
 
 
+def _sig(x: float, digits: int = 3) -> float:
+    """``x`` rounded to ``digits`` significant figures (a rate of a tiny model stays above zero)."""
+    return float(f"{x:.{digits}g}")
+
+
 def _rel_error(z: torch.Tensor, ref: torch.Tensor) -> float:
     """Largest ||z - ref|| / ||ref|| over the rows (latents) of ``ref``."""
     return float(((z.float() - ref).norm(dim=-1) / ref.norm(dim=-1).clamp_min(1e-12)).max())
@@ -267,8 +272,8 @@ def bench_training(cfg: BenchConfig) -> list[dict]:
                 "batch_size": batch_size,
                 "image_size": policy_cfg.image_size,
                 "step_ms": round(step_ms, 1),
-                "windows_per_s": round(1e3 * windows / step_ms, 1),
-                "frames_per_s": round(1e3 * batch_size * frames * cfg.cameras / step_ms, 1),
+                "windows_per_s": _sig(1e3 * windows / step_ms),
+                "frames_per_s": _sig(1e3 * batch_size * frames * cfg.cameras / step_ms),
             }
         )
     return rows
@@ -359,10 +364,10 @@ def bench_rollout(cfg: BenchConfig) -> list[dict]:
                         "rollout_ms": round(ms, 3),
                         "cpu_ms": round(cpu_ms, 3),
                         "total_ms": round(enc + ms, 3),
-                        "x_vs_eager": round(eager_ms[horizon] / ms, 2) if eager_ms.get(horizon) else "",
-                        "weight_GB_s": round(moved / ms / 1e6, 2),
-                        "GFLOP_s": round(flops / ms / 1e6, 2),
-                        "max_rel_err": float(f"{err:.3g}"),
+                        "x_vs_eager": _sig(eager_ms[horizon] / ms) if eager_ms.get(horizon) else "",
+                        "weight_GB_s": _sig(moved / ms / 1e6),
+                        "GFLOP_s": _sig(flops / ms / 1e6),
+                        "max_rel_err": _sig(err),
                     }
                 )
         base_ms = encode_ms["fp32"][0]
@@ -377,10 +382,10 @@ def bench_rollout(cfg: BenchConfig) -> list[dict]:
                     "image_size": size,
                     "encode_ms": round(ms, 3),
                     "cpu_ms": round(cpu_ms, 3),
-                    "x_vs_fp32": round(base_ms / ms, 2),
-                    "GFLOP": round(encode_flops / 1e9, 3),
-                    "GFLOP_s": round(encode_flops / ms / 1e6, 2),
-                    "max_rel_err": float(f"{_rel_error(fn(images)[0], z_ref[0]):.3g}"),
+                    "x_vs_fp32": _sig(base_ms / ms),
+                    "GFLOP": _sig(encode_flops / 1e9),
+                    "GFLOP_s": _sig(encode_flops / ms / 1e6),
+                    "max_rel_err": _sig(_rel_error(fn(images)[0], z_ref[0])),
                 }
             )
     return rows

@@ -132,6 +132,8 @@ def test_nothing_is_imported_or_logged_when_visualization_is_off(
     monkeypatch.setitem(sys.modules, "rerun", fake)
     run(policy, pre, post, frames, 30)
     assert calls == [] and policy.viewer.logged == 0
+    second = [r for r in log_records(policy) if r["record"] == "decision" and r["episode"] == 1]
+    assert second  # the guard decided in the second run too, only nothing was shown
 
 
 def test_a_failing_viewer_never_reaches_the_control_loop(
