@@ -9,7 +9,7 @@ Read from lerobot 0.6.1 (``lerobot/robots/so_follower/so_follower.py``, whose ``
 mirrored reads the other way round: ``--trigger.closed_below=false``).
 """
 
-from lerobot_contactguard.robots.presets import TriggerPreset
+from lerobot_contactguard.robots.presets import RobotPreset, TriggerPreset
 
 MOTORS = ("shoulder_pan", "shoulder_lift", "elbow_flex", "wrist_flex", "wrist_roll", "gripper")
 ACTION_NAMES = tuple(f"{motor}.pos" for motor in MOTORS)
@@ -22,6 +22,14 @@ GRIPPER_CLOSE_THRESHOLD = 15.0
 command is ~30-40, a closed command ~1 while the fingers rest on an object (measured ~10) and ~2 when closing
 empty: 15 lies below every open command and above every closed one, also a closed command that followed the
 object's measured width (~10). The Piper's threshold (50) would take this open gripper for closed."""
+
+GRIPPER_OPEN = 100.0
+"""``gripper.pos`` of the hold action: 100, the open end of the calibrated range (``range_max``), as lerobot's
+0 = closed convention has it; wider than a teleoperated open command (~30-50), so a held gripper is clear of the
+object it did not close on."""
+
+FPS = 30.0
+"""The control rate of lerobot-record on these arms (its default ``--dataset.fps``)."""
 
 GRIPPER_HYSTERESIS = 10.0
 """Opening margin: a closure counts once ``gripper.pos`` was above 25, five below the lowest open command
@@ -58,4 +66,15 @@ KOCH_TRIGGER = _arm_trigger("koch", "Koch v1.x follower (koch_follower), gripper
 squeezes it towards 0 (lerobot's 0 = closed). Closed below 15, armed above 25, as the SO arms; not yet
 checked on a Koch recording here."""
 
-PRESETS = (SO100_TRIGGER, SO101_TRIGGER, KOCH_TRIGGER)
+
+
+def _arm(name: str, robot_type: str) -> RobotPreset:
+    """The robot preset (hold action, action names) of one of these arms; its trigger preset has its name."""
+    return RobotPreset(name, robot_type, ACTION_NAMES, (GRIPPER,), GRIPPER_OPEN, name, FPS)
+
+
+SO100 = _arm("so100", "so100_follower")
+SO101 = _arm("so101", "so101_follower")
+KOCH = _arm("koch", "koch_follower")
+
+PRESETS = (SO100_TRIGGER, SO101_TRIGGER, KOCH_TRIGGER, SO100, SO101, KOCH)

@@ -55,7 +55,8 @@ class RobotPreset:
 
     Attributes:
         name: preset name (key of ``ROBOT_PRESETS``).
-        robot_type: the lerobot robot type that drives it (``piper_follower``), or ``""`` for a layout.
+        robot_type: the lerobot robot type that drives it (``--robot.type``, e.g. ``piper_follower``), or ``""``
+            for a layout.
         action_names: the robot's action names, in the order policies output them.
         gripper_names: the gripper actions among ``action_names``.
         gripper_open: gripper command of a fully open gripper (robot units).

@@ -13,6 +13,7 @@ from guarded.builders import (
     PIPER_NAMES,
     TOP,
     frames_of,
+    make_robot_dataset,
     piper_trigger,
     tiny_act,
     tiny_diffusion,
@@ -280,3 +281,48 @@ def test_long_closed_loop_keeps_memory_and_latency_flat(piper_dataset, tmp_path)
     assert rss[1] - rss[0] < 50, f"peak RSS grew {rss[1] - rss[0]:.0f} MiB over 2500 ticks"
     summary = policy.log.summary()
     assert summary["decisions"] == len(decided) and summary["max_latency_ms"] >= summary["mean_latency_ms"]
+
+
+@pytest.mark.parametrize("arm", ["so100", "so101", "koch"])
+def test_lerobot_arm_presets_hold_at_the_open_end(arm, tmp_path_factory, tmp_path):
+    """Diffusion on an SO-100 / SO-101 / Koch layout (lerobot's six ``<motor>.pos`` actions, gripper 0..100 with
+    0 = closed, opened to ~35 as teleoperated), its chunks closing 4 steps ahead: a failing guard's hold keeps
+    the joints and opens the gripper to 100; a policy with another robot's actions is refused, naming the
+    difference."""
+    from lerobot_contactguard.robots import ROBOT_PRESETS
+    from lerobot_contactguard.robots.trigger import GripperTrigger
+
+    preset = ROBOT_PRESETS[arm]
+    names = list(preset.action_names)
+    gripper = names.index("gripper.pos")
+    dataset = make_robot_dataset(
+        tmp_path_factory.mktemp(arm) / "ds", names, {"top": (32, 40)}, gripper_open=35.0
+    )
+    base, pre, post = tiny_diffusion(dataset)
+    world_model = tiny_world_model(cameras=[TOP], action_names=names, stats=dataset.meta.stats)
+    guard = tiny_guard(world_model, "fail", GripperTrigger.from_preset(arm, names), **GUARD_TIMING)
+    log = tmp_path / "log.jsonl"
+    policy = GuardedPolicy(
+        base, guard, "hold", preprocessor=pre, postprocessor=post, robot_preset=arm, decision_log=str(log)
+    )
+    noise = torch.zeros(1, 16, len(names))  # open 5 steps, then closed (clipped to the min-max range)
+    noise[0, :5, gripper], noise[0, 5:, gripper] = 3.0, -3.0
+    frames = frames_of(dataset, [TOP, "observation.state"])
+    policy.reset()
+    torch.manual_seed(123)
+    actions = torch.stack(
+        [post(policy.select_action(pre(dict(frames[t % len(frames)])), noise=noise))[0] for t in range(40)]
+    )
+    vetoes = [r for r in records(policy) if r["verdict"] == "abort" and r["tick"] > 0]
+    assert vetoes, "the chunks must close the gripper for the test to mean anything"
+    for t in {r["tick"] for r in vetoes}:
+        assert actions[t, gripper] == pytest.approx(100.0, abs=1e-3)
+        assert torch.allclose(actions[t, :gripper], actions[t - 1, :gripper], atol=1e-3)
+    assert not (actions[:, gripper] < 15.0).any()  # never closed
+    other = [n.replace("shoulder_pan", "base_yaw") for n in names]  # a guard and policy of another arm
+    world_model = tiny_world_model(cameras=[TOP], action_names=other, stats=dataset.meta.stats)
+    guard = tiny_guard(world_model, "fail", GripperTrigger.from_preset(arm, other), **GUARD_TIMING)
+    with pytest.raises(ValueError, match=rf"the '{arm}' preset expects .*missing \['shoulder_pan.pos'"):
+        GuardedPolicy(
+            base, guard, preprocessor=pre, postprocessor=post, robot_preset=arm, action_feature_names=other
+        )

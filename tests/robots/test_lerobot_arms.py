@@ -4,10 +4,11 @@ import draccus
 import numpy as np
 import pytest
 from lerobot.motors import MotorNormMode
+from lerobot.robots import RobotConfig
 from lerobot.robots.koch_follower import KochFollower, KochFollowerConfig
 from lerobot.robots.so_follower import SO100Follower, SO100FollowerConfig, SO101Follower, SO101FollowerConfig
 
-from lerobot_contactguard.robots import TRIGGER_PRESETS
+from lerobot_contactguard.robots import ROBOT_PRESETS, TRIGGER_PRESETS
 from lerobot_contactguard.robots.lerobot_arms import ACTION_NAMES, KOCH_TRIGGER, SO100_TRIGGER, SO101_TRIGGER
 from lerobot_contactguard.robots.trigger import GripperTrigger, TriggerConfig
 
@@ -59,6 +60,20 @@ def test_presets_read_the_gripper_of_lerobots_followers(arm):
     assert trigger.gripper_names == ("gripper.pos",) and trigger.gripper_indices == (5,)
     assert (trigger.close_threshold, trigger.hysteresis, trigger.closed_below) == (15.0, 10.0, True)
     assert GripperTrigger.from_preset(name).gripper_indices == (5,)  # no names: lerobot's motor order
+
+
+def test_robot_presets_name_the_followers_actions_and_type(arm):
+    name, follower = arm
+    preset = ROBOT_PRESETS[name]
+    assert preset.robot_type == f"{name}_follower"  # --robot.type, lerobot's registered name
+    assert RobotConfig.get_choice_class(preset.robot_type) is ARMS[name][1]
+    assert preset.action_names == tuple(follower.action_features) and preset.trigger_preset == name
+    current = {n: float(i) for i, n in enumerate(follower.action_features)} | {"gripper.pos": 1.0}
+    hold = preset.hold_action(current)
+    assert hold["gripper.pos"] == 100.0  # the open end of the calibrated range
+    assert [hold[n] for n in ACTION_NAMES[:5]] == [0.0, 1.0, 2.0, 3.0, 4.0]
+    trigger = GripperTrigger.from_preset(name, ACTION_NAMES)
+    assert hold["gripper.pos"] > trigger.open_level  # a hold re-arms the trigger
 
 
 @pytest.mark.parametrize("name", sorted(OPEN))

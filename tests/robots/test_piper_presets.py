@@ -25,7 +25,7 @@ def follower(monkeypatch):
 def test_piper_preset_names_the_plugins_actions(follower):
     assert tuple(follower.action_features) == PIPER.action_names
     assert PIPER.robot_type == follower.name == "piper_follower"
-    assert set(ROBOT_PRESETS) == {"piper", "piper_dual"}
+    assert ROBOT_PRESETS["piper"] is PIPER
 
 
 def test_hold_keeps_the_joints_and_opens_the_gripper(follower):

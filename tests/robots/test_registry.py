@@ -21,7 +21,7 @@ PRESETS = (TriggerPreset("ur5", ("finger.pos",), 0.2, False, 0.05, None, "a test
 
 def test_every_robot_files_presets_are_registered():
     assert set(TRIGGER_PRESETS) == {"aloha_sim", "custom", "koch", "piper", "piper_dual", "so100", "so101"}
-    assert set(ROBOT_PRESETS) == {"piper", "piper_dual"}
+    assert set(ROBOT_PRESETS) == {"koch", "piper", "piper_dual", "so100", "so101"}
     assert all(name == preset.name for name, preset in TRIGGER_PRESETS.items())
     assert all(robot.trigger_preset in TRIGGER_PRESETS for robot in ROBOT_PRESETS.values())
 
