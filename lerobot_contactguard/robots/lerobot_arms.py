@@ -67,7 +67,6 @@ squeezes it towards 0 (lerobot's 0 = closed). Closed below 15, armed above 25, a
 checked on a Koch recording here."""
 
 
-
 def _arm(name: str, robot_type: str) -> RobotPreset:
     """The robot preset (hold action, action names) of one of these arms; its trigger preset has its name."""
     return RobotPreset(name, robot_type, ACTION_NAMES, (GRIPPER,), GRIPPER_OPEN, name, FPS)
