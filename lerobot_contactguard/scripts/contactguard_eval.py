@@ -20,14 +20,13 @@ from lerobot_contactguard.attempts.labels import LabelConfig
 from lerobot_contactguard.evaluation.ablations import AblationConfig
 from lerobot_contactguard.evaluation.baselines import SINGLE_VIEW, WITH_STATE, BaselineConfig
 from lerobot_contactguard.evaluation.cross_validation import CVConfig
-from lerobot_contactguard.evaluation.data import load_split
-from lerobot_contactguard.evaluation.evaluate import EvaluationConfig, WorldModelVariant, evaluate_guard
-from lerobot_contactguard.evaluation.held_out import SPLIT_NAMES, Splits, ThresholdConfig
+from lerobot_contactguard.evaluation.data import check_held_out, load_splits, load_variants
+from lerobot_contactguard.evaluation.evaluate import EvaluationConfig, evaluate_guard
+from lerobot_contactguard.evaluation.held_out import ThresholdConfig
 from lerobot_contactguard.evaluation.report import EvaluationResults, write_outputs
 from lerobot_contactguard.guard import ContactGuard
 from lerobot_contactguard.scripts.cli import cli_main
 from lerobot_contactguard.version import __version__
-from lerobot_contactguard.world_model import load_world_model
 
 logger = logging.getLogger("contactguard-eval")
 
@@ -83,62 +82,19 @@ class EvalConfig:
         return EvaluationConfig(threshold, self.baselines, self.ablations, self.cv)
 
 
-def load_splits(cfg: EvalConfig, world_model, guard: ContactGuard) -> Splits:
-    """Every given split's labelled attempts, encoded by `world_model` with the guard's trigger and offsets."""
-    roots = {"test": cfg.test, "train": cfg.train, "val": cfg.val}
-    k_pre, horizon = guard.config.k_pre, guard.config.horizon
-    return Splits(
-        **{
-            name: load_split(
-                roots[name], world_model, guard.trigger, k_pre, horizon, cfg.labels, cfg.future_frames
-            )
-            for name in SPLIT_NAMES
-            if roots[name]
-        }
-    )
-
-
-def load_variants(cfg: EvalConfig, guard: ContactGuard) -> list[WorldModelVariant]:
-    """The single-view and with-state world models, encoded on the same datasets, or why they are absent."""
-    variants = []
-    for name, path in (
-        (SINGLE_VIEW, cfg.baselines.single_view_world_model),
-        (WITH_STATE, cfg.baselines.state_world_model),
-    ):
-        if path is None:
-            variants.append(
-                WorldModelVariant(name, reason=f"no checkpoint given (--baselines.{_flag(name)})")
-            )
-            continue
-        world_model = load_world_model(path, device=cfg.device)
-        variants.append(WorldModelVariant(name, world_model, load_splits(cfg, world_model, guard)))
-    return variants
-
-
-def _flag(name: str) -> str:
-    return "single_view_world_model" if name == SINGLE_VIEW else "state_world_model"
-
-
-def check_held_out(cfg: EvalConfig, guard: ContactGuard) -> None:
-    """Refuse a --test root that the guard's probe was fit or thresholded on (guard.json records them)."""
-    fitted = guard.metadata.probe_training
-    used = {name: fitted.get(f"{name}_root") for name in ("train", "val")}
-    for root in cfg.test:
-        for name, other in used.items():
-            if other and Path(other).resolve() == Path(root).resolve():
-                raise ValueError(
-                    f"--test={root} is the guard's {name} split (guard.json probe_training.{name}_root): its "
-                    "attempts are not held out, so the report would overstate the guard; pass the test split."
-                )
-
-
 def run(cfg: EvalConfig) -> EvaluationResults:
     guard = ContactGuard.from_pretrained(cfg.guard, device=cfg.device)
-    check_held_out(cfg, guard)
+    check_held_out(guard, cfg.test)
     logger.info(
         "guard %s: tau=%.3f, k_pre=%d, K=%d", cfg.guard, guard.tau, guard.config.k_pre, guard.config.horizon
     )
-    splits = load_splits(cfg, guard.world_model, guard)
+    roots = {"test": cfg.test, "train": cfg.train, "val": cfg.val}
+    splits = load_splits(roots, guard.world_model, guard, cfg.labels, cfg.future_frames)
+    checkpoints = {
+        SINGLE_VIEW: cfg.baselines.single_view_world_model,
+        WITH_STATE: cfg.baselines.state_world_model,
+    }
+    variants = load_variants(checkpoints, roots, guard, cfg.labels, cfg.future_frames, cfg.device)
     provenance = {
         "package_version": __version__,
         "guard": str(cfg.guard),
@@ -152,9 +108,7 @@ def run(cfg: EvalConfig) -> EvaluationResults:
         },
         "labels": cfg.labels.source,
     }
-    results = evaluate_guard(
-        guard.world_model, guard.probe, splits, cfg.evaluation(), load_variants(cfg, guard), provenance
-    )
+    results = evaluate_guard(guard.world_model, guard.probe, splits, cfg.evaluation(), variants, provenance)
     paths = write_outputs(results, Path(cfg.output_dir))
     for name, path in paths.items():
         logger.info("wrote %s: %s", name, path)
