@@ -19,6 +19,7 @@ from lerobot_contactguard.attempts.extract import (
     extract_attempts,
 )
 from lerobot_contactguard.attempts.labels import LabelConfig, label_attempts
+from lerobot_contactguard.robots.presets import check_action_names
 from lerobot_contactguard.robots.trigger import GripperTrigger, TriggerConfig
 
 logger = logging.getLogger(__name__)
@@ -80,7 +81,12 @@ def find_attempts(
     """
     dataset = source.load()
     if action_names is not None:
-        check_action_names(dataset, action_names)
+        check_action_names(
+            dataset.meta.names.get("action") or [],
+            action_names,
+            f"the dataset {dataset.root}",
+            "the world model",
+        )
     if isinstance(trigger, TriggerConfig):
         trigger = trigger.build(dataset.meta.names.get("action"))
     attempts, skipped = extract_attempts(dataset, trigger, k_pre, n_context, horizon)
@@ -103,12 +109,3 @@ def find_attempts(
         len(skipped),
     )
     return found
-
-
-def check_action_names(dataset: LeRobotDataset, expected: Sequence[str]) -> None:
-    """Raises unless the dataset's action names are ``expected`` (a world model's), in order."""
-    names = list(dataset.meta.names.get("action") or [])
-    if names != list(expected):
-        raise ValueError(
-            f"{dataset.root} has actions {names}; the world model was trained on {list(expected)}"
-        )

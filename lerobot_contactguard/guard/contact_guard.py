@@ -31,6 +31,7 @@ from lerobot.utils.constants import OBS_STATE
 from torch import Tensor
 
 from ..probe import FailureProbe
+from ..robots.presets import check_action_names
 from ..robots.trigger import GripperTrigger
 from ..world_model import ContactGuardWMPolicy
 from ..world_model.fast import check_path, make_encoder, make_rollout
@@ -309,18 +310,7 @@ class ContactGuard:
                 f"{whose} lacks camera(s) {missing} that the guard's world model needs ({self.camera_keys}); "
                 f"its cameras are {keys}."
             )
-        if len(action_names) != len(self.action_names):
-            raise ValueError(
-                f"{whose} has {len(action_names)} action values, the guard's world model judges "
-                f"{len(self.action_names)}: {self.action_names}."
-            )
-        if list(action_names) != self.action_names:
-            absent = [n for n in self.action_names if n not in action_names]
-            extra = [n for n in action_names if n not in self.action_names]
-            detail = f"lacks {absent} and has {extra}" if absent or extra else "same names, other order"
-            raise ValueError(
-                f"{whose}'s actions {list(action_names)} differ from the guard's {self.action_names} ({detail})."
-            )
+        check_action_names(action_names, self.action_names, whose, "the guard's world model")
 
     # ----- observation ---------------------------------------------------------------------------------------
     def _encode(self, observation: Mapping[str, Any]) -> Tensor:

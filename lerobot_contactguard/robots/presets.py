@@ -4,7 +4,7 @@ Every robot file of this package builds its presets from these classes and lists
 ``lerobot_contactguard.robots`` collects them into ``TRIGGER_PRESETS`` and ``ROBOT_PRESETS``.
 """
 
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -86,17 +86,9 @@ class RobotPreset:
         """Positions of the grippers in ``action_names``."""
         return tuple(self.action_names.index(g) for g in self.gripper_names)
 
-    def check_action_names(self, names: list[str] | tuple[str, ...], whose: str) -> None:
+    def check_action_names(self, names: Sequence[str], whose: str) -> None:
         """Raises naming the differences when ``names`` are not this robot's action names in order."""
-        if tuple(names) == self.action_names:
-            return
-        missing = [n for n in self.action_names if n not in names]
-        extra = [n for n in names if n not in self.action_names]
-        detail = f"missing {missing}, unknown {extra}" if missing or extra else "same names, other order"
-        raise ValueError(
-            f"{whose} has actions {list(names)}, the {self.name!r} preset expects {list(self.action_names)} "
-            f"({detail})."
-        )
+        check_action_names(names, self.action_names, whose, f"the {self.name!r} preset")
 
     def hold_action(self, current: Mapping[str, float]) -> dict[str, float]:
         """The hold (and pause) action: every joint where ``current`` has it, every gripper open."""
@@ -112,3 +104,25 @@ class RobotPreset:
         held = np.array(current, dtype=np.float64, copy=True)
         held[list(self.gripper_indices)] = self.gripper_open
         return held
+
+
+def check_action_names(
+    names: Sequence[str], expected: Sequence[str], whose: str, expected_whose: str
+) -> None:
+    """Raises ValueError unless ``names``, the actions of ``whose`` (a dataset, a policy, a robot), are
+    ``expected``, those of ``expected_whose`` (a world model, a preset), in order, naming the difference: the
+    count, the names missing and unknown, or the order. The one action-name check of the package."""
+    names, expected = list(names), list(expected)
+    if names == expected:
+        return
+    whose = f"{whose[:1].upper()}{whose[1:]}"
+    if len(names) != len(expected):
+        raise ValueError(
+            f"{whose} has {len(names)} action values {names}, {expected_whose} {len(expected)}: {expected}."
+        )
+    missing = [n for n in expected if n not in names]
+    unknown = [n for n in names if n not in expected]
+    detail = f"lacks {missing} and has {unknown}" if missing or unknown else "same names, other order"
+    raise ValueError(
+        f"{whose}'s actions {names} differ from those of {expected_whose}: {expected} ({detail})."
+    )

@@ -44,7 +44,9 @@ def test_labelled_leaves_out_the_attempts_the_source_cannot_label(grasp_dataset,
 
 def test_a_dataset_with_other_actions_or_no_closures_is_refused(grasp_dataset, tmp_path):
     names = grasp_dataset.meta.names["action"]
-    with pytest.raises(ValueError, match=r"has actions .*; the world model was trained on \['a0'\]"):
+    with pytest.raises(
+        ValueError, match=r"The dataset .* has 7 action values .*, the world model 1: \['a0'\]"
+    ):
         find_attempts(DatasetSource(root=grasp_dataset.root), PIPER, LabelConfig(), action_names=["a0"])
     assert find_attempts(DatasetSource(root=grasp_dataset.root), PIPER, LabelConfig(), action_names=names)
     blobs = make_dataset(tmp_path / "blobs", n_episodes=1, action_dim=7, cameras=("top",))

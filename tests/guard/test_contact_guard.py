@@ -359,7 +359,7 @@ def test_check_compatible_names_missing_cameras_and_differing_actions(guard):
         guard.check_compatible(CAMERAS, renamed, whose="The robot")
     with pytest.raises(ValueError, match="same names, other order"):
         guard.check_compatible(CAMERAS, ACTION_NAMES[::-1])
-    with pytest.raises(ValueError, match="has 13 action values, the guard's world model judges 14"):
+    with pytest.raises(ValueError, match=r"The input has 13 action values .*, the guard's world model 14"):
         guard.check_compatible(CAMERAS, ACTION_NAMES[:13])
 
 

@@ -322,7 +322,7 @@ def test_lerobot_arm_presets_hold_at_the_open_end(arm, tmp_path_factory, tmp_pat
     other = [n.replace("shoulder_pan", "base_yaw") for n in names]  # a guard and policy of another arm
     world_model = tiny_world_model(cameras=[TOP], action_names=other, stats=dataset.meta.stats)
     guard = tiny_guard(world_model, "fail", GripperTrigger.from_preset(arm, other), **GUARD_TIMING)
-    with pytest.raises(ValueError, match=rf"the '{arm}' preset expects .*missing \['shoulder_pan.pos'"):
+    with pytest.raises(ValueError, match=rf"those of the '{arm}' preset: .*lacks \['shoulder_pan.pos'\]"):
         GuardedPolicy(
             base, guard, preprocessor=pre, postprocessor=post, robot_preset=arm, action_feature_names=other
         )

@@ -46,7 +46,7 @@ def test_dual_layout_matches_the_dual_trigger_and_names_differences():
     )
     held = PIPER_DUAL.hold_vector(np.zeros(14))
     assert held[6] == held[13] == 100.0 and np.count_nonzero(held) == 2
-    with pytest.raises(ValueError, match=r"missing \['right_gripper.pos'\]"):
+    with pytest.raises(ValueError, match=r"The policy has 13 action values .*, the 'piper_dual' preset 14"):
         PIPER_DUAL.check_action_names(list(PIPER_DUAL.action_names[:-1]), "The policy")
     with pytest.raises(ValueError, match="other order"):
         PIPER.check_action_names(list(reversed(PIPER.action_names)), "The policy")

@@ -177,7 +177,7 @@ def test_a_dataset_with_other_actions_is_refused(guard_and_data, tmp_path):
     cfg = contactguard_eval.EvalConfig(
         guard=guard, test=[Path(other.root)], labels=LABELS, output_dir=tmp_path / "o"
     )
-    with pytest.raises(ValueError, match="the world model was trained on"):
+    with pytest.raises(ValueError, match=r"The dataset .*other has 5 action values .*, the world model 7"):
         contactguard_eval.run(cfg)
 
 

@@ -2,11 +2,11 @@
 
 import os
 import socket
+import subprocess
+import sys
 
 import pytest
 import torch
-import torch.distributed as dist
-import torch.multiprocessing as mp
 
 from lerobot_contactguard.world_model.sigreg import SIGReg
 
@@ -63,28 +63,40 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
-def _rank_main(rank: int, world: int, port: int, z_full: torch.Tensor, out_dir: str) -> None:
+RANKS = """
+import os, sys
+import torch, torch.distributed as dist, torch.multiprocessing as mp
+from lerobot_contactguard.world_model.sigreg import SIGReg
+
+def rank_main(rank, world, port, out_dir):
     torch.set_num_threads(1)  # forked child: keep OpenMP out of it
     os.environ.update(MASTER_ADDR="127.0.0.1", MASTER_PORT=str(port))
     dist.init_process_group("gloo", rank=rank, world_size=world)
     try:
         reg = SIGReg(directions=64, seed=7).train()
-        z = z_full.chunk(world)[rank].clone().requires_grad_(True)
+        z = torch.load(f"{out_dir}/z_full.pt").chunk(world)[rank].clone().requires_grad_(True)
         value = reg(z)
         value.backward()
         torch.save({"value": value.detach(), "grad": z.grad, "calls": reg.calls}, f"{out_dir}/rank{rank}.pt")
     finally:
         dist.destroy_process_group()
 
+if __name__ == "__main__":
+    world, port, out_dir = int(sys.argv[1]), int(sys.argv[2]), sys.argv[3]
+    mp.start_processes(rank_main, args=(world, port, out_dir), nprocs=world, start_method="fork")
+"""
+"""Two gloo ranks forked from a fresh interpreter (forking this test process is refused once an earlier test
+has run autograd's threads; spawning children that re-import lerobot takes about a minute)."""
+
 
 def test_two_gloo_ranks_equal_the_single_process_global_batch(tmp_path):
     torch.manual_seed(0)
     z_full = torch.randn(96, 16) * 0.7 + 0.2
     world = 2
-    # fork: the children inherit the imported modules instead of re-importing lerobot (spawn: ~1 min)
-    mp.start_processes(
-        _rank_main, args=(world, _free_port(), z_full, str(tmp_path)), nprocs=world, start_method="fork"
-    )
+    torch.save(z_full, tmp_path / "z_full.pt")
+    (tmp_path / "ranks.py").write_text(RANKS)
+    args = [sys.executable, str(tmp_path / "ranks.py"), str(world), str(_free_port()), str(tmp_path)]
+    subprocess.run(args, check=True, timeout=300, env=os.environ | {"OMP_NUM_THREADS": "1"})
 
     single = z_full.clone().requires_grad_(True)
     expected = SIGReg(directions=64, seed=7).train()(single)
