@@ -9,7 +9,8 @@ import math
 from dataclasses import dataclass, fields
 
 from lerobot.configs import PreTrainedConfig
-from lerobot.optim import AdamWConfig
+
+from lerobot_contactguard.run_only_config import RunOnlyConfig
 
 ABORT_MODES = ("hold", "pause_resume", "replan", "stop")
 FAIL_SAFE_VERDICTS = ("abort", "pass")
@@ -99,7 +100,7 @@ class GuardedOptions:
 
 @PreTrainedConfig.register_subclass("contactguard_guarded")
 @dataclass
-class ContactGuardGuardedConfig(PreTrainedConfig, GuardedOptions):
+class ContactGuardGuardedConfig(RunOnlyConfig, PreTrainedConfig, GuardedOptions):
     """A chunked base policy + ContactGuard, with the deployment fields of :class:`GuardedOptions`.
 
     ``input_features`` / ``output_features`` are the base policy's (the composed directory is loaded with the
@@ -110,33 +111,16 @@ class ContactGuardGuardedConfig(PreTrainedConfig, GuardedOptions):
             by them); filled by contactguard-compose. Default None.
     """
 
+    NOT_TRAINED = (
+        "contactguard_guarded is not trained: train the base policy and the world model, fit the probe "
+        "(contactguard-fit), then compose them with contactguard-compose."
+    )
+
     action_feature_names: list[str] | None = None
 
     def __post_init__(self) -> None:
         super().__post_init__()
         self.validate_options()
-
-    # ----- lerobot's data contract: a guarded policy is run, never trained ----------------------------
-    @property
-    def observation_delta_indices(self) -> None:
-        return None
-
-    @property
-    def action_delta_indices(self) -> None:
-        return None
-
-    @property
-    def reward_delta_indices(self) -> None:
-        return None
-
-    def get_optimizer_preset(self) -> AdamWConfig:
-        raise NotImplementedError(
-            "contactguard_guarded is not trained: train the base policy and the world model, fit the probe "
-            "(contactguard-fit), then compose them with contactguard-compose."
-        )
-
-    def get_scheduler_preset(self) -> None:
-        return None
 
     def validate_features(self) -> None:
         """The base policy's features must be there: an action output and at least one camera input."""

@@ -9,10 +9,10 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 from lerobot.configs import FeatureType, NormalizationMode, PolicyFeature, PreTrainedConfig
-from lerobot.optim import AdamWConfig
 from lerobot.utils.constants import ACTION, OBS_ENV_STATE, OBS_IMAGES, OBS_STATE
 
 from lerobot_contactguard.robots.aloha_sim import JOINT_NAMES
+from lerobot_contactguard.run_only_config import RunOnlyConfig
 from lerobot_contactguard.sim.env import ENV_STATE_NAMES
 from lerobot_contactguard.sim.perturbations import PerturbationDistribution
 from lerobot_contactguard.sim.scene import SceneConfig
@@ -35,7 +35,7 @@ def _default_features(scene: SceneConfig) -> tuple[dict[str, PolicyFeature], dic
 
 @PreTrainedConfig.register_subclass("contactguard_scripted")
 @dataclass
-class ContactGuardScriptedConfig(PreTrainedConfig):
+class ContactGuardScriptedConfig(RunOnlyConfig, PreTrainedConfig):
     """The scripted pick policy of the benchmark env ``contactguard_aloha``: not trained, planned.
 
     Each episode it reads the cube pose and the episode seed from ``observation.environment_state``, draws
@@ -54,6 +54,11 @@ class ContactGuardScriptedConfig(PreTrainedConfig):
         action_feature_names: the 14 action names (the benchmark's joints).
         push_to_hub: lerobot's field; nothing to push by default. Default False.
     """
+
+    NOT_TRAINED = (
+        "contactguard_scripted is planned, not trained: run it with lerobot-eval --env.type=contactguard_aloha "
+        "--policy.path=DIR (contactguard-closed-loop writes DIR)."
+    )
 
     n_action_steps: int = 20
     planner: ScriptedPickConfig = field(default_factory=ScriptedPickConfig)
@@ -83,24 +88,6 @@ class ContactGuardScriptedConfig(PreTrainedConfig):
             raise ValueError(
                 f"action_feature_names={self.action_feature_names} must be the benchmark's {list(JOINT_NAMES)}."
             )
-
-    @property
-    def observation_delta_indices(self) -> None:
-        return None
-
-    @property
-    def action_delta_indices(self) -> None:
-        return None
-
-    @property
-    def reward_delta_indices(self) -> None:
-        return None
-
-    def get_optimizer_preset(self) -> AdamWConfig:
-        raise NotImplementedError("contactguard_scripted is planned, not trained.")
-
-    def get_scheduler_preset(self) -> None:
-        return None
 
     def validate_features(self) -> None:
         """The benchmark env's state (14), environment state (5) and action (14) features."""
