@@ -24,6 +24,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from collections.abc import Callable
 from dataclasses import asdict, dataclass, field, fields, is_dataclass
 from pathlib import Path
 
@@ -181,13 +182,19 @@ def _run_and_report(config: ClosedLoopConfig, guard: dict, staging: Path) -> Clo
         "running %d episodes with lerobot-eval, unguarded and %s; results go to %s once complete",
         config.n_episodes, ", ".join(config.abort_modes), config.output_dir,
     )  # fmt: skip
-    for abort_mode in tqdm([None, *config.abort_modes], desc="contactguard-closed-loop", unit="run"):
-        name = abort_mode or UNGUARDED
-        run_dir = staging / RUNS_DIR / name
-        command = lerobot_eval_command(config, policies[name], run_dir, guarded=abort_mode is not None)
-        _run_lerobot_eval(command, run_dir, config.num_threads)
-        results[abort_mode] = read_run(run_dir, abort_mode, lambda seed: config.perturbations.draw(seed)[0])
-        runs[name] = _run_files(staging, run_dir, policies[name], command, guarded=abort_mode is not None)
+    modes = [None, *config.abort_modes]
+    with tqdm(total=config.n_episodes * len(modes), desc="contactguard-closed-loop", unit="episode") as bar:
+        for abort_mode in modes:
+            name = abort_mode or UNGUARDED
+            bar.set_postfix_str(name)
+            run_dir = staging / RUNS_DIR / name
+            command = lerobot_eval_command(config, policies[name], run_dir, guarded=abort_mode is not None)
+            progress = lambda done, start=bar.n: bar.update(start + done - bar.n)  # noqa: E731
+            _run_lerobot_eval(command, run_dir, config.num_threads, progress)
+            results[abort_mode] = read_run(
+                run_dir, abort_mode, lambda seed: config.perturbations.draw(seed)[0]
+            )
+            runs[name] = _run_files(staging, run_dir, policies[name], command, guarded=abort_mode is not None)
     seconds = time.perf_counter() - start
     mode = config.abort_modes[0]
     timelines = closed_loop_timelines(
@@ -275,21 +282,39 @@ def dotted_flags(prefix: str, config: object) -> list[str]:
     return flags
 
 
-def _run_lerobot_eval(command: list[str], run_dir: Path, num_threads: int | None) -> None:
-    """Runs lerobot-eval (as ``python -m lerobot.scripts.lerobot_eval``), its output in lerobot_eval.log;
-    a failure raises RuntimeError with the log's tail."""
+PROGRESS_POLL_S = 1.0
+"""How often a running lerobot-eval's finished episodes are counted (its outcome log's lines; seconds)."""
+
+
+def _run_lerobot_eval(
+    command: list[str], run_dir: Path, num_threads: int | None, episodes_done: Callable[[int], object]
+) -> None:
+    """Runs lerobot-eval (as ``python -m lerobot.scripts.lerobot_eval``), its output in lerobot_eval.log,
+    telling ``episodes_done`` how many episodes it has finished (the env's outcome log) as they finish; a
+    failure raises RuntimeError with the log's tail; an interrupt stops it."""
     run_dir.mkdir(parents=True, exist_ok=True)
     env = dict(os.environ)
     if num_threads is not None:
         env["OMP_NUM_THREADS"] = env["MKL_NUM_THREADS"] = str(num_threads)
-    log = run_dir / "lerobot_eval.log"
+    log, outcomes = run_dir / "lerobot_eval.log", run_dir / OUTCOME_LOG
     argv = [sys.executable, "-m", "lerobot.scripts.lerobot_eval", *command[1:]]
-    with log.open("w") as out:
-        code = subprocess.run(argv, stdout=out, stderr=subprocess.STDOUT, env=env).returncode
-    if code != 0:
+    count = lambda: len(outcomes.read_text().splitlines()) if outcomes.is_file() else 0  # noqa: E731
+    with (
+        log.open("w") as out,
+        subprocess.Popen(argv, stdout=out, stderr=subprocess.STDOUT, env=env) as process,
+    ):
+        try:
+            while process.poll() is None:
+                time.sleep(PROGRESS_POLL_S)
+                episodes_done(count())
+        except BaseException:
+            process.kill()
+            raise
+    episodes_done(count())
+    if process.returncode != 0:
         tail = "\n".join(log.read_text().splitlines()[-15:])
         raise RuntimeError(
-            f"lerobot-eval exited with {code} ({' '.join(command)}); last lines of {log}:\n{tail}"
+            f"lerobot-eval exited with {process.returncode} ({' '.join(command)}); last lines of {log}:\n{tail}"
         )
 
 

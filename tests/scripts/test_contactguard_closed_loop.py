@@ -46,6 +46,9 @@ def test_the_command_runs_every_abort_mode_and_writes_the_report(tmp_path):
         assert {d["abort_mode"] for d in decisions} == {mode} and len(decisions) == m["decisions"]
         assert [r["record"] for r in records if r["record"] != "decision"] == ["episode", "summary"]
     assert "| `hold` |" in proc.stdout and (out / "closed_loop.png").is_file()
+    progress = [line for line in proc.stderr.replace("\r", "\n").splitlines() if "episode" in line]
+    assert any("contactguard-closed-loop: 100%" in line and "4/4" in line for line in progress), progress[-5:]
+    assert any("1/4" in line for line in progress)  # episodes counted as each lerobot-eval run finishes them
     assert [t["file"] for t in report["timelines"]] == ["timeline_0.png"] and (
         out / "timeline_0.png"
     ).is_file()
