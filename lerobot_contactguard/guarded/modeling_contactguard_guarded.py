@@ -301,16 +301,15 @@ class GuardedPolicy(PreTrainedPolicy):
 
     def _replan(self, batch: dict[str, Tensor]) -> _Plan | None:
         """Samples the base policy up to ``replan_attempts`` times; the first chunk the guard does not veto
-        (a chunk whose first action already closes the gripper is skipped, though the guard, told the executed
-        action, does judge it). Only at a
-        tick where the base policy ran, so that its observation history (Diffusion's queues) is this tick's;
+        (one that closes at once is judged as a closure now, the guard being told the executed action). Only at
+        a tick where the base policy ran, so that its observation history (Diffusion's queues) is this tick's;
         a veto during the guarded policy's own plan holds instead."""
         for attempt in range(1, self.config.replan_attempts + 1):
             plan = self._new_plan(self.adapter.sample(batch), owned=True)
             decision = self.guard.check(plan.robot, self._last_robot)
             if decision.verdict in DECIDED:
                 self._record(decision, f"replan candidate {attempt}", "replan")
-            if decision.verdict != "abort" and not self._closes(plan.robot[0]):  # a start closed is unjudged
+            if decision.verdict != "abort":
                 plan.decided = decision.verdict == "pass"
                 self._last_pass_tick = self._tick if plan.decided else None
                 return plan

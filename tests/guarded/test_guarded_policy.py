@@ -3,6 +3,7 @@ real ContactGuard. Observations are the dataset's frames through the base policy
 come back through its postprocessor, in robot units, as lerobot-eval and lerobot-rollout run them."""
 
 import copy
+import dataclasses
 import json
 
 import numpy as np
@@ -326,3 +327,36 @@ def test_lerobot_arm_presets_hold_at_the_open_end(arm, tmp_path_factory, tmp_pat
         GuardedPolicy(
             base, guard, preprocessor=pre, postprocessor=post, robot_preset=arm, action_feature_names=other
         )
+
+
+def test_replan_runs_a_passing_candidate_that_closes_at_once(piper_dataset, frames, tmp_path):
+    """The first closure is vetoed; the base policy's re-sample closes from its first step, which the guard (told
+    the executed open action) judges as a closure now and passes: the candidate runs and closes at once, as a
+    plan that starts closed would."""
+    policy, pre, post = guarded("act", piper_dataset, "pass", tmp_path, abort="replan", replan_attempts=2)
+    check, sample, vetoed = policy.guard.check, policy.adapter.sample, []
+
+    def veto_first_pass(chunk, previous=None):
+        decision = check(chunk, previous)
+        is_open = previous is not None and previous[GRIPPER] > 60.0  # the executed gripper is open (armed)
+        if decision.verdict == "pass" and is_open and not vetoed:
+            vetoed.append(decision.tick)
+            return dataclasses.replace(decision, verdict="abort", reason="vetoed by the test")
+        return decision
+
+    def closed_from_the_start(batch):
+        chunk = sample(batch).clone()  # (1, T, A) normalised
+        chunk[..., GRIPPER] = chunk[..., GRIPPER].min() - 1.0
+        return chunk
+
+    policy.guard.check, policy.adapter.sample = veto_first_pass, closed_from_the_start
+    actions = run(policy, pre, post, frames, 30)
+    decided = records(policy)
+    print([(r["tick"], r["verdict"], r["source"], r["outcome"], r["closure_offset"]) for r in decided])
+    veto = next(r for r in decided if r["verdict"] == "abort")
+    assert [veto["tick"]] == vetoed
+    candidate = next(r for r in decided if r["source"] == "replan")
+    assert veto["outcome"] == "replan" and candidate["verdict"] == "pass" and candidate["closure_offset"] == 0
+    tick = veto["tick"]
+    assert actions[tick, GRIPPER] < 50.0 <= actions[tick - 1, GRIPPER]  # the candidate's closure ran at once
+    assert not [r for r in decided if r["source"] == "watchdog"]  # covered by the candidate's pass
