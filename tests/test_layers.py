@@ -8,7 +8,7 @@ import lerobot_contactguard
 
 ROOT = Path(lerobot_contactguard.__file__).parent
 LAYERS = (
-    ("version", "configs", "robots", "world_model"),
+    ("version", "configs", "run_only_config", "robots", "world_model"),
     ("attempts", "probe", "sim"),
     ("features",),
     ("guard", "train_predictor"),
@@ -17,8 +17,9 @@ LAYERS = (
     ("scripts",),
 )
 """Lowest first: a unit (a subpackage or a top-level module) may import its own layer and those below."""
-SIDE = {"sim": {"robots"}}
-"""Units that may import only these lower units (the simulator knows its robot, nothing of the guard)."""
+SIDE = {"sim": {"robots", "run_only_config"}}
+"""Units that may import only these lower units (the simulator knows its robot and lerobot's policy contract,
+nothing of the guard)."""
 
 
 def _unit(module: str) -> str:
