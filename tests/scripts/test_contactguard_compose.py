@@ -94,6 +94,11 @@ def test_compose_refuses_an_existing_directory_and_a_guard_the_policy_cannot_fee
     with pytest.raises(ValueError, match=r"lacks camera\(s\) \['observation.images.left_wrist'\]"):
         compose_guarded(parts["base"], parts["wrist_guard"], bad)
     assert not bad.exists()
+    with pytest.raises(ValueError, match=r"The base policy has 14 action values .*, the 'so101' preset 6"):
+        compose_guarded(
+            parts["base"], parts["guard"], bad, robot_preset="so101"
+        )  # an ALOHA policy, not an SO arm
+    assert not bad.exists()
     policy = compose_guarded(parts["base"], parts["guard"], bad, abort="pause_resume", pause_s=0.5)
     assert policy.pause_ticks == 25  # 0.5 s at the guard's 50 fps
     assert GuardedPolicy.from_pretrained(bad).config.abort == "pause_resume"
