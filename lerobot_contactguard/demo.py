@@ -143,7 +143,8 @@ class DemoConfig:
         predictor_steps: steps of the second stage (``contactguard-train-predictor``: the predictor on cached
             latents of every non-test episode), evaluated every 25 steps on held-out episodes; None keeps that
             command's default. Default 100: on the default benchmark the held-out error at K was lowest at
-            step 50 and rose after it (the seed-0 run of 2026-12-16, in the report of that step).
+            step 25 and rose after it, 0.497 -> 0.651 at step 100 (the seed-0 run of 2026-12-16, in the
+            report of that step); the kept weights are those of the lowest held-out error.
         variants: also train the single-view and with-state world models for those two baselines (each as
             long as the main one). Default False: without them their rows say "not run".
         closed_loop_episodes: seeded episodes of the closed-loop comparison. Default 40.
