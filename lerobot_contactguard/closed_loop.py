@@ -26,6 +26,7 @@ import tempfile
 import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field, fields, is_dataclass
+from functools import partial
 from pathlib import Path
 
 from tqdm import tqdm
@@ -189,8 +190,7 @@ def _run_and_report(config: ClosedLoopConfig, guard: dict, staging: Path) -> Clo
             bar.set_postfix_str(name)
             run_dir = staging / RUNS_DIR / name
             command = lerobot_eval_command(config, policies[name], run_dir, guarded=abort_mode is not None)
-            progress = lambda done, start=bar.n: bar.update(start + done - bar.n)  # noqa: E731
-            _run_lerobot_eval(command, run_dir, config.num_threads, progress)
+            _run_lerobot_eval(command, run_dir, config.num_threads, partial(_show_episodes, bar, bar.n))
             results[abort_mode] = read_run(
                 run_dir, abort_mode, lambda seed: config.perturbations.draw(seed)[0]
             )
@@ -282,6 +282,16 @@ def dotted_flags(prefix: str, config: object) -> list[str]:
     return flags
 
 
+def _show_episodes(bar: tqdm, start: int, done: int) -> None:
+    """Sets ``bar`` to ``start`` episodes of the earlier runs plus ``done`` of this one."""
+    bar.update(start + done - bar.n)
+
+
+def _lines(path: Path) -> int:
+    """Lines of a JSON-lines file so far (0 before it exists)."""
+    return len(path.read_text().splitlines()) if path.is_file() else 0
+
+
 PROGRESS_POLL_S = 1.0
 """How often a running lerobot-eval's finished episodes are counted (its outcome log's lines; seconds)."""
 
@@ -298,7 +308,6 @@ def _run_lerobot_eval(
         env["OMP_NUM_THREADS"] = env["MKL_NUM_THREADS"] = str(num_threads)
     log, outcomes = run_dir / "lerobot_eval.log", run_dir / OUTCOME_LOG
     argv = [sys.executable, "-m", "lerobot.scripts.lerobot_eval", *command[1:]]
-    count = lambda: len(outcomes.read_text().splitlines()) if outcomes.is_file() else 0  # noqa: E731
     with (
         log.open("w") as out,
         subprocess.Popen(argv, stdout=out, stderr=subprocess.STDOUT, env=env) as process,
@@ -306,11 +315,11 @@ def _run_lerobot_eval(
         try:
             while process.poll() is None:
                 time.sleep(PROGRESS_POLL_S)
-                episodes_done(count())
+                episodes_done(_lines(outcomes))
         except BaseException:
             process.kill()
             raise
-    episodes_done(count())
+    episodes_done(_lines(outcomes))
     if process.returncode != 0:
         tail = "\n".join(log.read_text().splitlines()[-15:])
         raise RuntimeError(
