@@ -1,0 +1,119 @@
+"""contactguard-train-predictor (``train_predictor.run``): the command on a saved world model, resume after an
+interrupt, and bad input."""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import torch
+from helpers.datasets import make_dataset
+from helpers.world_model import TINY_POLICY, build_world_model
+from lerobot.policies.act.configuration_act import ACTConfig
+from safetensors.torch import load_file
+
+import lerobot_contactguard.train_predictor as stage
+from lerobot_contactguard.train_predictor import STATE_FILE, TrainPredictorConfig, run
+from lerobot_contactguard.world_model import load_world_model, save_world_model
+from lerobot_contactguard.world_model.latent_training import PredictorTrainingConfig
+
+SMALL = PredictorTrainingConfig(
+    horizon=5, steps=120, batch_size=32, eval_every=40, val_fraction=0.25, lr=1e-3
+)
+RESUMED = PredictorTrainingConfig(**{**vars(SMALL), "steps": 40, "eval_every": 20})
+"""Shorter: a resume needs a checkpoint before the end, not a trained predictor."""
+
+
+@pytest.fixture(scope="module")
+def source(tmp_path_factory):
+    """A blob dataset whose frames move under the actions, and a saved contactguard_wm for it."""
+    tmp = tmp_path_factory.mktemp("stage2")
+    make_dataset(tmp / "data", n_episodes=8, n_frames=30, action_dim=14, step=0.1)
+    world_model, _, _ = build_world_model(tmp / "data", **TINY_POLICY)
+    save_world_model(world_model.eval(), tmp / "wm")
+    return tmp
+
+
+def _config(source: Path, out: Path, **overrides) -> TrainPredictorConfig:
+    return TrainPredictorConfig(
+        world_model=source / "wm", datasets=[source / "data"], output_dir=out, num_workers=0, **overrides
+    )
+
+
+def test_the_stage_lowers_the_held_out_open_loop_error(source, tmp_path):
+    result = subprocess.run(
+        [
+            str(Path(sys.executable).parent / "contactguard-train-predictor"),
+            f"--world_model={source / 'wm'}",
+            f"--datasets=[{source / 'data'}]",
+            f"--output_dir={tmp_path / 'out'}",
+            "--num_workers=0",
+            *(f"--training.{k}={v}" for k, v in vars(SMALL).items()),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert result.returncode == 0, result.stderr[-3000:]
+    summary = json.loads((tmp_path / "out" / "train_predictor.json").read_text())
+    before, after = summary["open_loop_error_before"], summary["open_loop_error_after"]
+    assert after["rollout"][-1] < 0.5 * before["rollout"][-1]
+    assert summary["held_out_episodes"] == 2 and summary["best_step"] > 0
+    trained = load_world_model(tmp_path / "out")  # strict: an ordinary contactguard_wm checkpoint
+    assert trained.fingerprint() == summary["fingerprint"] != summary["source_fingerprint"]
+    original = load_world_model(source / "wm")
+    for name, value in original.state_dict().items():  # the encoder is frozen, the predictor is not
+        same = torch.equal(value, trained.state_dict()[name])
+        assert same if not name.startswith(("predictor.", "action_embedder.")) else True, name
+    assert not torch.equal(original.predictor.head[2].weight, trained.predictor.head[2].weight)
+    cached = load_file(str(next((tmp_path / "out" / "latents").glob("*.safetensors"))))
+    assert cached["latents"].shape == (8 * 30, trained.config.latent_dim)
+    assert "| k | rollout before |" in (tmp_path / "out" / "report.md").read_text()
+
+
+def test_an_interrupted_run_resumes_to_the_same_weights(source, tmp_path, monkeypatch):
+    whole = run(_config(source, tmp_path / "whole", training=RESUMED))
+
+    def save_then_interrupt(out, cfg, state):  # Ctrl-C right after the first checkpoint was written
+        save_state(out, cfg, state)
+        raise KeyboardInterrupt
+
+    save_state = stage._save_state
+    with monkeypatch.context() as patch:
+        patch.setattr(stage, "_save_state", save_then_interrupt)
+        with pytest.raises(KeyboardInterrupt):
+            run(_config(source, tmp_path / "cut", training=RESUMED))
+    assert (tmp_path / "cut" / STATE_FILE).is_file() and not (tmp_path / "cut" / "model.safetensors").exists()
+    with pytest.raises(FileExistsError, match="resume"):
+        _config(source, tmp_path / "cut", training=RESUMED)
+    resumed = run(_config(source, tmp_path / "cut", training=RESUMED, resume=True))
+    assert resumed["fingerprint"] == whole["fingerprint"]
+    assert [r["step"] for r in resumed["history"]] == [0, 20, 40]
+    with pytest.raises(ValueError, match="other settings"):
+        other = PredictorTrainingConfig(**{**vars(RESUMED), "lr": 5e-4})
+        run(_config(source, tmp_path / "cut", training=other, resume=True))
+
+
+def test_bad_inputs_name_what_is_wrong(source, tmp_path):
+    act = tmp_path / "act"
+    ACTConfig().save_pretrained(act)
+    (act / "model.safetensors").write_bytes(b"")
+    with pytest.raises(ValueError, match="'act' policy, expected 'contactguard_wm'"):
+        run(TrainPredictorConfig(world_model=act, datasets=[source / "data"], output_dir=tmp_path / "a"))
+    one_camera = tmp_path / "one_camera"
+    make_dataset(one_camera, n_episodes=2, n_frames=10, cameras=("top",), action_dim=14)
+    with pytest.raises(KeyError, match="left_wrist"):
+        run(TrainPredictorConfig(world_model=source / "wm", datasets=[one_camera], output_dir=tmp_path / "b"))
+    with pytest.raises(FileNotFoundError, match="not a LeRobot dataset"):
+        TrainPredictorConfig(world_model=source / "wm", datasets=[tmp_path], output_dir=tmp_path / "c")
+    with pytest.raises(ValueError, match="horizon"):
+        PredictorTrainingConfig(horizon=0)
+    with_state, _, _ = build_world_model(source / "data", use_state=True, **TINY_POLICY)
+    save_world_model(with_state.eval(), tmp_path / "with_state")
+    with pytest.raises(ValueError, match="uses state"):
+        run(
+            TrainPredictorConfig(
+                world_model=tmp_path / "with_state", datasets=[source / "data"], output_dir=tmp_path / "d"
+            )
+        )
