@@ -29,8 +29,8 @@ from lerobot.datasets.lerobot_dataset import LeRobotDataset
 from safetensors.torch import load_file, save_file
 from tqdm.auto import tqdm
 
+from lerobot_contactguard.attempts.find import check_dataset_actions
 from lerobot_contactguard.features import encode_episodes
-from lerobot_contactguard.robots.presets import check_action_names
 from lerobot_contactguard.world_model import load_world_model, save_world_model
 from lerobot_contactguard.world_model.latent_training import (
     EpisodeLatents,
@@ -148,12 +148,7 @@ def cached_latents(world_model, root: Path, cache_file: Path, cfg: TrainPredicto
         tensors = load_file(str(cache_file))
         return EpisodeLatents(tensors["latents"], tensors["actions"], tensors["episode"])
     dataset = LeRobotDataset(f"local/{root.name}", root=root)
-    check_action_names(
-        dataset.meta.names.get("action") or [],
-        world_model.config.action_feature_names or [],
-        f"the dataset {dataset.root}",
-        "the world model",
-    )
+    check_dataset_actions(dataset, world_model.config.action_feature_names or [])
     cache = encode_episodes(world_model, dataset, cfg.encode_batch_size, cfg.num_workers)
     cache_file.parent.mkdir(parents=True, exist_ok=True)
     save_file(asdict(cache), str(cache_file))

@@ -81,12 +81,7 @@ def find_attempts(
     """
     dataset = source.load()
     if action_names is not None:
-        check_action_names(
-            dataset.meta.names.get("action") or [],
-            action_names,
-            f"the dataset {dataset.root}",
-            "the world model",
-        )
+        check_dataset_actions(dataset, action_names)
     if isinstance(trigger, TriggerConfig):
         trigger = trigger.build(dataset.meta.names.get("action"))
     attempts, skipped = extract_attempts(dataset, trigger, k_pre, n_context, horizon)
@@ -109,3 +104,10 @@ def find_attempts(
         len(skipped),
     )
     return found
+
+
+def check_dataset_actions(dataset: LeRobotDataset, expected: Sequence[str]) -> None:
+    """Raises unless the dataset's action names are ``expected`` (a world model's), in order
+    (``robots.presets.check_action_names``)."""
+    names = dataset.meta.names.get("action") or []
+    check_action_names(names, expected, f"the dataset {dataset.root}", "the world model")

@@ -41,8 +41,8 @@ class GuardedOptions:
             None: the robot preset's, else the last executed gripper command, at least the trigger's open
             level (threshold + hysteresis). Default None.
         robot_preset: a preset of ``lerobot_contactguard.robots`` (``piper``, ``piper_dual``, ``so100``, ``so101``,
-            ``koch``) that names the
-            actions and the open gripper command; its action names must be the guard's. Default None.
+            ``koch``) that names the actions and the open gripper command; its action names must be the
+            guard's. Default None.
         fail_safe_verdict: what a failure of the guarded policy's own bookkeeping (an error around the guard,
             a gripper closure executed without a passing decision) does: ``abort`` or ``pass`` (logged either
             way); None: the guard's fail-safe verdict. Default None.
