@@ -142,9 +142,10 @@ class DemoConfig:
         train_steps: lerobot-train steps of each world model; None keeps the config's. Default None.
         predictor_steps: steps of the second stage (``contactguard-train-predictor``: the predictor on cached
             latents of every non-test episode), evaluated every 25 steps on held-out episodes; None keeps that
-            command's default. Default 100: on the default benchmark the held-out error at K was lowest at
-            step 25 and rose after it, 0.497 -> 0.651 at step 100 (the seed-0 run of 2026-12-16, in the
-            report of that step); the kept weights are those of the lowest held-out error.
+            command's default. Default 50: in 100-step runs the held-out error at K was lowest at step 25
+            and rose after it on both benchmark seeds (seed 0: 0.497 -> 0.651 at step 100; seed 4242: 0.336
+            -> 0.343; 2026-12-16, in the report of that step), and the warm-up (100 steps) makes the first 50
+            steps the same in both budgets; the kept weights are those of the lowest held-out error.
         variants: also train the single-view and with-state world models for those two baselines (each as
             long as the main one). Default False: without them their rows say "not run".
         closed_loop_episodes: seeded episodes of the closed-loop comparison. Default 40.
@@ -161,7 +162,7 @@ class DemoConfig:
     output_dir: Path = Path("outputs/demo")
     world_model_config: Path | None = None
     train_steps: int | None = None
-    predictor_steps: int | None = 100
+    predictor_steps: int | None = 50
     variants: bool = False
     closed_loop_episodes: int = 40
     closed_loop_modes: list[str] = field(default_factory=lambda: ["hold"])

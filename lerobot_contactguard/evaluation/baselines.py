@@ -1,7 +1,8 @@
 """The methods of the paper's comparison tables, each a feature builder + scorer (see `methods.py`).
 
-ContactGuard (the guard's own frozen probe on z_hat_{t+K}), Current latent (probe on z_t), Direct-linear
-(probe on [z_t, chunk]), Direct-MLP small / large (`mlp.py`), RND (success-only, `detectors.py`), and the
+ContactGuard (the guard's own frozen probe on z_hat_{t+K}), Current latent (probe on z_t), Current latent +
+chunk step size (probe on z_t and a hand-made statistic of the chunk), Direct-linear (probe on [z_t, chunk]),
+Direct-MLP small / large (`mlp.py`), RND (success-only, `detectors.py`), and the
 world-model variants (single view, with state) that need their own checkpoints and their own encodings of the
 same attempts.
 """
@@ -20,12 +21,14 @@ from lerobot_contactguard.evaluation.methods import (
     direct_features,
     future_latent_features,
     predicted_latent_features,
+    step_size_features,
 )
 from lerobot_contactguard.evaluation.mlp import DirectMLP, MLPSweepConfig
 from lerobot_contactguard.probe import FailureProbe
 
 GUARD = "ContactGuard"
 CURRENT = "Current latent"
+STEP_SIZE = "Current latent + chunk step size"
 DIRECT_LINEAR = "Direct-linear"
 MLP_SMALL = "Direct-MLP small"
 MLP_LARGE = "Direct-MLP large"
@@ -45,6 +48,11 @@ class BaselineConfig:
     cannot have; it says how much of the outcome the latent K steps ahead carries (needs the future frames)."""
     current_latent: bool = True
     """Current latent: the guard's probe family on z_t instead of z_hat_{t+K}."""
+    chunk_step_size: bool = True
+    """Current latent + chunk step size: the probe family on [z_t, mean |a_{k+1} - a_k| of each action
+    dimension over the chunk]. No world model: a hand-made reading of the plan (how far and how unevenly it
+    moves each joint, sign discarded) that says how much of the outcome the chunk adds to the anchor frame in
+    a form a linear probe can read; what the guard's rollout would have to carry to beat it."""
     direct_linear: bool = True
     """Direct-linear: the probe family on [z_t, flattened normalised chunk]."""
     direct_mlp: bool = True
@@ -105,6 +113,15 @@ def baseline_methods(cfg: BaselineConfig, world_model) -> list[Method]:
     methods = []
     if cfg.current_latent:
         methods.append(Method(CURRENT, current_latent_features, FailureProbe, description="probe on z_t"))
+    if cfg.chunk_step_size:
+        methods.append(
+            Method(
+                STEP_SIZE,
+                step_size_features,
+                FailureProbe,
+                description="probe on [z_t, mean |a_{k+1} - a_k| of each action dimension of the chunk]",
+            )
+        )
     if cfg.direct_linear:
         methods.append(
             Method(DIRECT_LINEAR, direct_features, FailureProbe, description="probe on [z_t, chunk]")

@@ -31,6 +31,7 @@ class CVConfig:
         default_factory=lambda: [
             "ContactGuard",
             "Current latent",
+            "Current latent + chunk step size",
             "Direct-linear",
             "RND (success-only)",
             "Future latent (oracle: reads z_{t+K})",

@@ -112,6 +112,23 @@ def direct_features(attempts: AttemptFeatures, actions: np.ndarray | None = None
     return np.concatenate([current_latent_features(attempts), chunk.reshape(len(chunk), -1)], axis=1)
 
 
+def chunk_step_size(actions: np.ndarray) -> np.ndarray:
+    """(N, K, A) chunk -> (N, A): the mean absolute step-to-step change of each action dimension over the
+    chunk (normalised action units): how far and how unevenly each joint is commanded to move, sign discarded,
+    which a linear probe on the chunk itself cannot compute."""
+    actions = np.asarray(actions, dtype=np.float64)
+    if actions.ndim != 3 or actions.shape[1] < 2:
+        raise ValueError(f"chunk_step_size needs chunks (N, K >= 2, A), got shape {actions.shape}.")
+    return np.abs(np.diff(actions, axis=1)).mean(axis=1)
+
+
+def step_size_features(attempts: AttemptFeatures, actions: np.ndarray | None = None) -> np.ndarray:
+    """[z_t, chunk step size] (N, D + A): what the anchor frame shows plus how far and how unevenly the plan
+    moves each joint (``chunk_step_size``)."""
+    chunk = attempts.actions if actions is None else actions  # (N, K, A)
+    return np.concatenate([current_latent_features(attempts), chunk_step_size(chunk)], axis=1)
+
+
 def check_same_world_model(attempts: AttemptFeatures, fingerprint: str, where: str = "attempts") -> None:
     """Raise if `attempts` were encoded by a world model other than the one with `fingerprint`.
 

@@ -10,21 +10,29 @@ def test_every_enabled_row_in_table_order(world_model_factory):
     names = [m.name for m in methods]
     assert names == [
         "Current latent",
+        "Current latent + chunk step size",
         "Direct-linear",
         "Direct-MLP small",
         "Direct-MLP large",
         "RND (success-only)",
         "Future latent (oracle: reads z_{t+K})",
     ]
-    small, large = (m.make_scorer() for m in methods[2:4])
+    small, large = (m.make_scorer() for m in methods[3:5])
     assert isinstance(small, DirectMLP) and (small.n_hidden_layers, large.n_hidden_layers) == (1, 2)
     assert small.cfg.hidden_sizes == [32, 64, 128] and small.cfg.patience == 20 and small.cfg.lr == 1e-3
-    assert isinstance(methods[4].make_scorer(), RNDDetector)
+    assert isinstance(methods[5].make_scorer(), RNDDetector)
     assert all(m.trained for m in methods)
 
 
 def test_cheap_sweep_replaces_the_paper_grid(world_model_factory):
-    cfg = BaselineConfig(oracle=False, current_latent=False, direct_linear=False, rnd=False, mlp_cheap=True)
+    cfg = BaselineConfig(
+        oracle=False,
+        current_latent=False,
+        chunk_step_size=False,
+        direct_linear=False,
+        rnd=False,
+        mlp_cheap=True,
+    )
     assert cfg.mlp == MLPSweepConfig.cheap()
     assert [m.name for m in baseline_methods(cfg, world_model_factory())] == [
         "Direct-MLP small",

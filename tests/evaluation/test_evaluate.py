@@ -11,7 +11,7 @@ from lerobot_contactguard.evaluation.held_out import NotRun, Splits
 from lerobot_contactguard.probe import FailureProbe
 
 CFG = EvaluationConfig(
-    baselines=BaselineConfig(direct_linear=False, direct_mlp=False, rnd=False),
+    baselines=BaselineConfig(chunk_step_size=False, direct_linear=False, direct_mlp=False, rnd=False),
     ablations=AblationConfig(enabled=False, counterfactual=False),
     cv=CVConfig(enabled=False),
 )

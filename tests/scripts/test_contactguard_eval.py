@@ -92,6 +92,7 @@ def test_eval_writes_every_table_of_the_report(guard_and_data, tmp_path, monkeyp
     assert ran == [
         "ContactGuard",
         "Current latent",
+        "Current latent + chunk step size",
         "Direct-linear",
         "Direct-MLP small",
         "Direct-MLP large",
@@ -112,6 +113,7 @@ def test_eval_writes_every_table_of_the_report(guard_and_data, tmp_path, monkeyp
     assert set(cv) == {
         "ContactGuard",
         "Current latent",
+        "Current latent + chunk step size",
         "Direct-linear",
         "RND (success-only)",
         "Future latent (oracle: reads z_{t+K})",
