@@ -11,6 +11,7 @@ from scipy.stats import rankdata
 from sklearn.model_selection import StratifiedGroupKFold, StratifiedKFold
 from tqdm.auto import tqdm
 
+from lerobot_contactguard.evaluation.baselines import CURRENT, DIRECT_LINEAR, GUARD, ORACLE, RND, STEP_SIZE
 from lerobot_contactguard.evaluation.methods import Scorer
 from lerobot_contactguard.evaluation.metrics import check_binary_labels
 
@@ -28,17 +29,10 @@ class CVConfig:
     group_by_episode: bool = True
     """Keep the attempts of one episode in one fold (StratifiedGroupKFold), so no episode leaks across folds."""
     methods: list[str] = field(
-        default_factory=lambda: [
-            "ContactGuard",
-            "Current latent",
-            "Current latent + chunk step size",
-            "Direct-linear",
-            "RND (success-only)",
-            "Future latent (oracle: reads z_{t+K})",
-        ]
+        default_factory=lambda: [GUARD, CURRENT, STEP_SIZE, DIRECT_LINEAR, RND, ORACLE]
     )
     """Rows to cross-validate (names as in the held-out table; methods not run are skipped)."""
-    reference: str = "Current latent"
+    reference: str = CURRENT
     """The bootstrap reports the AUC difference of every other cross-validated method minus this one."""
     n_bootstrap: int = 1000
     """Bootstrap replicates (>= 100)."""
