@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 
 from lerobot_contactguard.evaluation.ablations import SwapResult
+from lerobot_contactguard.evaluation.baselines import CURRENT
 from lerobot_contactguard.evaluation.cross_validation import BootstrapCI
 from lerobot_contactguard.evaluation.held_out import MethodResult, NotRun
 from lerobot_contactguard.evaluation.plots import (
@@ -48,7 +49,7 @@ class EvaluationResults:
     swap: dict[str, SwapResult] = field(default_factory=dict)
     cv: list[CVRow] = field(default_factory=list)
     bootstrap: dict[str, BootstrapCI] = field(default_factory=dict)
-    cv_reference: str = "Current latent"
+    cv_reference: str = CURRENT
     descriptions: dict[str, str] = field(default_factory=dict)
     """Method name -> what it reads and how it scores, listed under the held-out table."""
     notes: list[str] = field(default_factory=list)
@@ -78,7 +79,7 @@ class EvaluationResults:
 
     def ablation_aucs(self) -> dict[str, float]:
         """The ablation table row: Full, Current latent, then each corrupted-chunk variant that ran."""
-        rows = {"Full": self.find(self.guard), "Current": self.find("Current latent")}
+        rows = {"Full": self.find(self.guard), "Current": self.find(CURRENT)}
         rows |= {variant.capitalize(): r for variant, r in self.ablations.items()}
         return {k: r.metrics.auc for k, r in rows.items() if isinstance(r, MethodResult)}
 
