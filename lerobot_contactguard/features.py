@@ -167,11 +167,18 @@ class AttemptFeatures:
             )
         return self.future[:, -1]
 
-    @torch.no_grad()
     def predicted_latent(
         self, world_model, actions: np.ndarray | None = None, batch_size: int = 256
     ) -> np.ndarray:
         """z_hat_{t+K} (N, D): rollout of the context under ``actions`` (N, K, A), default the recorded ones."""
+        return self.predicted_trajectory(world_model, actions, batch_size)[:, -1]
+
+    @torch.no_grad()
+    def predicted_trajectory(
+        self, world_model, actions: np.ndarray | None = None, batch_size: int = 256
+    ) -> np.ndarray:
+        """z_hat_{t+1} .. z_hat_{t+K} (N, K, D): the whole rollout under ``actions`` (N, K, A), default the
+        recorded ones."""
         actions = self.actions if actions is None else np.asarray(actions, dtype=np.float32)
         if actions.shape[0] != len(self):
             raise ValueError(
@@ -185,7 +192,7 @@ class AttemptFeatures:
             act = torch.from_numpy(np.ascontiguousarray(actions[part])).to(device)  # (B, K, A)
             state = None if self.state is None else torch.from_numpy(self.state[part]).to(device)
             z = world_model.rollout(ctx, act, state) if state is not None else world_model.rollout(ctx, act)
-            out.append(z[:, -1].float().cpu().numpy())  # (B, D)
+            out.append(z.float().cpu().numpy())  # (B, K, D)
         return np.concatenate(out)
 
     def select(self, mask: np.ndarray) -> "AttemptFeatures":

@@ -64,8 +64,12 @@ def test_current_and_predicted_latents(setup):
     feats = AttemptFeatures.from_dataset(wm, dataset, attempts, horizon=K)
     np.testing.assert_array_equal(feats.current_latent(), feats.context[:, -1])
     with torch.no_grad():
-        direct = wm.rollout(torch.from_numpy(feats.context), torch.from_numpy(feats.actions))[:, -1].numpy()
+        whole = wm.rollout(torch.from_numpy(feats.context), torch.from_numpy(feats.actions)).numpy()
+    direct = whole[:, -1]
     np.testing.assert_allclose(feats.predicted_latent(wm, batch_size=2), direct, atol=1e-5)
+    trajectory = feats.predicted_trajectory(wm, batch_size=2)  # (N, K, D), batched like the rollout
+    assert trajectory.shape == (len(feats), K, whole.shape[-1])
+    np.testing.assert_allclose(trajectory, whole, atol=1e-5)
     zero = feats.predicted_latent(wm, actions=np.zeros_like(feats.actions))
     assert not np.allclose(zero, direct)
 

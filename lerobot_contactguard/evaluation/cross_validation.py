@@ -40,6 +40,9 @@ class CVConfig:
     """Two-sided confidence level of the percentile interval, in (0, 1)."""
     bootstrap_seed: int = 0
     """Seed of the bootstrap resampling."""
+    readout_every: int = 5
+    """Steps (frames) between the horizons at which the readout curve cross-validates the probe on the real
+    and the predicted latents (``evaluation/readout.py``; also step 1 and K); 0: no readout curve."""
 
     def __post_init__(self) -> None:
         if not self.seeds:
@@ -50,6 +53,8 @@ class CVConfig:
             raise ValueError(f"n_bootstrap must be >= 100, got {self.n_bootstrap}")
         if not 0.0 < self.confidence < 1.0:
             raise ValueError(f"confidence must be in (0, 1), got {self.confidence}")
+        if self.readout_every < 0:
+            raise ValueError(f"readout_every must be >= 0 (0: off), got {self.readout_every}")
 
 
 def fold_splitter(cfg: CVConfig, seed: int) -> StratifiedKFold | StratifiedGroupKFold:

@@ -47,6 +47,7 @@ from lerobot_contactguard.evaluation.metrics import (
     check_binary_labels,
     roc_auc,
 )
+from lerobot_contactguard.evaluation.readout import readout_along_horizon
 from lerobot_contactguard.evaluation.report import CVRow, EvaluationResults
 from lerobot_contactguard.probe import FailureProbe
 from lerobot_contactguard.world_model.latent_training import rollout_step_errors
@@ -306,6 +307,9 @@ def cross_validate_pool(
         return
     trainable = {**ran, GUARD: refit_guard_method(world_model)}
     res.cv, res.bootstrap, res.cv_per_cause = cross_validate(trainable, splits, cfg)
+    if cfg.readout_every:
+        scorer = trainable[GUARD].make_scorer
+        res.readout = readout_along_horizon(world_model, scorer, splits, cfg, cfg.readout_every)
 
 
 def evaluate_guard(

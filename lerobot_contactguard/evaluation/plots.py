@@ -12,6 +12,7 @@ from matplotlib.figure import Figure
 from sklearn.metrics import roc_curve
 
 from lerobot_contactguard.evaluation.held_out import MethodResult
+from lerobot_contactguard.evaluation.readout import ReadoutCurve
 
 
 def plot_roc_curves(results: list[MethodResult], path: Path) -> Path:
@@ -74,6 +75,29 @@ def plot_rollout_error(error: dict[str, list[float]], path: Path) -> Path:
         title="Rollout error, test attempts",
     )
     ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    return path
+
+
+def plot_readout(curve: ReadoutCurve, path: Path, closure_step: int | None = None) -> Path:
+    """Cross-validated AUC per step k: the probe on the real z_{t+k} and on the rollout's z_hat_{t+k}, with
+    z_t's level, chance and (when known) the closure step."""
+    fig = Figure(figsize=(5.5, 3.5))
+    ax = fig.subplots()
+    ax.plot(curve.steps, curve.real, marker=".", label="real z_{t+k} (reads the future)")
+    ax.plot(curve.steps, curve.rollout, marker=".", label="rollout z_hat_{t+k}")
+    ax.axhline(curve.current, color="tab:grey", linestyle="--", label="current latent z_t")
+    ax.axhline(0.5, color="grey", linestyle=":", linewidth=1)
+    if closure_step is not None:
+        ax.axvline(closure_step, color="black", linewidth=1, alpha=0.4, label="gripper closes")
+    ax.set(
+        xlabel="step k (frames ahead of the anchor)",
+        ylabel="cross-validated ROC AUC",
+        ylim=(0.3, 1.02),
+        title="Where the outcome becomes readable",
+    )
+    ax.legend(fontsize=7, loc="lower right")
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     return path

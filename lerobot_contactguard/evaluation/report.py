@@ -15,10 +15,12 @@ from lerobot_contactguard.evaluation.cross_validation import BootstrapCI
 from lerobot_contactguard.evaluation.held_out import MethodResult, NotRun
 from lerobot_contactguard.evaluation.plots import (
     plot_ablation_bars,
+    plot_readout,
     plot_roc_curves,
     plot_rollout_error,
     plot_score_histograms,
 )
+from lerobot_contactguard.evaluation.readout import ReadoutCurve
 
 
 @dataclass(frozen=True)
@@ -70,6 +72,9 @@ class EvaluationResults:
     outcome_direction: dict[str, float] | None = None
     """Test AUC of a probe fit on the train attempts' real z_{t+K}, on the rollout's z_hat_{t+K}
     (``auc_on_rollout``) and on the real z_{t+K} (``auc_on_real_future``); None without future latents."""
+    readout: ReadoutCurve | None = None
+    """Cross-validated AUC of the guard's probe on the real z_{t+k} and on the rollout's z_hat_{t+k} per step
+    (``readout.readout_along_horizon``); None without future latents or cross-validation."""
 
     def run(self) -> list[MethodResult]:
         return [r for r in self.held_out if isinstance(r, MethodResult)]
@@ -114,6 +119,7 @@ def results_to_dict(res: EvaluationResults) -> dict:
         "rollout_error_by_split": res.rollout_by_split,
         "memorised_splits": res.memorised,
         "outcome_direction_on_rollout": res.outcome_direction,
+        "readout_along_horizon": asdict(res.readout) if res.readout else None,
         "bootstrap_vs_reference": {
             k: {**asdict(v), "excludes_zero": v.excludes_zero, "reference": res.cv_reference}
             for k, v in res.bootstrap.items()
@@ -257,6 +263,30 @@ def outcome_direction_section(res: EvaluationResults) -> list[str]:
     ]
 
 
+def readout_section(res: EvaluationResults) -> list[str]:
+    """The readout curve: from which step the real frames show the outcome, and whether the rollout does."""
+    curve, closure_step = res.readout, res.provenance.get("k_pre")
+    if curve is None:
+        return []
+    lines = [
+        "## Where along the horizon the outcome becomes readable (cross-validated)",
+        "",
+        "The guard's probe, cross-validated like the table above on the pool of every split, on the real latent "
+        "z_{t+k} (reads the future: a diagnostic, not a monitor) and on the rollout's z_hat_{t+k}. Where the real "
+        "column rises and the rollout's stays at z_t's level, the world model misses that stretch of the future"
+        + (f" (the gripper closes at k = {closure_step})" if closure_step is not None else "")
+        + ".",
+        "",
+        "| k | attempts | real z_{t+k} | rollout z_hat_{t+k} |",
+        "|---|---|---|---|",
+        f"| 0 (z_t) | {curve.pool} | {_f(curve.current)} | {_f(curve.current)} |",
+    ]
+    for k, n, real, rollout in zip(curve.steps, curve.attempts, curve.real, curve.rollout, strict=True):
+        mark = " (closure)" if k == closure_step else ""
+        lines.append(f"| {k}{mark} | {n} | {_f(real)} | {_f(rollout)} |")
+    return [*lines, ""]
+
+
 def memorisation_section(res: EvaluationResults) -> list[str]:
     """The rollout's error at step K per split: a world model that trained on a split's episodes and learned
     their futures predicts them far better than the test split's."""
@@ -336,6 +366,7 @@ def render_markdown(res: EvaluationResults, figures: dict[str, str]) -> str:
     lines += ["", *(f"- {name}: {text}" for name, text in res.descriptions.items())]
     lines += ["", *per_kind_section(res), "", *rollout_error_section(res), ""]
     lines += ["", *ablation_section(res), "", *cv_section(res), "", *per_cause_section(res), ""]
+    lines += ["", *readout_section(res)]
     if res.notes:
         lines += ["## Notes", "", *(f"- {note}" for note in res.notes), ""]
     lines += [f"![{name}]({file})" for name, file in figures.items()]
@@ -343,8 +374,8 @@ def render_markdown(res: EvaluationResults, figures: dict[str, str]) -> str:
 
 
 def write_outputs(res: EvaluationResults, out_dir: Path) -> dict[str, Path]:
-    """Write metrics.json, report.md, roc.png, p_fail_hist.png, ablations.png and rollout_error.png into
-    out_dir."""
+    """Write metrics.json, report.md, roc.png, p_fail_hist.png, ablations.png, rollout_error.png and
+    readout.png into out_dir."""
     out_dir.mkdir(parents=True, exist_ok=True)
     paths = {"roc": plot_roc_curves(res.run(), out_dir / "roc.png")}
     guard = res.find(res.guard)
@@ -354,6 +385,8 @@ def write_outputs(res: EvaluationResults, out_dir: Path) -> dict[str, Path]:
         paths["ablations"] = plot_ablation_bars(res.ablation_aucs(), out_dir / "ablations.png")
     if res.rollout_error:
         paths["rollout_error"] = plot_rollout_error(res.rollout_error, out_dir / "rollout_error.png")
+    if res.readout:
+        paths["readout"] = plot_readout(res.readout, out_dir / "readout.png", res.provenance.get("k_pre"))
     paths["metrics"] = out_dir / "metrics.json"
     paths["metrics"].write_text(json.dumps(results_to_dict(res), indent=2))
     figures = {k: p.name for k, p in paths.items() if p.suffix == ".png"}

@@ -85,6 +85,7 @@ def test_eval_writes_every_table_of_the_report(guard_and_data, tmp_path, monkeyp
         "p_fail_hist.png",
         "ablations.png",
         "rollout_error.png",
+        "readout.png",
     }
     metrics = json.loads((out / "metrics.json").read_text())
     rows = {r["name"]: r for r in metrics["held_out"]}
@@ -123,6 +124,11 @@ def test_eval_writes_every_table_of_the_report(guard_and_data, tmp_path, monkeyp
     n_test = metrics["counts"]["test"]["failures"] + metrics["counts"]["test"]["successes"]
     assert err["count"] == [n_test] * HORIZON and min(err["persistence"]) > 0.0
     assert "Future latent (oracle: reads z_{t+K})" not in metrics["counterfactual_swap"]
+    readout = metrics["readout_along_horizon"]  # the CV protocol along the horizon; its ends are CV rows
+    assert readout["steps"][0] == 1 and readout["steps"][-1] == HORIZON
+    assert readout["current"] == pytest.approx(cv["Current latent"]["mean"])
+    assert readout["rollout"][-1] == pytest.approx(cv["ContactGuard"]["mean"])
+    assert readout["real"][-1] == pytest.approx(cv["Future latent (oracle: reads z_{t+K})"]["mean"])
     assert all(len(r["seed_aucs"]) == 2 for r in cv.values())
     ci = metrics["bootstrap_vs_reference"]["ContactGuard"]
     assert ci["low"] <= ci["difference"] <= ci["high"] and ci["reference"] == "Current latent"
