@@ -271,7 +271,7 @@ def readout_section(res: EvaluationResults) -> list[str]:
     lines = [
         "## Where along the horizon the outcome becomes readable (cross-validated)",
         "",
-        "The guard's probe, cross-validated like the table above on the pool of every split, on the real latent "
+        "The guard's probe, cross-validated as in the cross-validation table (the pool of every split), on the real latent "
         "z_{t+k} (reads the future: a diagnostic, not a monitor) and on the rollout's z_hat_{t+k}. Where the real "
         "column rises and the rollout's stays at z_t's level, the world model misses that stretch of the future"
         + (f" (the gripper closes at k = {closure_step})" if closure_step is not None else "")
@@ -284,7 +284,7 @@ def readout_section(res: EvaluationResults) -> list[str]:
     for k, n, real, rollout in zip(curve.steps, curve.attempts, curve.real, curve.rollout, strict=True):
         mark = " (closure)" if k == closure_step else ""
         lines.append(f"| {k}{mark} | {n} | {_f(real)} | {_f(rollout)} |")
-    return [*lines, ""]
+    return [*lines, *memorisation_warning(res), ""]
 
 
 def memorisation_section(res: EvaluationResults) -> list[str]:

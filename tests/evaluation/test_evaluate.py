@@ -179,6 +179,8 @@ def test_a_split_whose_futures_the_world_model_reproduces_is_flagged_as_memorise
     report = render_markdown(res, {})
     cv_part = report.split("## Cross-validation")[1]
     assert "**Memorised:** the rollout/z_t ratios of the train attempts" in cv_part
+    readout_part = report.split("## Where along the horizon the outcome becomes readable")[1]
+    assert "**Memorised:** the rollout/z_t ratios of the train attempts" in readout_part  # the same pool
 
     alike = Splits(**{s: with_future(p, False, i) for i, (s, p) in enumerate(splits.present().items())})
     res = evaluate_guard(wm, _probe(wm, alike), alike, cfg, variants=[])
