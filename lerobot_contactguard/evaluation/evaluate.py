@@ -220,10 +220,7 @@ def cross_validate(
     """Seeds x folds over the pool of every present split; bootstrap of each method minus the reference;
     the AUC within each cause when every split records causes."""
     present = splits.present()
-    y = np.concatenate([splits.labels(s) for s in present])
-    groups = np.concatenate(
-        [i * 1_000_000 + np.asarray(f.episode_index) for i, f in enumerate(present.values())]
-    )  # (N,) episodes of different splits never share an id
+    y, groups = splits.pooled_labels(), splits.pooled_groups()  # (N,), (N,)
     oof = {}
     for name in [n for n in cfg.methods if n in methods]:
         x = np.concatenate([methods[name].features(f, None) for f in present.values()])
@@ -298,7 +295,7 @@ def cross_validate_pool(
     res: EvaluationResults, ran: dict[str, Method], world_model, splits: Splits, cfg: CVConfig
 ) -> None:
     """Fill res.cv and res.bootstrap, or note why the pool is too small for the folds."""
-    counts = np.bincount(np.concatenate([f.labels for f in splits.present().values()]), minlength=2)
+    counts = np.bincount(splits.pooled_labels(), minlength=2)
     if counts.min() < cfg.n_folds:
         res.notes.append(
             f"cross-validation not run: {cfg.n_folds} folds need at least as many attempts of each class, "

@@ -46,6 +46,16 @@ class Splits:
     def labels(self, split: str) -> np.ndarray:
         return np.asarray(getattr(self, split).labels, dtype=np.int64)
 
+    def pooled_labels(self) -> np.ndarray:
+        """(N,) labels of every present split, in ``present()`` order: the cross-validation pool."""
+        return np.concatenate([self.labels(s) for s in self.present()])
+
+    def pooled_groups(self) -> np.ndarray:
+        """(N,) episode ids of the pool, offset per split so that episodes of different splits never share one."""
+        return np.concatenate(
+            [i * 1_000_000 + np.asarray(f.episode_index) for i, f in enumerate(self.present().values())]
+        )
+
 
 @dataclass
 class MethodResult:

@@ -65,12 +65,9 @@ def readout_along_horizon(
     present = splits.present()
     if any(f.future is None for f in present.values()):
         return None
-    y = np.concatenate([f.labels for f in present.values()])  # (N,)
+    y, groups = splits.pooled_labels(), splits.pooled_groups()  # (N,), (N,)
     if np.bincount(y, minlength=2).min() < cfg.n_folds:
         return None
-    groups = np.concatenate(
-        [i * 1_000_000 + np.asarray(f.episode_index) for i, f in enumerate(present.values())]
-    )  # (N,) episodes of different splits never share an id
     real = np.concatenate([f.future for f in present.values()]).astype(np.float64)  # (N, K, D)
     rollout = np.concatenate([f.predicted_trajectory(world_model) for f in present.values()])  # (N, K, D)
     current = np.concatenate([f.current_latent() for f in present.values()]).astype(np.float64)  # (N, D)
