@@ -146,6 +146,10 @@ class DemoConfig:
             and rose after it on both benchmark seeds (seed 0: 0.497 -> 0.651 at step 100; seed 4242: 0.336
             -> 0.343; 2026-12-16, in the report of that step), and the warm-up (100 steps) makes the first 50
             steps the same in both budgets; the kept weights are those of the lowest held-out error.
+        forecaster: fit the world model's linear forecaster of z_{t+K} in the second stage
+            (``--forecaster.fit=true``); the guard then reads its forecast instead of the rollout's last
+            latent. Default True: on both benchmark seeds the rollout's z_hat_{t+K} read the outcome no better
+            than z_t, the forecast did (README, "The forecaster").
         variants: also train the single-view and with-state world models for those two baselines (each as
             long as the main one). Default False: without them their rows say "not run".
         closed_loop_episodes: seeded episodes of the closed-loop comparison. Default 40.
@@ -163,6 +167,7 @@ class DemoConfig:
     world_model_config: Path | None = None
     train_steps: int | None = None
     predictor_steps: int | None = 50
+    forecaster: bool = True
     variants: bool = False
     closed_loop_episodes: int = 40
     closed_loop_modes: list[str] = field(default_factory=lambda: ["hold"])
@@ -248,6 +253,8 @@ def build_steps(cfg: DemoConfig) -> list[Step]:
     unlabelled = ",".join(str(data / s) for s in ("world_model", "probe_train", "probe_val"))
     predictor_steps = [] if cfg.predictor_steps is None else [f"--training.steps={cfg.predictor_steps}"]
     predictor_steps.append("--training.eval_every=25")
+    if cfg.forecaster:
+        predictor_steps += ["--forecaster.fit=true", "--trigger.preset=aloha_sim"]
     splits = {f"--{s}.root={data / f'probe_{s}'}" for s in ("train", "val")}
     variants = []
     if cfg.variants:

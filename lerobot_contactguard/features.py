@@ -170,15 +170,22 @@ class AttemptFeatures:
     def predicted_latent(
         self, world_model, actions: np.ndarray | None = None, batch_size: int = 256
     ) -> np.ndarray:
-        """z_hat_{t+K} (N, D): rollout of the context under ``actions`` (N, K, A), default the recorded ones."""
-        return self.predicted_trajectory(world_model, actions, batch_size)[:, -1]
+        """z_hat_{t+K} (N, D), the guard's feature (``world_model.future_latent``: the forecaster's when the
+        world model has one, else the rollout's last latent) under ``actions`` (N, K, A), default the
+        recorded ones."""
+        return self._batched(world_model, world_model.future_latent, actions, batch_size)
 
-    @torch.no_grad()
     def predicted_trajectory(
         self, world_model, actions: np.ndarray | None = None, batch_size: int = 256
     ) -> np.ndarray:
         """z_hat_{t+1} .. z_hat_{t+K} (N, K, D): the whole rollout under ``actions`` (N, K, A), default the
         recorded ones."""
+        return self._batched(world_model, world_model.rollout, actions, batch_size)
+
+    @torch.no_grad()
+    def _batched(self, world_model, predict, actions: np.ndarray | None, batch_size: int) -> np.ndarray:
+        """``predict(context, actions[, state])`` (a method of ``world_model``) over the attempts in batches,
+        as float32 numpy."""
         actions = self.actions if actions is None else np.asarray(actions, dtype=np.float32)
         if actions.shape[0] != len(self):
             raise ValueError(
@@ -191,8 +198,8 @@ class AttemptFeatures:
             ctx = torch.from_numpy(self.context[part]).to(device)  # (B, C, D)
             act = torch.from_numpy(np.ascontiguousarray(actions[part])).to(device)  # (B, K, A)
             state = None if self.state is None else torch.from_numpy(self.state[part]).to(device)
-            z = world_model.rollout(ctx, act, state) if state is not None else world_model.rollout(ctx, act)
-            out.append(z.float().cpu().numpy())  # (B, K, D)
+            z = predict(ctx, act) if state is None else predict(ctx, act, state)
+            out.append(z.float().cpu().numpy())  # (B, [K,] D)
         return np.concatenate(out)
 
     def select(self, mask: np.ndarray) -> "AttemptFeatures":

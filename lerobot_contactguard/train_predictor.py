@@ -3,7 +3,8 @@
 ``run(cfg)`` loads a trained ``contactguard_wm``, encodes every frame of the given unlabelled LeRobot datasets
 once with its frozen encoder (cached under ``<output_dir>/latents/``), trains the action embedder and predictor
 on open-loop K-step windows (``world_model/latent_training.py``), keeps the step with the lowest held-out error
-at step K, and writes an ordinary ``contactguard_wm`` directory (config.json, model.safetensors, processors)
+at step K, optionally fits the linear forecaster of z_{t+K} on windows anchored before the gripper closures
+(``--forecaster.fit=true``, ``world_model/forecaster.py``; the guard then reads it), and writes an ordinary ``contactguard_wm`` directory (config.json, model.safetensors, processors)
 that ``load_world_model``, ``contactguard-fit`` and the guard load unchanged. An interrupted run resumes from
 ``training_state.pt`` with ``resume=true``.
 
@@ -29,9 +30,17 @@ from lerobot.datasets.lerobot_dataset import LeRobotDataset
 from safetensors.torch import load_file, save_file
 from tqdm.auto import tqdm
 
+from lerobot_contactguard.attempts.extract import episode_columns
 from lerobot_contactguard.attempts.find import check_dataset_actions
 from lerobot_contactguard.features import encode_episodes
+from lerobot_contactguard.robots.trigger import TriggerConfig
 from lerobot_contactguard.world_model import load_world_model, save_world_model
+from lerobot_contactguard.world_model.forecaster import (
+    ForecasterConfig,
+    anchor_rows,
+    anchored_errors,
+    fit_forecaster,
+)
 from lerobot_contactguard.world_model.latent_training import (
     EpisodeLatents,
     PredictorTrainingConfig,
@@ -78,6 +87,11 @@ class TrainPredictorConfig:
         output_dir: where the trained world model and its records go; must not exist or be empty unless
             ``resume``. Required.
         training: the schedule and objective (``--training.steps=...``).
+        forecaster: the linear forecaster of z_{t+K} (``--forecaster.fit=true`` fits it; ``--forecaster.k_pre``
+            must be the guard's k_pre). Default: not fit.
+        trigger: the gripper trigger that finds the closures the forecaster's windows are anchored at
+            (``--trigger.preset=...``, as for contactguard-fit); used only with ``--forecaster.fit=true``.
+            Default the ``piper`` preset.
         predictor: sizes of a fresh predictor (and action embedder) to train instead of continuing the loaded
             one, e.g. ``--predictor='{depth: 2, ffn_dim: 512}'`` (keys: depth, heads, head_dim, ffn_dim,
             head_hidden_mult; the others keep the loaded model's); empty: continue the loaded predictor.
@@ -94,6 +108,8 @@ class TrainPredictorConfig:
     datasets: list[Path] = field(default_factory=list)
     output_dir: Path | None = None
     training: PredictorTrainingConfig = field(default_factory=PredictorTrainingConfig)
+    forecaster: ForecasterConfig = field(default_factory=ForecasterConfig)
+    trigger: TriggerConfig = field(default_factory=TriggerConfig)
     predictor: dict[str, int] = field(default_factory=dict)
     resume: bool = False
     encode_batch_size: int = 64
@@ -132,6 +148,8 @@ class TrainPredictorConfig:
             "datasets": [str(d) for d in self.datasets],
             "training": asdict(self.training),
             "predictor": dict(self.predictor),
+            "forecaster": asdict(self.forecaster),
+            "trigger": asdict(self.trigger),
         }
 
 
@@ -196,6 +214,10 @@ def run(cfg: TrainPredictorConfig) -> dict:
         state = train_predictor(
             world_model, train, held_out, t, state, lambda s: _save_state(out, cfg, s), bar
         )
+    forecaster = None
+    if cfg.forecaster.fit:
+        world_model = with_forecaster(world_model, t.horizon)
+        forecaster = fit_and_compare(world_model, cfg, caches, val_ids)
     summary = {
         **cfg.identity(),
         "source_fingerprint": source_fingerprint,
@@ -209,11 +231,53 @@ def run(cfg: TrainPredictorConfig) -> dict:
         "history": state.history,
         "open_loop_error_before": before,
         "open_loop_error_after": open_loop_error(world_model, held_out),
+        "forecaster_fit": forecaster,
     }
     save_world_model(world_model, out)
     (out / SUMMARY_FILE).write_text(json.dumps(summary, indent=2) + "\n")
     write_report(summary, out)
     return summary
+
+
+def with_forecaster(world_model, horizon: int):
+    """A copy of ``world_model`` (every weight kept) that carries an unfitted forecaster of z_{t+horizon}."""
+    config = dataclasses.replace(world_model.config, forecast_horizon=horizon)
+    model = type(world_model)(config, dataset_stats=world_model.normalization_stats())
+    missing, unexpected = model.load_state_dict(world_model.state_dict(), strict=False)
+    if unexpected or not all(k.startswith("forecaster.") for k in missing):
+        raise ValueError(
+            f"with_forecaster: weights did not carry over (missing {missing}, unexpected {unexpected})."
+        )
+    return model.to(next(world_model.parameters()).device).eval()
+
+
+def closure_frames(root: Path, cfg: TrainPredictorConfig, action_names: list[str]) -> dict[int, list[int]]:
+    """Episode id -> frames of every armed gripper closure the trigger finds in the dataset at ``root``."""
+    trigger = cfg.trigger.build(action_names)
+    dataset = LeRobotDataset(f"local/{root.name}", root=root)
+    columns = episode_columns(dataset, ["action"])
+    return {ep: trigger.closures(col["action"]) for ep, col in columns.items()}
+
+
+def fit_and_compare(world_model, cfg: TrainPredictorConfig, caches: list[EpisodeLatents], val_ids) -> dict:
+    """Fit ``world_model.forecaster`` on every dataset's anchored windows; its record, with the K-step MSE of
+    forecast, rollout and z_t on the held-out episodes' windows (a forecaster fit without them)."""
+    f, horizon = cfg.forecaster, world_model.forecaster.horizon
+    names, c = world_model.config.action_feature_names or [], int(world_model.config.n_context)
+    rows, offset = [], 0
+    for root, part in zip(cfg.datasets, caches, strict=True):
+        closures = closure_frames(root, cfg, names)
+        rows.append(anchor_rows(part.episode, closures, f.k_pre, f.jitter, c, horizon) + offset)
+        offset += len(part)
+    cache, rows = EpisodeLatents.concat(caches), torch.cat(rows)
+    held = torch.isin(cache.episode[rows], val_ids)
+    logger.info("forecaster: %d anchored windows (%d in held-out episodes)", len(rows), int(held.sum()))
+    record = fit_forecaster(world_model.forecaster, cache, rows, f)
+    check = with_forecaster(world_model, horizon)
+    fit_forecaster(check.forecaster, cache, rows[~held], dataclasses.replace(f, alphas=[record["alpha"]]))
+    record["held_out"] = {"windows": int(held.sum()), **anchored_errors(check, cache, rows[held])}
+    logger.info("forecaster: alpha %g, held-out MSE at K %s", record["alpha"], record["held_out"])
+    return record
 
 
 def _save_state(out: Path, cfg: TrainPredictorConfig, state: TrainingState) -> None:
@@ -279,5 +343,32 @@ def write_report(summary: dict, out: Path) -> None:
         "",
         "![held-out open-loop error](open_loop_error.png)",
         "",
+        *_forecaster_lines(summary["forecaster_fit"], k),
     ]
     (out / "report.md").write_text("\n".join(lines))
+
+
+def _forecaster_lines(record: dict | None, k: int) -> list[str]:
+    """The report's forecaster section (nothing when it was not fit)."""
+    if record is None:
+        return []
+    held = record["held_out"]
+    return [
+        "## Linear forecaster (the guard's z_hat_{t+K})",
+        "",
+        f"Fit on {record['windows']} windows of {record['episodes']} episodes anchored k_pre +- jitter frames "
+        f"before the gripper closures; ridge strength {record['alpha']:g} chosen by episode-grouped folds "
+        f"(z_t's MSE at k={k} on the same windows: {record['persistence_mse']:.4f}).",
+        "",
+        "| ridge strength | held-out-fold MSE at k=K |",
+        "|---|---|",
+        *(f"| {alpha:g} | {mse:.4f} |" for alpha, mse in record["cv_mse"].items()),
+        "",
+        f"On the {held['windows']} anchored windows of the held-out episodes (a forecaster fit without them), "
+        f"MSE to the real z_{{t+{k}}}:",
+        "",
+        "| forecast | rollout (this stage's predictor) | nothing changes (z_t) |",
+        "|---|---|---|",
+        f"| {held['forecast']:.4f} | {held['rollout']:.4f} | {held['persistence']:.4f} |",
+        "",
+    ]

@@ -6,14 +6,22 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 import torch
 from helpers.datasets import make_dataset
+from helpers.fit_data import make_fit_data
 from helpers.world_model import TINY_POLICY, build_world_model
 from lerobot.policies.act.configuration_act import ACTConfig
 from safetensors.torch import load_file
 
 import lerobot_contactguard.train_predictor as stage
+from lerobot_contactguard.attempts import DatasetSource, LabelConfig
+from lerobot_contactguard.features import encode_labelled_attempts
+from lerobot_contactguard.fit import FitConfig, fit_guard
+from lerobot_contactguard.guard import ContactGuard
+from lerobot_contactguard.guard.parts import check_forecaster
+from lerobot_contactguard.robots.trigger import TriggerConfig
 from lerobot_contactguard.train_predictor import STATE_FILE, TrainPredictorConfig, run
 from lerobot_contactguard.world_model import load_world_model, save_world_model
 from lerobot_contactguard.world_model.latent_training import PredictorTrainingConfig
@@ -41,21 +49,31 @@ def _config(source: Path, out: Path, **overrides) -> TrainPredictorConfig:
     )
 
 
-def test_the_stage_lowers_the_held_out_open_loop_error(source, tmp_path):
+def _command(world_model: Path, datasets: list[Path], out: Path, *flags: str) -> None:
+    """contactguard-train-predictor as a user runs it (one decoding process); it must succeed."""
     result = subprocess.run(
         [
             str(Path(sys.executable).parent / "contactguard-train-predictor"),
-            f"--world_model={source / 'wm'}",
-            f"--datasets=[{source / 'data'}]",
-            f"--output_dir={tmp_path / 'out'}",
+            f"--world_model={world_model}",
+            f"--datasets=[{','.join(map(str, datasets))}]",
+            f"--output_dir={out}",
             "--num_workers=0",
-            *(f"--training.{k}={v}" for k, v in vars(SMALL).items()),
+            *flags,
         ],
         capture_output=True,
         text=True,
         timeout=600,
     )
     assert result.returncode == 0, result.stderr[-3000:]
+
+
+def test_the_stage_lowers_the_held_out_open_loop_error(source, tmp_path):
+    _command(
+        source / "wm",
+        [source / "data"],
+        tmp_path / "out",
+        *(f"--training.{k}={v}" for k, v in vars(SMALL).items()),
+    )
     summary = json.loads((tmp_path / "out" / "train_predictor.json").read_text())
     before, after = summary["open_loop_error_before"], summary["open_loop_error_after"]
     assert after["rollout"][-1] < 0.5 * before["rollout"][-1]
@@ -117,3 +135,57 @@ def test_bad_inputs_name_what_is_wrong(source, tmp_path):
                 world_model=tmp_path / "with_state", datasets=[source / "data"], output_dir=tmp_path / "d"
             )
         )
+
+
+def test_the_forecaster_is_fit_before_closures_and_the_fitted_guard_reads_it(tmp_path):
+    """The command with --forecaster.fit=true on grasp datasets (closures at frames 12 and 38 of each of 5
+    episodes), then contactguard-fit's fit_guard on its checkpoint: the guard's feature is the forecast."""
+    data = make_fit_data(tmp_path / "data")
+    out = tmp_path / "out"
+    _command(
+        data / "wm",
+        [data / "train", data / "val"],
+        out,
+        "--training.horizon=10",
+        "--training.steps=20",
+        "--training.eval_every=10",
+        "--training.val_fraction=0.2",
+        "--forecaster.fit=true",
+        "--forecaster.k_pre=5",
+        "--forecaster.jitter=2",
+        "--forecaster.folds=3",
+        "--trigger.preset=piper",
+    )
+    record = json.loads((out / "train_predictor.json").read_text())["forecaster_fit"]
+    assert record["windows"] == 5 * 2 * 5 and record["episodes"] == 5  # 2 closures x anchors 5 +- 2 before
+    held = record["held_out"]
+    assert held["windows"] == 10 and held["forecast"] < held["persistence"]
+    assert "## Linear forecaster" in (out / "report.md").read_text()
+
+    world_model = load_world_model(out)  # strict: the forecaster's buffers are part of the checkpoint
+    assert world_model.config.forecast_horizon == 10 and bool(world_model.forecaster.fitted)
+    guard = fit_guard(
+        FitConfig(
+            world_model=out,
+            train=DatasetSource(root=data / "train"),
+            val=DatasetSource(root=data / "val"),
+            trigger=TriggerConfig(preset="piper"),
+            labels=LabelConfig(source="weak"),
+            k_pre=5,
+            horizon=10,
+            output_dir=tmp_path / "guard",
+        )
+    )
+    source = DatasetSource(root=data / "train")
+    train = encode_labelled_attempts(world_model, source, guard.trigger, LabelConfig(source="weak"), 5, 10)
+    context, actions = torch.from_numpy(train.context), torch.from_numpy(train.actions)
+    forecast = world_model.forecaster(context[:, -1], actions).numpy()
+    assert np.allclose(train.predicted_latent(world_model), forecast, atol=1e-6)
+    with torch.no_grad():
+        rollout = world_model.rollout(context, actions)[:, -1].numpy()
+    assert not np.allclose(forecast, rollout, atol=1e-3)
+    loaded = ContactGuard.from_pretrained(tmp_path / "guard")
+    assert bool(loaded.world_model.forecaster.fitted)
+    assert np.allclose(loaded.probe.predict_proba(forecast), guard.probe.predict_proba(forecast))
+    with pytest.raises(ValueError, match=r"forecaster predicts z_\{t\+10\}.*horizon=12"):
+        check_forecaster(world_model, 12)

@@ -31,6 +31,7 @@ from pathlib import Path
 import numpy as np
 from matplotlib.figure import Figure
 
+from lerobot_contactguard.evaluation.metrics import roc_auc
 from lerobot_contactguard.evaluation.timeline import (
     EpisodeTimeline,
     eval_successes,
@@ -78,6 +79,8 @@ class EpisodeResult:
         unchecked_closures: closures executed without a passing decision, caught by the guarded policy's
             watchdog (should be 0).
         latencies_ms: wall time of every scored decision (rollout + probe, ms).
+        first_p_fail: P(fail) of the guard's first scored decision on the grasp (before the first closure),
+            or None; until then a guarded episode is the unguarded one, so it scores that episode's outcome.
     """
 
     index: int
@@ -95,6 +98,7 @@ class EpisodeResult:
     replans: int = 0
     unchecked_closures: int = 0
     latencies_ms: list[float] = field(default_factory=list)
+    first_p_fail: float | None = None
 
 
 def read_run(
@@ -136,8 +140,10 @@ def _episode(
     closed = row["closure_frame"] is not None
     kind = row["failure_kind"] if row["judged"] else (CUT_SHORT if closed else NO_CLOSURE)
     own = [r for r in records if r.get("source") != "replan"]  # the plan's and the watchdog's decisions
-    before = [r["verdict"] for r in own if not closed or r["tick"] <= row["closure_frame"]]
-    verdict = "abort" if "abort" in before else ("pass" if "pass" in before else None)
+    before = [r for r in own if not closed or r["tick"] <= row["closure_frame"]]  # on the first grasp
+    verdicts = [r["verdict"] for r in before]
+    verdict = "abort" if "abort" in verdicts else ("pass" if "pass" in verdicts else None)
+    scored = [r["p_fail"] for r in before if r.get("p_fail") is not None]
     return EpisodeResult(
         index=index,
         seed=int(row["seed"]) if row["seed"] is not None else index,
@@ -154,6 +160,7 @@ def _episode(
         replans=sum(r.get("outcome") == "replan" for r in own),
         unchecked_closures=sum(r.get("source") == "watchdog" for r in records),
         latencies_ms=[r["latency_ms"] for r in records if r.get("p_fail") is not None],
+        first_p_fail=float(scored[0]) if scored else None,
     )
 
 
@@ -214,6 +221,7 @@ def mode_metrics(unguarded: list[EpisodeResult], guarded: list[EpisodeResult]) -
         "replans": sum(r.replans for r in guarded),
         "unchecked_closures": sum(r.unchecked_closures for r in guarded),
         "decision_latency_ms": latency_stats([x for r in guarded for x in r.latencies_ms]),
+        "first_decision_auc": first_decision_auc(unguarded, guarded),
     }
     if guarded and guarded[0].abort_mode == "pause_resume":
         metrics["failures_prevented_resumed"] = int((aborted & ~ok_b).sum())
@@ -222,6 +230,16 @@ def mode_metrics(unguarded: list[EpisodeResult], guarded: list[EpisodeResult]) -
             int((aborted & (ok_a == ok_b)).sum()), int(aborted.sum())
         )
     return metrics
+
+
+def first_decision_auc(unguarded: list[EpisodeResult], guarded: list[EpisodeResult]) -> dict:
+    """How well the guard's first P(fail) on each episode's grasp separates the unguarded outcomes of the same
+    episodes: ROC AUC (None with one outcome only) over the ``episodes`` that had a scored decision."""
+    pairs = [(not a.success, g.first_p_fail) for a, g in zip(unguarded, guarded, strict=True)]
+    pairs = [(y, p) for y, p in pairs if p is not None]
+    labels = np.array([y for y, _ in pairs], dtype=np.int64)
+    auc = roc_auc(labels, np.array([p for _, p in pairs])) if 0 < labels.sum() < len(labels) else None
+    return {"auc": auc, "episodes": len(pairs), "failures": int(labels.sum())}
 
 
 # ----- the evaluation and its report ------------------------------------------------------------------------------
@@ -267,9 +285,13 @@ class ClosedLoopReport:
             "Prevented, false aborts and missed are scored against the unguarded run of the same seed.",
         ]
         for mode, m in self.metrics.items():
+            first = m["first_decision_auc"]
+            auc = "n/a" if first["auc"] is None else f"{first['auc']:.3f}"
             lines.append(
                 f"- `{mode}`: outcomes guarded {m['outcomes_guarded']}, after an abort "
-                f"{m['outcomes_after_abort']}; unchecked closures {m['unchecked_closures']}."
+                f"{m['outcomes_after_abort']}; unchecked closures {m['unchecked_closures']}. The first P(fail) "
+                f"on each grasp against the unguarded outcome of the same episode: AUC "
+                f"{auc} ({first['episodes']} episodes, {first['failures']} failures)."
             )
             if "failures_prevented_resumed" in m:
                 lines.append(

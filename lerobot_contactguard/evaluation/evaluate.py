@@ -334,6 +334,7 @@ def evaluate_guard(
             for s, f in splits.present().items()
         },
         held_out=rows,
+        guard_feature="rollout" if world_model.forecaster is None else "forecast",
         cv_reference=cfg.cv.reference,
         descriptions={m.name: m.description for m in ran.values()},
         notes=protocol_notes(cfg, threshold),

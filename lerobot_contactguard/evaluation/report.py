@@ -72,6 +72,9 @@ class EvaluationResults:
     outcome_direction: dict[str, float] | None = None
     """Test AUC of a probe fit on the train attempts' real z_{t+K}, on the rollout's z_hat_{t+K}
     (``auc_on_rollout``) and on the real z_{t+K} (``auc_on_real_future``); None without future latents."""
+    guard_feature: str = "rollout"
+    """What the guard's z_hat_{t+K} is: ``rollout`` (the world model's K-step rollout, the paper) or
+    ``forecast`` (its linear forecaster, ``world_model/forecaster.py``)."""
     readout: ReadoutCurve | None = None
     """Cross-validated AUC of the guard's probe on the real z_{t+k} and on the rollout's z_hat_{t+k} per step
     (``readout.readout_along_horizon``); None without future latents or cross-validation."""
@@ -99,6 +102,7 @@ def results_to_dict(res: EvaluationResults) -> dict:
     """JSON-ready view of the results (NaN written as null)."""
     out = {
         "guard": res.guard,
+        "guard_feature": res.guard_feature,
         "provenance": res.provenance,
         "notes": res.notes,
         "descriptions": res.descriptions,
@@ -246,7 +250,21 @@ def rollout_error_section(res: EvaluationResults) -> list[str]:
         lines.append(
             f"| {k} | {r:.4f} | {p:.4f} | {r / p if p else float('nan'):.2f} | {err['cosine'][k - 1]:.3f} |"
         )
+    if res.guard_feature == "forecast" and "test" in res.rollout_by_split:
+        test = res.rollout_by_split["test"]
+        lines += [
+            "",
+            f"The guard does not read this rollout: its z_hat_{{t+{horizon}}} is the world model's linear forecaster's, "
+            f"whose MSE at k = {horizon} on the same attempts is **{test['rollout_mse_at_k']:.4f}** (rollout "
+            f"{err['rollout'][-1]:.4f}, z_t {test['persistence_mse_at_k']:.4f}). The rows below are about the "
+            "guard's z_hat_{t+K}.",
+        ]
     return [*lines, "", *outcome_direction_section(res), *memorisation_section(res)]
+
+
+def _guard_latent(res: EvaluationResults) -> str:
+    """How the report names the guard's z_hat_{t+K}."""
+    return "the forecaster's" if res.guard_feature == "forecast" else "the rollout's"
 
 
 def outcome_direction_section(res: EvaluationResults) -> list[str]:
@@ -255,9 +273,9 @@ def outcome_direction_section(res: EvaluationResults) -> list[str]:
     if d is None:
         return []
     return [
-        "Does the rollout carry the outcome? A probe fit on the train attempts' *real* z_{t+K}, applied to the "
-        f"test attempts: AUC {d['auc_on_real_future']:.3f} on their real z_{{t+K}}, "
-        f"**{d['auc_on_rollout']:.3f} on the rollout's z_hat_{{t+K}}** (near 0.5: the rollout does not move "
+        f"Does {_guard_latent(res)} z_hat_{{t+K}} carry the outcome? A probe fit on the train attempts' *real* "
+        f"z_{{t+K}}, applied to the test attempts: AUC {d['auc_on_real_future']:.3f} on their real z_{{t+K}}, "
+        f"**{d['auc_on_rollout']:.3f} on {_guard_latent(res)} z_hat_{{t+K}}** (near 0.5 would mean that it does not move "
         "along the direction that separates the real outcomes).",
         "",
     ]
@@ -275,7 +293,13 @@ def readout_section(res: EvaluationResults) -> list[str]:
         "z_{t+k} (reads the future: a diagnostic, not a monitor) and on the rollout's z_hat_{t+k}. Where the real "
         "column rises and the rollout's stays at z_t's level, the world model misses that stretch of the future"
         + (f" (the gripper closes at k = {closure_step})" if closure_step is not None else "")
-        + ".",
+        + "."
+        + (
+            " The guard reads its forecaster's z_hat_{t+K}, not the rollout: its cross-validated AUC is the "
+            "ContactGuard row of the cross-validation table."
+            if res.guard_feature == "forecast"
+            else ""
+        ),
         "",
         "| k | attempts | real z_{t+k} | rollout z_hat_{t+k} |",
         "|---|---|---|---|",
@@ -293,10 +317,11 @@ def memorisation_section(res: EvaluationResults) -> list[str]:
     if len(res.rollout_by_split) < 2:
         return []
     lines = [
-        "Does the world model remember the episodes it trained on? The rollout's MSE to the real z_{t+K}, per "
+        f"Does the world model remember the episodes it trained on? {_guard_latent(res).capitalize()} MSE to the "
+        "real z_{t+K}, per "
         "split (the probe's train and val episodes may be in its unlabelled training data, the test ones are not):",
         "",
-        "| split | attempts | rollout MSE at K | z_t MSE at K | median rollout / z_t | p (ratios below the test split's) |",
+        "| split | attempts | z_hat_{t+K} MSE | z_t MSE at K | median z_hat / z_t | p (ratios below the test split's) |",
         "|---|---|---|---|---|---|",
     ]
     for split, e in res.rollout_by_split.items():

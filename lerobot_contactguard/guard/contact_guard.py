@@ -37,7 +37,13 @@ from ..world_model import ContactGuardWMPolicy
 from ..world_model.fast import check_path, make_encoder, make_rollout
 from .directory import GuardMetadata, guard_info, load_guard_directory, push_guard, relative_files, save_guard
 from .frames import CAMERA_PREFIX, camera_views, check_frame_shapes
-from .parts import check_probe, check_trigger, checked_action_range, world_model_action_names
+from .parts import (
+    check_forecaster,
+    check_probe,
+    check_trigger,
+    checked_action_range,
+    world_model_action_names,
+)
 
 logger = logging.getLogger(__name__)
 
@@ -212,6 +218,7 @@ class ContactGuard:
         self.probe = probe
         self.trigger = trigger
         check_probe(probe, self.fingerprint, k_pre, horizon, world_model.config.latent_dim)
+        check_forecaster(world_model, horizon)
         check_trigger(trigger, self.action_names)
         # the configured paths, or fp32 where one cannot run here (logged); `active_paths` says which
         self._encode_fn, encode_used = make_encoder(self.world_model, encode_path)
@@ -429,7 +436,8 @@ class ContactGuard:
         with torch.inference_mode():
             normalised = self.world_model.normalize_actions(actions[:horizon])[None]  # (1, K, A)
             states = _padded(self._states) if self._states else None  # (1, C, S) | None
-            z_hat = self._rollout_fn(_padded(self._history), normalised, states)[:, -1]  # (1, D)
+            window = _padded(self._history)  # (1, C, D)
+            z_hat = self.world_model.future_latent(window, normalised, states, self._rollout_fn)  # (1, D)
         p_fail = float(self.probe.predict_proba(z_hat.double().cpu().numpy())[0])
         seen, context = len(self._history), self.world_model.config.n_context
         if seen < context:

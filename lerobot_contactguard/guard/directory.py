@@ -328,5 +328,6 @@ def _world_model_summary(world_model: ContactGuardWMPolicy) -> dict[str, Any]:
         "latent_dim",
         "depth",
         "use_state",
+        "forecast_horizon",
     )
     return {name: getattr(config, name) for name in names}

@@ -50,6 +50,17 @@ def check_probe(probe: FailureProbe, fingerprint: str, k_pre: int, horizon: int,
         raise ValueError(f"The probe's tau must be a probability in [0, 1], got {probe.tau!r}.")
 
 
+def check_forecaster(world_model, horizon: int) -> None:
+    """A world model with a forecaster forecasts the guard's K (its z_hat_{t+K} is the guard's feature)."""
+    forecaster = world_model.forecaster
+    if forecaster is not None and forecaster.horizon != horizon:
+        raise ValueError(
+            f"The world model's forecaster predicts z_{{t+{forecaster.horizon}}} (forecast_horizon="
+            f"{forecaster.horizon}); the guard is set to horizon={horizon}. Use horizon={forecaster.horizon} or "
+            "refit the forecaster at this K (contactguard-train-predictor --training.horizon=K)."
+        )
+
+
 def check_trigger(trigger: GripperTrigger, action_names: list[str]) -> None:
     """The trigger's gripper dimensions exist, with the names it was resolved against."""
     too_big = [i for i in trigger.gripper_indices if i >= len(action_names)]

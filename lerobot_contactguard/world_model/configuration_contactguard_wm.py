@@ -49,6 +49,10 @@ class ContactGuardWMConfig(PreTrainedConfig):
         open_loop_training: predict the L targets of a sample autoregressively from its C real latents, each
             prediction fed back into the window as in a rollout, instead of teacher-forced from real
             latents (the paper); trains the model on its own compounding errors. Default False.
+        forecast_horizon: K of the model's linear forecaster of z_{t+K} (``world_model/forecaster.py``), or 0
+            for none (the paper). Set by ``contactguard-train-predictor --forecaster.fit=true``, which fits it
+            on the unlabelled latents; the guard then reads the forecast as its z_hat_{t+K} instead of the
+            rollout's last latent. ``lerobot-train`` never trains it (frames). Default 0.
         sigreg_weight: lambda, weight of SIGReg in the loss (unitless). Default 0.09.
         sigreg_directions: M, random unit directions per SIGReg call. Default 512.
         sigreg_knots: trapezoid knots over t in [0, sigreg_t_max]. Default 17.
@@ -84,6 +88,7 @@ class ContactGuardWMConfig(PreTrainedConfig):
     head_hidden_mult: int = 4
     residual: bool = False
     open_loop_training: bool = False
+    forecast_horizon: int = 0
 
     sigreg_weight: float = 0.09
     sigreg_directions: int = 512
@@ -127,6 +132,10 @@ class ContactGuardWMConfig(PreTrainedConfig):
         for name, value in positive.items():
             if not isinstance(value, int) or value < 1:
                 raise ValueError(f"`{name}` must be a positive integer, got {value!r}.")
+        if not isinstance(self.forecast_horizon, int) or self.forecast_horizon < 0:
+            raise ValueError(
+                f"`forecast_horizon` must be an integer >= 0 (0: no forecaster), got {self.forecast_horizon!r}."
+            )
         if self.sigreg_knots < 2:
             raise ValueError(f"`sigreg_knots` must be >= 2 (trapezoid rule), got {self.sigreg_knots}.")
         nonneg = {

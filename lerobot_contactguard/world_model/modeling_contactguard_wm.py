@@ -29,6 +29,7 @@ from lerobot.utils.constants import ACTION, OBS_STATE
 from torch import Tensor, nn
 
 from .configuration_contactguard_wm import ContactGuardWMConfig
+from .forecaster import LatentForecaster
 from .layers import ActionEmbedder, MultiViewEncoder, Predictor
 from .sigreg import SIGReg
 
@@ -46,7 +47,7 @@ _RUNTIME_FIELDS = (
 )
 # Fields added after models were first saved, with the value every earlier model implicitly had: left out of
 # the fingerprint while they hold it, so that guards saved before the field existed still load.
-_LATER_FIELDS = {"view_fusion": "mean"}
+_LATER_FIELDS = {"view_fusion": "mean", "forecast_horizon": 0}
 _NORM_EPS = 1e-8  # lerobot's NormalizerProcessorStep epsilon: (x - mean) / (std + eps)
 
 
@@ -105,6 +106,11 @@ class ContactGuardWMPolicy(PreTrainedPolicy):
             config.head_dim,
             config.ffn_dim,
             config.head_hidden_mult,
+        )
+        self.forecaster = (
+            LatentForecaster(dim, self.action_dim, config.forecast_horizon)
+            if config.forecast_horizon
+            else None
         )
         if config.use_state:
             self.state_embedder = nn.Linear(self.state_dim, dim)
@@ -298,6 +304,18 @@ class ContactGuardWMPolicy(PreTrainedPolicy):
                 raise ValueError("return_state=True needs a world model with use_state=True.")
             return z, torch.stack(next_states, dim=1)
         return z
+
+    def future_latent(
+        self, context: Tensor, actions: Tensor, state: Tensor | None = None, rollout=None
+    ) -> Tensor:
+        """z_hat_{t+K} (B, D), the guard's feature: the forecaster's forecast when the model has one
+        (``forecast_horizon`` > 0), else the last latent of the K-step rollout (``rollout``, default
+        ``self.rollout``: a ``world_model.fast`` path) of context (B, C, D) under actions (B, K, A)."""
+        if self.forecaster is not None:
+            self._check_context(context, actions, action_axes=3)
+            return self.forecaster(context[:, -1], actions)
+        rollout = self.rollout if rollout is None else rollout
+        return (rollout(context, actions) if state is None else rollout(context, actions, state))[:, -1]
 
     def _rollout_weights(self, dtype: torch.dtype | None):
         """The predictor's weights for ``rollout``: the parameters themselves in their own dtype; otherwise

@@ -90,6 +90,22 @@ def test_read_run_scores_the_veto_before_the_first_closure(tmp_path):
     assert [r.decisions for r in run] == [2, 1, 2, 1] and [r.replans for r in run] == [1, 0, 0, 0]
     assert [r.unchecked_closures for r in run] == [0, 0, 0, 1] and run[0].mode == "mode11"
     assert run[0].latencies_ms == [2.0, 2.0, 2.0] and not run[0].closed and run[3].closed
+    assert [r.first_p_fail for r in run] == [0.1, 0.1, 0.1, 0.9]  # episode 2's veto came after its closure
+
+
+def test_the_first_decision_of_each_grasp_is_scored_against_the_unguarded_outcome():
+    """The guard's first P(fail) on a grasp, taken before its veto changed anything, ranks the unguarded
+    outcomes: AUC over the episodes it scored; None with one outcome only."""
+    unguarded = [_episode(i, ok, None, None) for i, ok in enumerate([False, True, False, True, True])]
+    guarded = [_episode(i, False, "abort") for i in range(5)]
+    for episode, p in zip(guarded, [0.9, 0.2, 0.4, 0.5, None], strict=True):
+        episode.first_p_fail = p
+    first = mode_metrics(unguarded, guarded)["first_decision_auc"]
+    assert first == {"auc": 0.75, "episodes": 4, "failures": 2}  # failures 0.9, 0.4 vs successes 0.2, 0.5
+    guarded[2].first_p_fail = 0.6
+    assert mode_metrics(unguarded, guarded)["first_decision_auc"]["auc"] == 1.0
+    all_fail = [_episode(i, False, None, None) for i in range(5)]
+    assert mode_metrics(all_fail, guarded)["first_decision_auc"]["auc"] is None
 
 
 def test_read_run_refuses_files_that_disagree(tmp_path):

@@ -223,3 +223,44 @@ def test_the_outcome_direction_of_real_futures_is_read_off_the_rollout(world_mod
 
     no_future = evaluate_guard(wm, _probe(wm, splits), splits, CFG, variants=[])
     assert no_future.outcome_direction is None and no_future.rollout_by_split == {}
+
+
+def test_a_world_model_with_a_forecaster_is_scored_and_reported_on_its_forecast(
+    world_model_factory, attempt_factory
+):
+    """The guard's feature is the forecaster's z_hat_{t+K}: the ContactGuard row scores the forecast (here a
+    latent that moves with the chunk's step size, which z_t and the rollout do not show), and the report says
+    the diagnostics at K are the forecaster's."""
+    import torch
+
+    from lerobot_contactguard.evaluation.report import render_markdown
+    from lerobot_contactguard.train_predictor import with_forecaster
+
+    wm = with_forecaster(world_model_factory(), horizon=5)
+    dim, n_actions = wm.config.latent_dim, wm.action_dim
+    weight = torch.zeros(dim, dim + 2 * n_actions)
+    weight[:, :dim] = torch.eye(dim)
+    weight[0, dim] = 10.0  # z_hat_0 = z_t0 + 10 * mean |step| of action 0
+    wm.forecaster.weight.copy_(weight)
+    wm.forecaster.fitted.fill_(True)
+    splits = {}
+    for seed, (name, n) in enumerate((("train", 60), ("val", 30), ("test", 60))):
+        rng = np.random.default_rng(seed)
+        shaky = np.arange(n) % 2  # failures: action 0 shakes
+        actions = rng.normal(size=(n, 5, 4)) * 0.05
+        actions[:, :, 0] += shaky[:, None] * rng.choice([-1.0, 1.0], size=(n, 5))
+        part = attempt_factory(rng.normal(size=(n, 3, dim)), actions, shaky, np.arange(n), wm.fingerprint())
+        forecast = part.predicted_latent(wm)  # (N, D): what the real z_{t+K} is, in this example
+        future = np.repeat(forecast[:, None], 5, axis=1)
+        splits[name] = dataclasses.replace(part, future=future)
+    splits = Splits(**splits)
+    assert np.allclose(
+        splits.test.predicted_latent(wm)[:, 1:], splits.test.current_latent()[:, 1:], atol=1e-5
+    )
+    res = evaluate_guard(wm, _probe(wm, splits), splits, CFG, variants=[])
+    auc = {r.name: r.metrics.auc for r in res.run()}
+    assert res.guard_feature == "forecast" and auc["ContactGuard"] > 0.85 and auc["Current latent"] < 0.7
+    assert res.rollout_by_split["test"]["rollout_mse_at_k"] < 1e-8  # the forecast is the real future here
+    text = render_markdown(res, {})
+    assert "The guard does not read this rollout" in text
+    assert "on the forecaster's z_hat_{t+K}**" in text

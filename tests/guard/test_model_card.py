@@ -40,6 +40,21 @@ def test_a_card_without_results_says_so(tmp_path):
     text = ModelCard.load(bare.save_pretrained(tmp_path / "g") / "README.md").text
     assert "No held-out metrics were recorded" in text and "No closed-loop runs were recorded" in text
     assert "| Task | not recorded |" in text
+    assert "rolls the world model forward" in text and "forecast" not in text
+
+
+def test_a_guard_that_reads_a_forecaster_says_so(tmp_path):
+    from lerobot_contactguard.train_predictor import with_forecaster
+
+    world_model = with_forecaster(tiny_world_model(), horizon=30)
+    world_model.forecaster.fitted.fill_(True)
+    guard = tiny_guard(world_model, tiny_probe(world_model))
+    text = ModelCard.load(guard.save_pretrained(tmp_path / "g") / "README.md").text
+    assert "forecasts the latent\n30 steps ahead under that chunk" in text
+    assert (
+        "a linear forecaster of z_{t+30} fit by `contactguard-train-predictor --forecaster.fit=true`" in text
+    )
+    assert "rolls the world model forward" not in text
 
 
 def test_the_repository_template_is_the_packaged_one():

@@ -1,0 +1,198 @@
+"""A linear K-step forecaster of the latent: z_hat_{t+K} = W [z_t, s(chunk), m(chunk)] + b.
+
+The autoregressive predictor, trained by next-latent regression, learns what dominates that loss: where the
+arm goes. On the benchmark it learns none of what decides a grasp (its rollout reads the outcome no better than
+z_t at any step k, README "Where the rollout loses the outcome"), while the magnitude of the planned chunk's
+steps does carry it (the evaluation's "chunk step size" row). This forecaster is fit in closed form on the
+same unlabelled latents (no grasp labels), on windows anchored where the guard reads the world model: k_pre
+frames before each gripper closure the trigger finds. Its input summarises the chunk by two per-dimension
+statistics: ``s`` = mean |a_{k+1} - a_k| (how far and how unevenly the plan moves each joint, sign discarded)
+and ``m`` = mean a_k (where it goes). A world model that carries one (``forecast_horizon`` = K > 0) gives the
+guard this forecast as its z_hat_{t+K}; its autoregressive rollout stays for the diagnostics.
+
+``fit_forecaster`` picks the ridge strength by the K-step error on held-out episodes (grouped folds) and
+refits on every window. Both summary blocks are divided by their root mean square over the fitting windows
+(one scale per block, kept in ``feature_scale``), so one ridge strength suits them and the latent alike.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import torch
+from sklearn.linear_model import Ridge
+from sklearn.model_selection import GroupKFold
+from torch import Tensor, nn
+
+from lerobot_contactguard.world_model.latent_training import EpisodeLatents
+
+
+def chunk_summary(actions: Tensor) -> Tensor:
+    """actions (B, K, A) normalised -> (B, 2A): [mean_k |a_{k+1} - a_k|, mean_k a_k] per action dimension."""
+    if actions.ndim != 3 or actions.shape[1] < 2:
+        raise ValueError(f"chunk_summary expects actions (B, K, A) with K >= 2, got {tuple(actions.shape)}.")
+    steps = (actions[:, 1:] - actions[:, :-1]).abs().mean(1)  # (B, A)
+    return torch.cat([steps, actions.mean(1)], dim=-1)  # (B, 2A)
+
+
+class LatentForecaster(nn.Module):
+    """z_t (B, D) and a K-step chunk (B, K, A) -> z_hat_{t+K} (B, D); weights set by ``fit_forecaster``.
+
+    Everything is a buffer (saved in the world model's model.safetensors, never trained by gradient);
+    ``fitted`` is False until ``fit_forecaster`` ran, and an unfitted forecaster refuses to forecast.
+    """
+
+    def __init__(self, latent_dim: int, action_dim: int, horizon: int):
+        super().__init__()
+        n_in = latent_dim + 2 * action_dim
+        self.horizon = horizon
+        self.register_buffer("weight", torch.zeros(latent_dim, n_in))
+        self.register_buffer("bias", torch.zeros(latent_dim))
+        self.register_buffer("feature_scale", torch.ones(n_in))
+        self.register_buffer("fitted", torch.tensor(False))
+
+    def features(self, z: Tensor, actions: Tensor) -> Tensor:
+        """(B, D + 2A) scaled inputs: [z_t, s(chunk), m(chunk)] / feature_scale."""
+        if actions.shape[1] != self.horizon:
+            raise ValueError(
+                f"the forecaster predicts z_{{t+{self.horizon}}} from a {self.horizon}-step chunk; got a "
+                f"chunk of {actions.shape[1]} steps (actions {tuple(actions.shape)})."
+            )
+        return torch.cat([z, chunk_summary(actions)], dim=-1) / self.feature_scale  # (B, D + 2A)
+
+    def forward(self, z: Tensor, actions: Tensor) -> Tensor:
+        """z (B, D), actions (B, K, A) normalised -> z_hat_{t+K} (B, D)."""
+        if not bool(self.fitted):
+            raise RuntimeError(
+                "this world model's forecaster was never fit (forecast_horizon > 0 but no weights): run "
+                "contactguard-train-predictor with --forecaster.fit=true on it."
+            )
+        return self.features(z, actions) @ self.weight.T + self.bias  # (B, D)
+
+
+@dataclass
+class ForecasterConfig:
+    """How ``contactguard-train-predictor`` fits the linear forecaster (``--forecaster.*``).
+
+    Attributes:
+        fit: fit it after the predictor trains and keep it in the written world model, whose guard then reads
+            the forecast. Default False.
+        k_pre: frames between the anchor and the gripper closure, as the guard's (``contactguard-fit``'s)
+            k_pre. Default 15 (the paper's).
+        jitter: windows are anchored k_pre +- jitter frames before each closure (frames), for the offsets at
+            which a chunked policy's decision may come. Default 4.
+        alphas: ridge strengths tried (unitless, on the block-scaled features). Default 0.3 .. 300.
+        folds: episode-grouped folds that choose the ridge strength by held-out K-step MSE. Default 5.
+    """
+
+    fit: bool = False
+    k_pre: int = 15
+    jitter: int = 4
+    alphas: list[float] = field(default_factory=lambda: [0.3, 1.0, 3.0, 10.0, 30.0, 100.0, 300.0])
+    folds: int = 5
+
+    def __post_init__(self) -> None:
+        for name in ("k_pre", "jitter"):
+            value = getattr(self, name)
+            if not isinstance(value, int) or value < 0:
+                raise ValueError(f"forecaster.{name} must be an integer >= 0 (frames), got {value!r}.")
+        if not self.alphas or any(a <= 0 for a in self.alphas):
+            raise ValueError(
+                f"forecaster.alphas must be a non-empty list of positive values, got {self.alphas}."
+            )
+        if not isinstance(self.folds, int) or self.folds < 2:
+            raise ValueError(f"forecaster.folds must be an integer >= 2, got {self.folds!r}.")
+
+
+def anchor_rows(
+    episode: Tensor, closures: dict[int, list[int]], k_pre: int, jitter: int, n_context: int, horizon: int
+) -> Tensor:
+    """Rows of a cache (``episode`` (N,), frames in order) anchored k_pre +- jitter frames before each closure
+    frame of ``closures`` (episode id -> episode-relative frames) whose C context frames and target z_{t+K}
+    lie in the same episode. (M,) int64, sorted."""
+    ids, counts = torch.unique_consecutive(episode, return_counts=True)  # (E,), (E,)
+    starts = torch.cumsum(counts, 0) - counts
+    first = dict(zip(ids.tolist(), starts.tolist(), strict=True))
+    length = dict(zip(ids.tolist(), counts.tolist(), strict=True))
+    rows = set()
+    for ep, frames in closures.items():
+        if ep not in first:
+            continue
+        for closure in frames:
+            for anchor in range(closure - k_pre - jitter, closure - k_pre + jitter + 1):
+                if n_context - 1 <= anchor and anchor + horizon < length[ep]:
+                    rows.add(first[ep] + anchor)
+    return torch.tensor(sorted(rows), dtype=torch.long)
+
+
+def fit_forecaster(
+    forecaster: LatentForecaster, cache: EpisodeLatents, rows: Tensor, cfg: ForecasterConfig
+) -> dict:
+    """Fit ``forecaster`` in place on the windows anchored at ``rows`` of ``cache``; returns its record.
+
+    The record has ``windows``, ``episodes``, ``alpha`` (chosen), ``cv_mse`` (ridge strength -> mean
+    held-out-fold MSE of z_hat_{t+K}), ``persistence_mse`` (z_t for z_{t+K}, the same folds' windows).
+    """
+    horizon = forecaster.horizon
+    groups = cache.episode[rows].numpy()
+    n_episodes = len(np.unique(groups))
+    if n_episodes < cfg.folds:
+        raise ValueError(
+            f"fitting the forecaster needs windows from at least forecaster.folds={cfg.folds} episodes; "
+            f"{len(rows)} anchored windows come from {n_episodes} (too few gripper closures found?)."
+        )
+    offsets = torch.arange(horizon)  # action rows s .. s+K-1
+    chunks = cache.actions[rows[:, None] + offsets]  # (M, K, A)
+    raw = torch.cat([cache.latents[rows], chunk_summary(chunks)], dim=-1).double().numpy()  # (M, D + 2A)
+    target = cache.latents[rows + horizon].double().numpy()  # (M, D)
+    scale = _block_scale(raw, cache.latents.shape[1], cache.actions.shape[1])
+    x = raw / scale
+    folds = list(GroupKFold(cfg.folds).split(x, target, groups))
+    cv_mse = {}
+    for alpha in cfg.alphas:
+        errors = [
+            float(((Ridge(alpha=alpha).fit(x[tr], target[tr]).predict(x[te]) - target[te]) ** 2).mean())
+            for tr, te in folds
+        ]
+        cv_mse[float(alpha)] = float(np.mean(errors))
+    alpha = min(cv_mse, key=cv_mse.get)
+    ridge = Ridge(alpha=alpha).fit(x, target)
+    forecaster.weight.copy_(torch.from_numpy(ridge.coef_))
+    forecaster.bias.copy_(torch.from_numpy(np.asarray(ridge.intercept_)))
+    forecaster.feature_scale.copy_(torch.from_numpy(scale))
+    forecaster.fitted.fill_(True)
+    persistence = float(np.mean([((raw[te, : target.shape[1]] - target[te]) ** 2).mean() for _, te in folds]))
+    return {
+        "windows": len(rows),
+        "episodes": n_episodes,
+        "alpha": alpha,
+        "cv_mse": cv_mse,
+        "persistence_mse": persistence,
+    }
+
+
+def _block_scale(raw: np.ndarray, latent_dim: int, action_dim: int) -> np.ndarray:
+    """(D + 2A,) ones for the latent, one root mean square per summary block (1 where a block is all zero)."""
+    scale = np.ones(raw.shape[1])
+    for begin in (latent_dim, latent_dim + action_dim):
+        block = raw[:, begin : begin + action_dim]
+        rms = float(np.sqrt((block**2).mean()))
+        scale[begin : begin + action_dim] = rms if rms > 0 else 1.0
+    return scale
+
+
+@torch.no_grad()
+def anchored_errors(world_model, cache: EpisodeLatents, rows: Tensor) -> dict[str, float]:
+    """MSE of z_hat_{t+K} to the real z_{t+K} on the windows anchored at ``rows``: ``forecast`` (the world
+    model's fitted forecaster), ``rollout`` (its autoregressive predictor) and ``persistence`` (z_t)."""
+    horizon, c = world_model.forecaster.horizon, int(world_model.config.n_context)
+    context = cache.latents[rows[:, None] + torch.arange(1 - c, 1)]  # (M, C, D)
+    actions = cache.actions[rows[:, None] + torch.arange(horizon)]  # (M, K, A)
+    target = cache.latents[rows + horizon]  # (M, D)
+    predictions = {
+        "forecast": world_model.forecaster(context[:, -1], actions),
+        "rollout": world_model.rollout(context, actions)[:, -1],
+        "persistence": context[:, -1],
+    }
+    return {name: float(((z - target) ** 2).mean()) for name, z in predictions.items()}

@@ -1,0 +1,109 @@
+"""The linear forecaster: its chunk summary, anchored windows, the closed-form fit, and its refusals."""
+
+import pytest
+import torch
+
+from lerobot_contactguard.world_model.forecaster import (
+    ForecasterConfig,
+    LatentForecaster,
+    anchor_rows,
+    chunk_summary,
+    fit_forecaster,
+)
+from lerobot_contactguard.world_model.latent_training import EpisodeLatents
+
+D, A, K, T = 4, 3, 6, 40
+CLOSURE = 20
+
+
+def test_chunk_summary_is_the_mean_step_magnitude_and_the_mean_action():
+    actions = torch.tensor([[[0.0, 1.0], [2.0, 1.0], [1.0, 4.0]]])  # (1, K=3, A=2)
+    summary = chunk_summary(actions)
+    # steps: |2-0|, |1-2| -> 1.5 ; |1-1|, |4-1| -> 1.5 ; means 1.0 and 2.0
+    assert torch.allclose(summary, torch.tensor([[1.5, 1.5, 1.0, 2.0]]))
+    with pytest.raises(ValueError, match=r"\(B, K, A\) with K >= 2"):
+        chunk_summary(actions[:, :1])
+
+
+def test_anchor_rows_keep_windows_inside_their_episode():
+    episode = torch.tensor([0] * 10 + [5] * 12)  # two episodes, ids 0 and 5
+    closures = {0: [6], 5: [4, 11], 9: [3]}  # episode 9 is not in this cache
+    rows = anchor_rows(episode, closures, k_pre=2, jitter=1, n_context=2, horizon=3)
+    # ep 0: anchors 3..5, each needs anchor+3 < 10 -> rows 3, 4, 5
+    # ep 5 (rows 10..21): closure 4 -> anchors 1..3 (anchor >= C-1 = 1); closure 11 -> 8..10, need +3 < 12 -> 8
+    assert rows.tolist() == [3, 4, 5, 11, 12, 13, 18]
+
+
+def _shaky_episodes(n: int, seed: int = 0) -> tuple[EpisodeLatents, dict[int, list[int]]]:
+    """Episodes whose chunk noise level decides the latent K frames after the anchor; z_t does not show it."""
+    g = torch.Generator().manual_seed(seed)
+    latents, actions, episode = [], [], []
+    for ep in range(n):
+        level = 0.1 + torch.rand(1, generator=g).item()
+        a = torch.randn(T, A, generator=g) * level  # (T, A) zero-mean: the mean action says nothing
+        z = torch.randn(T, D, generator=g) * 0.1
+        z[CLOSURE:, 0] += 3.0 * level  # after the closure, the outcome: set by how shaky the plan is
+        latents.append(z)
+        actions.append(a)
+        episode.append(torch.full((T,), ep))
+    cache = EpisodeLatents(torch.cat(latents), torch.cat(actions), torch.cat(episode))
+    return cache, {ep: [CLOSURE] for ep in range(n)}
+
+
+def test_the_fit_reads_what_the_chunk_step_size_decides_and_z_t_does_not():
+    cache, closures = _shaky_episodes(30)
+    cfg = ForecasterConfig(fit=True, k_pre=2, jitter=1, folds=3)
+    rows = anchor_rows(cache.episode, closures, cfg.k_pre, cfg.jitter, 1, K)
+    forecaster = LatentForecaster(D, A, K)
+    record = fit_forecaster(forecaster, cache, rows, cfg)
+    assert bool(forecaster.fitted) and record["windows"] == 90 and record["episodes"] == 30
+    assert record["alpha"] in cfg.alphas and set(record["cv_mse"]) == set(cfg.alphas)
+    assert min(record["cv_mse"].values()) < 0.25 * record["persistence_mse"]
+
+    new, new_closures = _shaky_episodes(10, seed=1)  # episodes it never saw
+    test_rows = anchor_rows(new.episode, new_closures, cfg.k_pre, cfg.jitter, 1, K)
+    chunks = new.actions[test_rows[:, None] + torch.arange(K)]  # (M, K, A)
+    target = new.latents[test_rows + K]
+
+    def mse(f: LatentForecaster) -> float:
+        return float(((f(new.latents[test_rows], chunks) - target) ** 2).mean())
+
+    persistence = float(((new.latents[test_rows] - target) ** 2).mean())
+    assert mse(forecaster) < 0.25 * persistence
+    blind = LatentForecaster(D, A, K)  # the same fit without the step-size block
+    blind.load_state_dict(forecaster.state_dict())
+    blind.weight[:, D : D + A] = 0.0
+    assert mse(blind) > 3 * mse(forecaster)
+
+
+def test_an_unfit_forecaster_and_a_chunk_of_another_length_are_refused():
+    forecaster = LatentForecaster(D, A, K)
+    with pytest.raises(RuntimeError, match=r"never fit.*--forecaster\.fit=true"):
+        forecaster(torch.zeros(1, D), torch.zeros(1, K, A))
+    forecaster.fitted.fill_(True)
+    with pytest.raises(ValueError, match=r"z_\{t\+6\} from a 6-step chunk; got a chunk of 5 steps"):
+        forecaster(torch.zeros(1, D), torch.zeros(1, K - 1, A))
+
+
+def test_too_few_episodes_for_the_folds_is_a_clear_error():
+    cache, closures = _shaky_episodes(2)
+    rows = anchor_rows(cache.episode, closures, 2, 1, 1, K)
+    with pytest.raises(
+        ValueError, match=r"at least forecaster\.folds=5 episodes; 6 anchored windows come from 2"
+    ):
+        fit_forecaster(LatentForecaster(D, A, K), cache, rows, ForecasterConfig(fit=True, k_pre=2))
+
+
+@pytest.mark.parametrize(
+    ("overrides", "message"),
+    [
+        ({"k_pre": -1}, "forecaster.k_pre must be an integer >= 0"),
+        ({"jitter": 1.5}, "forecaster.jitter must be an integer >= 0"),
+        ({"alphas": []}, "forecaster.alphas must be a non-empty list"),
+        ({"alphas": [1.0, 0.0]}, "forecaster.alphas must be a non-empty list of positive values"),
+        ({"folds": 1}, "forecaster.folds must be an integer >= 2, got 1"),
+    ],
+)
+def test_config_names_the_bad_value(overrides, message):
+    with pytest.raises(ValueError, match=message):
+        ForecasterConfig(**overrides)
