@@ -186,6 +186,8 @@ def run(cfg: TrainPredictorConfig) -> dict:
             f"{cfg.world_model} uses state (use_state=true): the second stage caches latents only and cannot "
             "train it; use the lerobot-train checkpoint as it is."
         )
+    if cfg.forecaster.fit:  # a trigger that does not fit these actions fails now, not after the training
+        cfg.trigger.build(world_model.config.action_feature_names or [])
     source_fingerprint = world_model.fingerprint()
     caches = [
         cached_latents(world_model, root, out / LATENTS_DIR / f"{i}_{root.name}.safetensors", cfg)

@@ -24,6 +24,7 @@ from lerobot_contactguard.guard.parts import check_forecaster
 from lerobot_contactguard.robots.trigger import TriggerConfig
 from lerobot_contactguard.train_predictor import STATE_FILE, TrainPredictorConfig, run
 from lerobot_contactguard.world_model import load_world_model, save_world_model
+from lerobot_contactguard.world_model.forecaster import ForecasterConfig
 from lerobot_contactguard.world_model.latent_training import PredictorTrainingConfig
 
 SMALL = PredictorTrainingConfig(
@@ -127,6 +128,12 @@ def test_bad_inputs_name_what_is_wrong(source, tmp_path):
         TrainPredictorConfig(world_model=source / "wm", datasets=[tmp_path], output_dir=tmp_path / "c")
     with pytest.raises(ValueError, match="horizon"):
         PredictorTrainingConfig(horizon=0)
+    wrong_trigger = _config(  # fails before any frame is encoded or step trained: nothing is written
+        source, tmp_path / "e", forecaster=ForecasterConfig(fit=True), trigger=TriggerConfig(preset="piper")
+    )
+    with pytest.raises(ValueError, match=r"Gripper 'gripper\.pos' is not among the action names"):
+        run(wrong_trigger)
+    assert not (tmp_path / "e" / "latents").exists()
     with_state, _, _ = build_world_model(source / "data", use_state=True, **TINY_POLICY)
     save_world_model(with_state.eval(), tmp_path / "with_state")
     with pytest.raises(ValueError, match="uses state"):
