@@ -33,10 +33,11 @@ from tqdm.auto import tqdm
 from lerobot_contactguard.attempts.extract import episode_columns
 from lerobot_contactguard.attempts.find import check_dataset_actions
 from lerobot_contactguard.features import encode_episodes
-from lerobot_contactguard.robots.trigger import TriggerConfig
+from lerobot_contactguard.robots.trigger import GripperTrigger, TriggerConfig
 from lerobot_contactguard.world_model import load_world_model, save_world_model
 from lerobot_contactguard.world_model.forecaster import (
     ForecasterConfig,
+    LatentForecaster,
     anchor_rows,
     anchored_errors,
     fit_forecaster,
@@ -186,8 +187,8 @@ def run(cfg: TrainPredictorConfig) -> dict:
             f"{cfg.world_model} uses state (use_state=true): the second stage caches latents only and cannot "
             "train it; use the lerobot-train checkpoint as it is."
         )
-    if cfg.forecaster.fit:  # a trigger that does not fit these actions fails now, not after the training
-        cfg.trigger.build(world_model.config.action_feature_names or [])
+    # the forecaster's trigger, built now so that one that does not fit these actions fails before the training
+    trigger = cfg.trigger.build(world_model.config.action_feature_names or []) if cfg.forecaster.fit else None
     source_fingerprint = world_model.fingerprint()
     caches = [
         cached_latents(world_model, root, out / LATENTS_DIR / f"{i}_{root.name}.safetensors", cfg)
@@ -217,9 +218,9 @@ def run(cfg: TrainPredictorConfig) -> dict:
             world_model, train, held_out, t, state, lambda s: _save_state(out, cfg, s), bar
         )
     forecaster = None
-    if cfg.forecaster.fit:
+    if trigger is not None:
         world_model = with_forecaster(world_model, t.horizon)
-        forecaster = fit_and_compare(world_model, cfg, caches, val_ids)
+        forecaster = fit_and_compare(world_model, cfg, trigger, caches, val_ids)
     summary = {
         **cfg.identity(),
         "source_fingerprint": source_fingerprint,
@@ -253,31 +254,34 @@ def with_forecaster(world_model, horizon: int):
     return model.to(next(world_model.parameters()).device).eval()
 
 
-def closure_frames(root: Path, cfg: TrainPredictorConfig, action_names: list[str]) -> dict[int, list[int]]:
-    """Episode id -> frames of every armed gripper closure the trigger finds in the dataset at ``root``."""
-    trigger = cfg.trigger.build(action_names)
-    dataset = LeRobotDataset(f"local/{root.name}", root=root)
-    columns = episode_columns(dataset, ["action"])
+def closure_frames(root: Path, trigger: GripperTrigger) -> dict[int, list[int]]:
+    """Episode id -> frames of every armed gripper closure ``trigger`` finds in the dataset at ``root``."""
+    columns = episode_columns(LeRobotDataset(f"local/{root.name}", root=root), ["action"])
     return {ep: trigger.closures(col["action"]) for ep, col in columns.items()}
 
 
-def fit_and_compare(world_model, cfg: TrainPredictorConfig, caches: list[EpisodeLatents], val_ids) -> dict:
+def fit_and_compare(
+    world_model, cfg: TrainPredictorConfig, trigger: GripperTrigger, caches: list[EpisodeLatents], val_ids
+) -> dict:
     """Fit ``world_model.forecaster`` on every dataset's anchored windows; its record, with the K-step MSE of
     forecast, rollout and z_t on the held-out episodes' windows (a forecaster fit without them)."""
     f, horizon = cfg.forecaster, world_model.forecaster.horizon
-    names, c = world_model.config.action_feature_names or [], int(world_model.config.n_context)
+    c = int(world_model.config.n_context)
     rows, offset = [], 0
     for root, part in zip(cfg.datasets, caches, strict=True):
-        closures = closure_frames(root, cfg, names)
+        closures = closure_frames(root, trigger)
         rows.append(anchor_rows(part.episode, closures, f.k_pre, f.jitter, c, horizon) + offset)
         offset += len(part)
     cache, rows = EpisodeLatents.concat(caches), torch.cat(rows)
     held = torch.isin(cache.episode[rows], val_ids)
     logger.info("forecaster: %d anchored windows (%d in held-out episodes)", len(rows), int(held.sum()))
     record = fit_forecaster(world_model.forecaster, cache, rows, f)
-    check = with_forecaster(world_model, horizon)
-    fit_forecaster(check.forecaster, cache, rows[~held], dataclasses.replace(f, alphas=[record["alpha"]]))
-    record["held_out"] = {"windows": int(held.sum()), **anchored_errors(check, cache, rows[held])}
+    check = LatentForecaster(int(world_model.config.latent_dim), world_model.action_dim, horizon)
+    fit_forecaster(check, cache, rows[~held], dataclasses.replace(f, alphas=[record["alpha"]]))
+    record["held_out"] = {
+        "windows": int(held.sum()),
+        **anchored_errors(world_model, check, cache, rows[held]),
+    }
     logger.info("forecaster: alpha %g, held-out MSE at K %s", record["alpha"], record["held_out"])
     return record
 

@@ -25,7 +25,7 @@ from sklearn.linear_model import Ridge
 from sklearn.model_selection import GroupKFold
 from torch import Tensor, nn
 
-from lerobot_contactguard.world_model.latent_training import EpisodeLatents
+from lerobot_contactguard.world_model.latent_training import EpisodeLatents, WindowSampler
 
 
 def chunk_summary(actions: Tensor) -> Tensor:
@@ -142,10 +142,11 @@ def fit_forecaster(
             f"fitting the forecaster needs windows from at least forecaster.folds={cfg.folds} episodes; "
             f"{len(rows)} anchored windows come from {n_episodes} (too few gripper closures found?)."
         )
-    offsets = torch.arange(horizon)  # action rows s .. s+K-1
-    chunks = cache.actions[rows[:, None] + offsets]  # (M, K, A)
-    raw = torch.cat([cache.latents[rows], chunk_summary(chunks)], dim=-1).double().numpy()  # (M, D + 2A)
-    target = cache.latents[rows + horizon].double().numpy()  # (M, D)
+    now, chunks, targets, _ = WindowSampler(cache, 1, horizon).windows(
+        rows
+    )  # (M, 1, D), (M, K, A), (M, K, D)
+    raw = torch.cat([now[:, -1], chunk_summary(chunks)], dim=-1).double().numpy()  # (M, D + 2A)
+    target = targets[:, -1].double().numpy()  # (M, D): z_{t+K}, inside the episode for anchored rows
     scale = _block_scale(raw, cache.latents.shape[1], cache.actions.shape[1])
     x = raw / scale
     folds = list(GroupKFold(cfg.folds).split(x, target, groups))
@@ -183,16 +184,16 @@ def _block_scale(raw: np.ndarray, latent_dim: int, action_dim: int) -> np.ndarra
 
 
 @torch.no_grad()
-def anchored_errors(world_model, cache: EpisodeLatents, rows: Tensor) -> dict[str, float]:
-    """MSE of z_hat_{t+K} to the real z_{t+K} on the windows anchored at ``rows``: ``forecast`` (the world
-    model's fitted forecaster), ``rollout`` (its autoregressive predictor) and ``persistence`` (z_t)."""
-    horizon, c = world_model.forecaster.horizon, int(world_model.config.n_context)
-    context = cache.latents[rows[:, None] + torch.arange(1 - c, 1)]  # (M, C, D)
-    actions = cache.actions[rows[:, None] + torch.arange(horizon)]  # (M, K, A)
-    target = cache.latents[rows + horizon]  # (M, D)
+def anchored_errors(
+    world_model, forecaster: LatentForecaster, cache: EpisodeLatents, rows: Tensor
+) -> dict[str, float]:
+    """MSE of z_hat_{t+K} to the real z_{t+K} on the windows anchored at ``rows``: ``forecast`` (a fitted
+    ``forecaster``), ``rollout`` (the world model's autoregressive predictor) and ``persistence`` (z_t)."""
+    sampler = WindowSampler(cache, int(world_model.config.n_context), forecaster.horizon)
+    context, actions, targets, _ = sampler.windows(rows)  # (M, C, D), (M, K, A), (M, K, D)
     predictions = {
-        "forecast": world_model.forecaster(context[:, -1], actions),
+        "forecast": forecaster(context[:, -1], actions),
         "rollout": world_model.rollout(context, actions)[:, -1],
         "persistence": context[:, -1],
     }
-    return {name: float(((z - target) ** 2).mean()) for name, z in predictions.items()}
+    return {name: float(((z - targets[:, -1]) ** 2).mean()) for name, z in predictions.items()}
