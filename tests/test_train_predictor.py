@@ -131,7 +131,10 @@ def test_bad_inputs_name_what_is_wrong(source, tmp_path):
     wrong_trigger = _config(  # fails before any frame is encoded or step trained: nothing is written
         source, tmp_path / "e", forecaster=ForecasterConfig(fit=True), trigger=TriggerConfig(preset="piper")
     )
-    with pytest.raises(ValueError, match=r"Gripper 'gripper\.pos' is not among the action names"):
+    with pytest.raises(
+        ValueError,
+        match=r"Gripper 'gripper\.pos' is not among the action names .*: choose the --trigger\.preset",
+    ):
         run(wrong_trigger)
     assert not (tmp_path / "e" / "latents").exists()
     with_state, _, _ = build_world_model(source / "data", use_state=True, **TINY_POLICY)

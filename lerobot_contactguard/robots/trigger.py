@@ -226,7 +226,11 @@ def _resolve_grippers(
                     f"Gripper {g!r} is given by name, but no action names are known to resolve it."
                 )
             if g not in action_names:
-                raise ValueError(f"Gripper {g!r} is not among the action names {list(action_names)}.")
+                raise ValueError(
+                    f"Gripper {g!r} is not among the action names {list(action_names)}: choose the "
+                    f"--trigger.preset of this robot (one of {sorted(TRIGGER_PRESETS)}) or name its gripper "
+                    "actions with --trigger.grippers."
+                )
             indices.append(list(action_names).index(g))
         else:
             idx = int(g)
