@@ -12,6 +12,7 @@ import torch
 from helpers.datasets import make_dataset
 from helpers.fit_data import make_fit_data
 from helpers.world_model import TINY_POLICY, build_world_model
+from lerobot.datasets.lerobot_dataset import LeRobotDataset
 from lerobot.policies.act.configuration_act import ACTConfig
 from safetensors.torch import load_file
 
@@ -199,3 +200,23 @@ def test_the_forecaster_is_fit_before_closures_and_the_fitted_guard_reads_it(tmp
     assert np.allclose(loaded.probe.predict_proba(forecast), guard.probe.predict_proba(forecast))
     with pytest.raises(ValueError, match=r"forecaster predicts z_\{t\+10\}.*horizon=12"):
         check_forecaster(world_model, 12)
+
+    # A plan unlike any the forecaster was fit on (one joint jumping between its trained extremes every step):
+    # its summary is clamped to the fitted range, so the forecast stays that of the nearest fitted plan, and
+    # the decision's reason says so.
+    recorded = actions[:1] * world_model.action_std + world_model.action_mean  # (1, K, A) robot units
+    shaky = recorded.clone()
+    low, high = (torch.tensor(loaded.action_range[b])[0] for b in ("min", "max"))
+    shaky[0, :, 0] = torch.where(torch.arange(10) % 2 == 0, low, high)
+    normalised = world_model.normalize_actions(shaky)
+    assert int(world_model.forecaster.outside_range(normalised)[0]) >= 1
+    assert int(world_model.forecaster.outside_range(actions[:1])[0]) == 0  # a recorded plan is inside
+    summary = world_model.forecaster.features(context[:1, -1], normalised)[:, -2 * actions.shape[2] :]
+    fs = world_model.forecaster
+    assert torch.all((summary >= fs.summary_low) & (summary <= fs.summary_high))
+    episode = LeRobotDataset("local/train", root=data / "train")
+    for row in range(int(train.anchor_frame[0]) - 2, int(train.anchor_frame[0]) + 1):  # episode 0's context
+        loaded.observe({key: episode[row][key] for key in loaded.camera_keys})
+    decision = loaded.check(shaky[0])
+    assert decision.verdict in ("pass", "abort") and not decision.fail_safe
+    assert "outside the forecaster's fitted range, clamped to it" in decision.reason

@@ -438,10 +438,17 @@ class ContactGuard:
             states = _padded(self._states) if self._states else None  # (1, C, S) | None
             window = _padded(self._history)  # (1, C, D)
             z_hat = self.world_model.future_latent(window, normalised, states, self._rollout_fn)  # (1, D)
+            forecaster = self.world_model.forecaster
+            clamped = 0 if forecaster is None else int(forecaster.outside_range(normalised)[0])
         p_fail = float(self.probe.predict_proba(z_hat.double().cpu().numpy())[0])
         seen, context = len(self._history), self.world_model.config.n_context
         if seen < context:
             note += f"; context padded ({seen} of {context} frames seen)"
+        if clamped:
+            note += (
+                f"; {clamped} of the chunk's {forecaster.summary_low.numel()} summary values outside the "
+                "forecaster's fitted range, clamped to it"
+            )
         return p_fail, padded, note
 
     def _decision(

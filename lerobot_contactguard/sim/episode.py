@@ -78,7 +78,8 @@ class EpisodeRunner:
         states, actions = [], []
         for tick in range(policy.n_frames):
             if tick % self.n_action_steps == 0:
-                chunk = policy.plan_chunk(state, tick)  # (chunk_size, 14)
+                # (chunk_size, 14); only the first chunk blends from the measured arm, as under lerobot-eval
+                chunk = policy.plan_chunk(state, tick, resume=tick == 0)
             action = chunk[tick % self.n_action_steps]
             for cam, image in scene.render().items():
                 frames[cam].append(image)

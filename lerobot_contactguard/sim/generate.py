@@ -27,7 +27,7 @@ import numpy as np
 from tqdm import tqdm
 
 from lerobot_contactguard.robots.aloha_sim import JOINT_NAMES
-from lerobot_contactguard.sim.constants import ATTEMPTS_FILE, MANIFEST_FILE, SPLITS
+from lerobot_contactguard.sim.constants import ATTEMPTS_FILE, BENCHMARK_REVISION, MANIFEST_FILE, SPLITS
 from lerobot_contactguard.sim.episode import EpisodeRecord, EpisodeRunner
 from lerobot_contactguard.sim.outcome import OutcomeConfig
 from lerobot_contactguard.sim.output import RUN_MANIFEST, owned_entries, record_entry
@@ -104,7 +104,8 @@ class GenerationConfig:
     def content_key(self) -> dict:
         """The settings that decide a dataset's content (compared on resume)."""
         keys = ("seed", "video", "n_action_steps", "scene", "policy", "outcome", "perturbations")
-        return json.loads(json.dumps({k: asdict(self)[k] for k in keys}, default=list))
+        content = {"revision": BENCHMARK_REVISION, **{k: asdict(self)[k] for k in keys}}
+        return json.loads(json.dumps(content, default=list))
 
 
 def episode_seed(seed: int, split: str, index: int) -> int:
@@ -232,9 +233,14 @@ class SplitWriter:
             )
             return 0
         if manifest["content"] != self.cfg.content_key():
+            revision = manifest["content"].get("revision", 1)
+            why = (
+                f"benchmark revision {revision}, this is revision {BENCHMARK_REVISION}"
+                if revision != BENCHMARK_REVISION
+                else "a different config. Use the same flags"
+            )
             raise ValueError(
-                f"Cannot resume {self.root}: it was generated with a different config. Use the same flags, "
-                f"or a new output_dir, or overwrite=true."
+                f"Cannot resume {self.root}: it was generated with {why}, or a new output_dir, or overwrite=true."
             )
         self.rows = self._read_rows()
         done = manifest["episodes_done"]

@@ -10,7 +10,8 @@ Two ways a guarded policy (``contactguard_guarded``) uses it after a veto:
 - ``predict_action_chunk`` called directly (``replan``: "sample the base policy again") is a fresh sample:
   a new perturbation drawn from the episode seed and the sample count, planned from the measured state.
 - ``reset()`` within an episode drops the queue (``hold``, ``pause_resume``, after a re-sample). The next
-  chunk resumes the plan where the executed actions left it, which the policy reads from the action the env
+  chunk resumes the plan where the executed actions left it (blending from the measured arm over
+  ``planner.blend_frames``), which the policy reads from the action the env
   applied last (``observation.environment_state``): at the step the veto replaced (``hold``), after the steps
   the guarded policy ran itself (``pause_resume`` resumes the vetoed chunk through its closure, an accepted
   re-sample runs).
@@ -87,6 +88,7 @@ class ContactGuardScriptedPolicy(PreTrainedPolicy):
         state, env_state = self._read(batch)
         seed, frame = int(env_state[_SEED]), int(env_state[_FRAME])
         new_episode = self._episode_seed != seed or frame < self._chunk_frame
+        resume = self._resync or not self._from_select  # the arm may have left the plan: blend from it
         if new_episode or (frame == 0 and self._from_select):
             self._start_episode(state, env_state, seed)
         elif not self._from_select:
@@ -94,7 +96,7 @@ class ContactGuardScriptedPolicy(PreTrainedPolicy):
         elif self._resync:
             self._clock = self._resumed_clock(env_state[_APPLIED])
         self._resync = False
-        chunk = self.planner.plan_chunk(state, self._clock)  # (chunk_size, 14)
+        chunk = self.planner.plan_chunk(state, self._clock, resume)  # (chunk_size, 14)
         self._chunk, self._chunk_start, self._chunk_frame = chunk, self._clock, frame
         self._clock += self.config.n_action_steps
         return torch.from_numpy(chunk)[None].to(self._anchor.device)

@@ -1,9 +1,15 @@
 """Our chunked scripted pick policy for the right arm: approach, descend, close, lift, hold.
 
 At ``reset`` it plans a whole joint-space trajectory (T, 14) from the cube position and a
-``Perturbation`` (the left arm stays at its start pose with its gripper open) (IK along straight Cartesian segments); ``plan_chunk`` then hands out ACT-like chunks of
-``chunk_size`` frames, blended from the measured state so that it can run in a closed loop (for example
-after a guard held the arm). The gripper goes from open to closed inside one chunk.
+``Perturbation`` (the left arm stays at its start pose with its gripper open) (IK along straight Cartesian
+segments); ``plan_chunk`` then hands out ACT-like chunks of ``chunk_size`` frames. The gripper goes from open
+to closed inside one chunk.
+
+A chunk that resumes the plan after the arm left it (``resume=True``: after a guard held the arm) blends from
+the measured state; a regular re-plan follows the plan exactly. Blending at every re-plan would write the
+measured arm state, pushed or dragged by the contact, into the executed actions a few frames after the
+closure: recorded chunks would then carry the grasp's outcome, which a chunk planned before the contact (what a
+guard judges) cannot.
 """
 
 from __future__ import annotations
@@ -27,7 +33,8 @@ class ScriptedPickConfig:
 
     Attributes:
         chunk_size: frames per planned chunk, as ACT's ``chunk_size``. Default 50.
-        blend_frames: frames over which a chunk blends from the measured arm state into the plan. Default 5.
+        blend_frames: frames over which a resuming chunk blends from the measured arm state into the plan.
+            Default 5.
         approach_s: start pose -> above the cube (s). Default 1.0.
         descend_s: above the cube -> grasp pose (s). Default 0.5.
         close_s: gripper ramp open -> closed (s). Default 0.24.
@@ -163,11 +170,12 @@ class ScriptedPickPolicy:
         """Length of the planned episode in frames."""
         return 0 if self._plan is None else len(self._plan)
 
-    def plan_chunk(self, state: np.ndarray, tick: int) -> np.ndarray:
+    def plan_chunk(self, state: np.ndarray, tick: int, resume: bool = False) -> np.ndarray:
         """(chunk_size, 14) actions for frames tick .. tick + chunk_size - 1, given the measured 14-d state.
 
-        The right arm's first ``blend_frames`` steps fade from the measured joints into the plan; past the
-        end of the plan the last action (holding in the air) repeats.
+        With ``resume`` (the arm may have left the plan) the right arm's first ``blend_frames`` steps fade
+        from the measured joints into the plan; without it the chunk is the plan. Past the end of the plan
+        the last action (holding in the air) repeats.
         """
         if self._plan is None:
             raise RuntimeError("ScriptedPickPolicy.plan_chunk called before reset().")
@@ -176,7 +184,7 @@ class ScriptedPickPolicy:
         idx = np.minimum(np.arange(tick, tick + self.config.chunk_size), len(self._plan) - 1)
         chunk = self._plan[idx].copy()  # (chunk_size, 14)
         blend = self.config.blend_frames
-        if blend:
+        if resume and blend:
             fade = np.clip(1.0 - np.arange(len(chunk)) / blend, 0.0, 1.0)[:, None]  # (chunk_size, 1)
             error = np.asarray(state[RIGHT_ARM], dtype=np.float32) - chunk[0, RIGHT_ARM]
             chunk[:, RIGHT_ARM] += fade * error

@@ -12,7 +12,10 @@ guard this forecast as its z_hat_{t+K}; its autoregressive rollout stays for the
 
 ``fit_forecaster`` picks the ridge strength by the K-step error on held-out episodes (grouped folds) and
 refits on every window. Both summary blocks are divided by their root mean square over the fitting windows
-(one scale per block, kept in ``feature_scale``), so one ridge strength suits them and the latent alike.
+(one scale per block, kept in ``feature_scale``), so one ridge strength suits them and the latent alike. A
+linear map extrapolates without bound, so each summary value is clamped to the range it had over the fitting
+windows (``summary_low`` .. ``summary_high``): a plan unlike any it was fit on gets the forecast of the nearest
+fitted one, and ``outside_range`` counts the values clamped (the guard writes it into the decision's reason).
 """
 
 from __future__ import annotations
@@ -46,20 +49,33 @@ class LatentForecaster(nn.Module):
     def __init__(self, latent_dim: int, action_dim: int, horizon: int):
         super().__init__()
         n_in = latent_dim + 2 * action_dim
-        self.horizon = horizon
+        self.latent_dim, self.horizon = latent_dim, horizon
         self.register_buffer("weight", torch.zeros(latent_dim, n_in))
         self.register_buffer("bias", torch.zeros(latent_dim))
         self.register_buffer("feature_scale", torch.ones(n_in))
+        self.register_buffer("summary_low", torch.zeros(2 * action_dim))  # scaled, set by the fit
+        self.register_buffer("summary_high", torch.zeros(2 * action_dim))
         self.register_buffer("fitted", torch.tensor(False))
 
     def features(self, z: Tensor, actions: Tensor) -> Tensor:
-        """(B, D + 2A) scaled inputs: [z_t, s(chunk), m(chunk)] / feature_scale."""
+        """(B, D + 2A) scaled inputs: [z_t, s(chunk), m(chunk)] / feature_scale, the summary clamped to its
+        fitted range."""
+        summary = self._scaled_summary(actions)  # (B, 2A)
+        return torch.cat([z, summary.clamp(self.summary_low, self.summary_high)], dim=-1)  # (B, D + 2A)
+
+    def outside_range(self, actions: Tensor) -> Tensor:
+        """(B,) int64: how many of each chunk's 2A summary values lie outside the fitted range (clamped)."""
+        summary = self._scaled_summary(actions)  # (B, 2A)
+        return ((summary < self.summary_low) | (summary > self.summary_high)).sum(-1)
+
+    def _scaled_summary(self, actions: Tensor) -> Tensor:
+        """actions (B, K, A) -> (B, 2A) chunk summary / its block scales; names a chunk of another length."""
         if actions.shape[1] != self.horizon:
             raise ValueError(
                 f"the forecaster predicts z_{{t+{self.horizon}}} from a {self.horizon}-step chunk; got a "
                 f"chunk of {actions.shape[1]} steps (actions {tuple(actions.shape)})."
             )
-        return torch.cat([z, chunk_summary(actions)], dim=-1) / self.feature_scale  # (B, D + 2A)
+        return chunk_summary(actions) / self.feature_scale[self.latent_dim :]  # (B, 2A)
 
     def forward(self, z: Tensor, actions: Tensor) -> Tensor:
         """z (B, D), actions (B, K, A) normalised -> z_hat_{t+K} (B, D)."""
@@ -162,6 +178,9 @@ def fit_forecaster(
     forecaster.weight.copy_(torch.from_numpy(ridge.coef_))
     forecaster.bias.copy_(torch.from_numpy(np.asarray(ridge.intercept_)))
     forecaster.feature_scale.copy_(torch.from_numpy(scale))
+    summary = x[:, target.shape[1] :]  # (M, 2A) scaled
+    forecaster.summary_low.copy_(torch.from_numpy(summary.min(0)))
+    forecaster.summary_high.copy_(torch.from_numpy(summary.max(0)))
     forecaster.fitted.fill_(True)
     persistence = float(np.mean([((raw[te, : target.shape[1]] - target[te]) ** 2).mean() for _, te in folds]))
     return {

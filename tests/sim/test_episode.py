@@ -17,6 +17,11 @@ def test_unperturbed_grasp_is_success(runner):
     assert record.outcome.max_lift > 0.05  # lifted by most of the 10 cm
     assert record.images["top"].shape == (len(record.action), 32, 32, 3)
     assert record.state.shape == record.action.shape == (len(record.action), 14)
+    # past the first chunk's blend from the start pose, the executed (recorded) actions are the plan: no
+    # measured, contact-pushed arm state is fed back into them at the re-plans after the closure, so a recorded
+    # chunk is what a guard sees planned before the contact
+    blend = runner.policy.config.blend_frames
+    assert np.array_equal(record.action[blend:], runner.policy.plan[blend : len(record.action)])
 
 
 @pytest.mark.slow
@@ -42,7 +47,7 @@ def test_gripper_closes_inside_one_chunk(runner):
     assert gripper[0] >= GRIPPER_CLOSE_THRESHOLD and gripper.min() < GRIPPER_CLOSE_THRESHOLD
 
 
-def test_plan_chunk_blends_from_the_measured_state(runner):
+def test_a_resuming_chunk_blends_from_the_measured_state_and_a_re_plan_follows_the_plan(runner):
     policy = runner.policy
     runner.scene.reset(np.array([0.1, 0.5, 0.02]))
     state = runner.scene.state()
@@ -50,7 +55,9 @@ def test_plan_chunk_blends_from_the_measured_state(runner):
     plan = policy.plan_chunk(state, 10)
     displaced = state.copy()
     displaced[7:13] += 0.2
-    chunk = policy.plan_chunk(displaced, 10)
+    assert np.array_equal(policy.plan_chunk(displaced, 10), plan)  # a re-plan ignores where the arm is
+    assert np.array_equal(plan, policy.plan[10 : 10 + policy.config.chunk_size])
+    chunk = policy.plan_chunk(displaced, 10, resume=True)
     blend = policy.config.blend_frames
     assert np.allclose(chunk[0, 7:13], displaced[7:13], atol=1e-5)  # starts where the arm is
     assert np.allclose(chunk[blend:], plan[blend:])  # then follows the plan

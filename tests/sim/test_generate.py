@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import os
 import signal
 from pathlib import Path
@@ -11,7 +12,7 @@ import torch
 from helpers.sim import BENCHMARK_EPISODES, BENCHMARK_SEED, TINY_PX, assert_same_split, load_split
 
 from lerobot_contactguard.robots.aloha_sim import GRIPPER_ACTION_INDICES, GRIPPER_CLOSE_THRESHOLD, JOINT_NAMES
-from lerobot_contactguard.sim.constants import CAMERA_NAMES, FAILURE_KINDS
+from lerobot_contactguard.sim.constants import CAMERA_NAMES, FAILURE_KINDS, MANIFEST_FILE
 from lerobot_contactguard.sim.generate import (
     SPLITS,
     GenerationConfig,
@@ -140,6 +141,14 @@ def test_interrupt_keeps_finished_episodes_and_resume_completes(
         generate(_small_config(out, workers=1))
     with pytest.raises(ValueError, match="different config"):
         generate(GenerationConfig(**{**vars(_small_config(out, 1, seed=7)), "resume": True}))
+    manifest = out / "world_model" / MANIFEST_FILE  # as an older revision wrote it: no revision key
+    written = manifest.read_text()
+    older = json.loads(written)
+    del older["content"]["revision"]
+    manifest.write_text(json.dumps(older))
+    with pytest.raises(ValueError, match="generated with benchmark revision 1, this is revision 2"):
+        generate(GenerationConfig(**{**vars(_small_config(out, workers=1)), "resume": True}))
+    manifest.write_text(written)
     generate(GenerationConfig(**{**vars(_small_config(out, workers=1)), "resume": True}))
     _assert_same_split(benchmark_root, out)
 
