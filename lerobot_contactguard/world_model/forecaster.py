@@ -30,6 +30,9 @@ from torch import Tensor, nn
 
 from lerobot_contactguard.world_model.latent_training import EpisodeLatents, WindowSampler
 
+OUTSIDE_MARGIN = 0.05
+"""A chunk summary value counts as outside the forecaster's fitted range beyond this fraction of its width."""
+
 
 def chunk_summary(actions: Tensor) -> Tensor:
     """actions (B, K, A) normalised -> (B, 2A): [mean_k |a_{k+1} - a_k|, mean_k a_k] per action dimension."""
@@ -64,9 +67,14 @@ class LatentForecaster(nn.Module):
         return torch.cat([z, summary.clamp(self.summary_low, self.summary_high)], dim=-1)  # (B, D + 2A)
 
     def outside_range(self, actions: Tensor) -> Tensor:
-        """(B,) int64: how many of each chunk's 2A summary values lie outside the fitted range (clamped)."""
+        """(B,) int64: how many of each chunk's 2A summary values lie beyond their fitted range by more than
+        ``OUTSIDE_MARGIN`` of its width. A value that was constant over the fitting windows (an idle arm's) is
+        not counted: ridge gives it no weight, so clamping it changes nothing."""
         summary = self._scaled_summary(actions)  # (B, 2A)
-        return ((summary < self.summary_low) | (summary > self.summary_high)).sum(-1)
+        width = self.summary_high - self.summary_low  # (2A,)
+        margin = OUTSIDE_MARGIN * width
+        beyond = (summary < self.summary_low - margin) | (summary > self.summary_high + margin)  # (B, 2A)
+        return (beyond & (width > 0)).sum(-1)
 
     def _scaled_summary(self, actions: Tensor) -> Tensor:
         """actions (B, K, A) -> (B, 2A) chunk summary / its block scales; names a chunk of another length."""

@@ -76,6 +76,31 @@ def test_the_fit_reads_what_the_chunk_step_size_decides_and_z_t_does_not():
     assert mse(blind) > 3 * mse(forecaster)
 
 
+def test_the_summary_is_clamped_to_its_fitted_range_and_only_real_excursions_are_counted():
+    forecaster = LatentForecaster(D, A, K)
+    forecaster.fitted.fill_(True)
+    forecaster.weight.normal_()
+    forecaster.summary_low.copy_(torch.tensor([0.0, 0.0, 0.0, -1.0, -1.0, 0.5]))  # last: constant when fit
+    forecaster.summary_high.copy_(torch.tensor([1.0, 1.0, 1.0, 1.0, 1.0, 0.5]))
+    z = torch.zeros(3, D)
+    steady = torch.zeros(3, K, A)
+    steady[..., 2] = 0.5  # every summary value inside, the constant one at its value
+    far = steady.clone()
+    far[1, :, 0] = 3.0  # mean of action 0: 3.0, far above its range (-1 .. 1)
+    near = steady.clone()
+    near[2, :, 0] = 1.04  # 2 % of the width beyond: not counted, still clamped
+    drifted = steady.clone()
+    drifted[:, :, 2] = 0.5 + 1e-3  # the constant value off by rounding: no weight, not counted
+    assert forecaster.outside_range(steady).tolist() == [0, 0, 0]
+    assert forecaster.outside_range(far).tolist() == [0, 1, 0]
+    assert forecaster.outside_range(near).tolist() == [0, 0, 0]
+    assert forecaster.outside_range(drifted).tolist() == [0, 0, 0]
+    at_bound = steady.clone()
+    at_bound[1, :, 0] = 1.0
+    assert torch.allclose(forecaster(z, far)[1], forecaster(z, at_bound)[1])  # clamped: as if at the bound
+    assert torch.allclose(forecaster(z, near)[2], forecaster(z, at_bound)[1])
+
+
 def test_an_unfit_forecaster_and_a_chunk_of_another_length_are_refused():
     forecaster = LatentForecaster(D, A, K)
     with pytest.raises(RuntimeError, match=r"never fit.*--forecaster\.fit=true"):
