@@ -5,10 +5,15 @@ import json
 from dataclasses import replace
 
 import pytest
-from helpers.closed_loop_guard import SCENE, save_guard
+from helpers.closed_loop_guard import CAMERA, SCENE, save_guard
 
 from lerobot_contactguard.closed_loop import ClosedLoopConfig, run_closed_loop
 from lerobot_contactguard.evaluation.closed_loop import NO_CLOSURE, read_run
+from lerobot_contactguard.guard import ContactGuard
+from lerobot_contactguard.sim.episode import EpisodeRunner
+from lerobot_contactguard.sim.outcome import OutcomeConfig
+from lerobot_contactguard.sim.perturbations import PerturbationDistribution
+from lerobot_contactguard.sim.scripted_policy import ScriptedPickConfig
 
 pytestmark = pytest.mark.slow
 
@@ -59,6 +64,26 @@ def test_a_passing_guard_changes_nothing_episode_for_episode(passing):
     # one decision per closure: the pass also covers the chunks re-planned (every 20 ticks) before it runs
     assert all(e["decisions"] == 1 for e in guarded)
     assert report.metrics["hold"]["correct_passes"] + report.metrics["hold"]["missed_failures"] == 2
+
+
+def test_the_guard_judges_a_closed_loop_grasp_as_it_judges_the_recorded_episode(guard_dirs, passing):
+    """Online and offline features agree: the guard's first P(fail) on each lerobot-eval episode equals its
+    P(fail) on the same episode as contactguard-sim records it (frames and actions up to the anchor), so the
+    recorded chunks carry nothing a chunk planned before contact lacks."""
+    out, report = passing
+    guard = ContactGuard.from_pretrained(guard_dirs["pass"])
+    runner = EpisodeRunner(SCENE, ScriptedPickConfig(), OutcomeConfig(), n_action_steps=25)
+    decisions = [json.loads(line) for line in (out / "runs/hold/decisions.jsonl").read_text().splitlines()]
+    for index, episode in enumerate(_rows(report, None)):
+        online = next(r for r in decisions if r["record"] == "decision" and r["episode"] == index)
+        record = runner.run(episode["episode_seed"], distribution=PerturbationDistribution())
+        anchor = record.closure_frame - guard.config.k_pre
+        guard.reset()
+        for frame in range(anchor + 1):
+            guard.observe({CAMERA: record.images["top"][frame]})
+        offline = guard.check(record.action[anchor:], previous=record.action[anchor - 1])
+        assert online["closure_offset"] == offline.closure_offset == guard.config.k_pre
+        assert online["p_fail"] == pytest.approx(offline.p_fail, abs=1e-6)
 
 
 def test_a_vetoing_guard_never_lets_hold_or_replan_close(vetoing):

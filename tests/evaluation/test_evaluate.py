@@ -242,6 +242,8 @@ def test_a_world_model_with_a_forecaster_is_scored_and_reported_on_its_forecast(
     weight[:, :dim] = torch.eye(dim)
     weight[0, dim] = 10.0  # z_hat_0 = z_t0 + 10 * mean |step| of action 0
     wm.forecaster.weight.copy_(weight)
+    wm.forecaster.summary_low.fill_(-1e3)  # a fitted range that clamps none of these chunks
+    wm.forecaster.summary_high.fill_(1e3)
     wm.forecaster.fitted.fill_(True)
     splits = {}
     for seed, (name, n) in enumerate((("train", 60), ("val", 30), ("test", 60))):
