@@ -149,7 +149,7 @@ class DemoConfig:
         forecaster: fit the world model's linear forecaster of z_{t+K} in the second stage
             (``--forecaster.fit=true``); the guard then reads its forecast instead of the rollout's last
             latent. Default True: on both benchmark seeds the rollout's z_hat_{t+K} read the outcome no better
-            than z_t, the forecast did (README, "The forecaster").
+            than z_t, the forecast did (README, "Results of `make demo`").
         variants: also train the single-view and with-state world models for those two baselines (each as
             long as the main one). Default False: without them their rows say "not run".
         closed_loop_episodes: seeded episodes of the closed-loop comparison. Default 40.

@@ -234,13 +234,12 @@ class SplitWriter:
             return 0
         if manifest["content"] != self.cfg.content_key():
             revision = manifest["content"].get("revision", 1)
-            why = (
-                f"benchmark revision {revision}, this is revision {BENCHMARK_REVISION}"
-                if revision != BENCHMARK_REVISION
-                else "a different config. Use the same flags"
-            )
+            if revision != BENCHMARK_REVISION:
+                why = f"benchmark revision {revision}, this is revision {BENCHMARK_REVISION}. Use"
+            else:
+                why = "a different config. Use the same flags,"
             raise ValueError(
-                f"Cannot resume {self.root}: it was generated with {why}, or a new output_dir, or overwrite=true."
+                f"Cannot resume {self.root}: it was generated with {why} a new output_dir, or overwrite=true."
             )
         self.rows = self._read_rows()
         done = manifest["episodes_done"]
