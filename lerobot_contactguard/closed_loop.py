@@ -24,9 +24,7 @@ import subprocess
 import sys
 import tempfile
 import time
-from collections.abc import Callable
 from dataclasses import asdict, dataclass, field, fields, is_dataclass
-from functools import partial
 from pathlib import Path
 
 from tqdm import tqdm
@@ -87,6 +85,9 @@ class ClosedLoopConfig:
         device: torch device of the policies. Default ``cpu``.
         num_threads: torch CPU threads of each lerobot-eval process (``OMP_NUM_THREADS``); None: torch's
             default. One thread is several times faster on a busy CPU (README "Speed"). Default 1.
+        parallel_runs: lerobot-eval processes run at once (the unguarded run and each abort mode are
+            independent runs on the same seeds); 1 runs them one after the other. Their episodes and
+            decisions are the same either way. Default 2 (one per core of a 2-core laptop at one thread each).
         timelines_per_kind: timeline pictures of the first abort mode's episodes, at most this many of each
             kind (prevented, missed, false abort, correct pass); 0: none. Default 2.
         scene: the scene (use the image size and action repeat of the guard's training data).
@@ -108,6 +109,7 @@ class ClosedLoopConfig:
     judge_after_s: float = 2.2
     device: str = "cpu"
     num_threads: int | None = 1
+    parallel_runs: int = 2
     timelines_per_kind: int = 2
     scene: SceneConfig = field(default_factory=SceneConfig)
     policy: ScriptedPickConfig = field(default_factory=ScriptedPickConfig)
@@ -126,7 +128,7 @@ class ClosedLoopConfig:
             raise ValueError(f"num_threads={self.num_threads} must be >= 1 or None.")
         if not isinstance(self.timelines_per_kind, int) or self.timelines_per_kind < 0:
             raise ValueError(f"timelines_per_kind={self.timelines_per_kind!r} must be an integer >= 0.")
-        for name in ("n_episodes", "hold_steps", "replan_attempts"):
+        for name in ("n_episodes", "hold_steps", "replan_attempts", "parallel_runs"):
             if not isinstance(getattr(self, name), int) or getattr(self, name) < 1:
                 raise ValueError(f"{name}={getattr(self, name)!r} must be an integer >= 1.")
         self.scripted_config()  # checks n_action_steps against the planner's chunk size
@@ -184,17 +186,19 @@ def _run_and_report(config: ClosedLoopConfig, guard: dict, staging: Path) -> Clo
         config.n_episodes, ", ".join(config.abort_modes), config.output_dir,
     )  # fmt: skip
     modes = [None, *config.abort_modes]
+    runs_to_do = {}
+    for abort_mode in modes:
+        name = abort_mode or UNGUARDED
+        run_dir = staging / RUNS_DIR / name
+        command = lerobot_eval_command(config, policies[name], run_dir, guarded=abort_mode is not None)
+        runs_to_do[name] = (command, run_dir)
     with tqdm(total=config.n_episodes * len(modes), desc="contactguard-closed-loop", unit="episode") as bar:
-        for abort_mode in modes:
-            name = abort_mode or UNGUARDED
-            bar.set_postfix_str(name)
-            run_dir = staging / RUNS_DIR / name
-            command = lerobot_eval_command(config, policies[name], run_dir, guarded=abort_mode is not None)
-            _run_lerobot_eval(command, run_dir, config.num_threads, partial(_show_episodes, bar, bar.n))
-            results[abort_mode] = read_run(
-                run_dir, abort_mode, lambda seed: config.perturbations.draw(seed)[0]
-            )
-            runs[name] = _run_files(staging, run_dir, policies[name], command, guarded=abort_mode is not None)
+        _run_lerobot_evals(runs_to_do, config.num_threads, config.parallel_runs, bar)
+    for abort_mode in modes:
+        name = abort_mode or UNGUARDED
+        command, run_dir = runs_to_do[name]
+        results[abort_mode] = read_run(run_dir, abort_mode, lambda seed: config.perturbations.draw(seed)[0])
+        runs[name] = _run_files(staging, run_dir, policies[name], command, guarded=abort_mode is not None)
     seconds = time.perf_counter() - start
     mode = config.abort_modes[0]
     timelines = closed_loop_timelines(
@@ -282,49 +286,70 @@ def dotted_flags(prefix: str, config: object) -> list[str]:
     return flags
 
 
-def _show_episodes(bar: tqdm, start: int, done: int) -> None:
-    """Sets ``bar`` to ``start`` episodes of the earlier runs plus ``done`` of this one."""
-    bar.update(start + done - bar.n)
-
-
 def _lines(path: Path) -> int:
     """Lines of a JSON-lines file so far (0 before it exists)."""
     return len(path.read_text().splitlines()) if path.is_file() else 0
 
 
+EVAL_LOG = "lerobot_eval.log"
+"""lerobot-eval's output, in each run's folder."""
+
 PROGRESS_POLL_S = 1.0
 """How often a running lerobot-eval's finished episodes are counted (its outcome log's lines; seconds)."""
 
 
-def _run_lerobot_eval(
-    command: list[str], run_dir: Path, num_threads: int | None, episodes_done: Callable[[int], object]
+def _run_lerobot_evals(
+    runs: dict[str, tuple[list[str], Path]], num_threads: int | None, parallel: int, bar: tqdm
 ) -> None:
-    """Runs lerobot-eval (as ``python -m lerobot.scripts.lerobot_eval``), its output in lerobot_eval.log,
-    telling ``episodes_done`` how many episodes it has finished (the env's outcome log) as they finish; a
-    failure raises RuntimeError with the log's tail; an interrupt stops it."""
-    run_dir.mkdir(parents=True, exist_ok=True)
+    """Runs lerobot-eval (as ``python -m lerobot.scripts.lerobot_eval``) once per ``runs`` entry (name ->
+    (command, run dir)), at most ``parallel`` at a time, each one's output in its run dir's lerobot_eval.log;
+    ``bar`` counts the finished episodes of all of them (the env's outcome logs) as they finish. A failed run
+    stops the others and raises RuntimeError with its log's tail; an interrupt stops them all."""
     env = dict(os.environ)
     if num_threads is not None:
         env["OMP_NUM_THREADS"] = env["MKL_NUM_THREADS"] = str(num_threads)
-    log, outcomes = run_dir / "lerobot_eval.log", run_dir / OUTCOME_LOG
-    argv = [sys.executable, "-m", "lerobot.scripts.lerobot_eval", *command[1:]]
-    with (
-        log.open("w") as out,
-        subprocess.Popen(argv, stdout=out, stderr=subprocess.STDOUT, env=env) as process,
-    ):
-        try:
-            while process.poll() is None:
-                time.sleep(PROGRESS_POLL_S)
-                episodes_done(_lines(outcomes))
-        except BaseException:
+    waiting, running = list(runs), {}
+    show = lambda: bar.update(sum(_lines(d / OUTCOME_LOG) for _, d in runs.values()) - bar.n)  # noqa: E731
+    try:
+        while waiting or running:
+            while waiting and len(running) < parallel:
+                name = waiting.pop(0)
+                running[name] = _start_lerobot_eval(*runs[name], env)
+            bar.set_postfix_str(", ".join(running))
+            time.sleep(PROGRESS_POLL_S)
+            show()
+            for name, (process, log) in list(running.items()):
+                if process.poll() is None:
+                    continue
+                log.close()
+                del running[name]
+                if process.returncode != 0:
+                    _raise_failed(runs[name], process.returncode)
+    finally:
+        for process, log in running.values():
             process.kill()
-            raise
-    episodes_done(_lines(outcomes))
-    if process.returncode != 0:
-        tail = "\n".join(log.read_text().splitlines()[-15:])
-        raise RuntimeError(
-            f"lerobot-eval exited with {process.returncode} ({' '.join(command)}); last lines of {log}:\n{tail}"
-        )
+            process.wait()
+            log.close()
+    show()
+
+
+def _start_lerobot_eval(
+    command: list[str], run_dir: Path, env: dict[str, str]
+) -> tuple[subprocess.Popen, object]:
+    """Starts one lerobot-eval run, its output going to ``run_dir``/lerobot_eval.log: (process, open log)."""
+    run_dir.mkdir(parents=True, exist_ok=True)
+    log = (run_dir / EVAL_LOG).open("w")
+    argv = [sys.executable, "-m", "lerobot.scripts.lerobot_eval", *command[1:]]
+    return subprocess.Popen(argv, stdout=log, stderr=subprocess.STDOUT, env=env), log
+
+
+def _raise_failed(run: tuple[list[str], Path], returncode: int) -> None:
+    command, run_dir = run
+    log = run_dir / EVAL_LOG
+    tail = "\n".join(log.read_text().splitlines()[-15:])
+    raise RuntimeError(
+        f"lerobot-eval exited with {returncode} ({' '.join(command)}); last lines of {log}:\n{tail}"
+    )
 
 
 def _run_files(staging: Path, run_dir: Path, policy_dir: Path, command: list[str], guarded: bool) -> dict:

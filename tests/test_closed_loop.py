@@ -6,8 +6,9 @@ from dataclasses import replace
 
 import pytest
 from helpers.closed_loop_guard import CAMERA, SCENE, save_guard
+from tqdm import tqdm
 
-from lerobot_contactguard.closed_loop import ClosedLoopConfig, run_closed_loop
+from lerobot_contactguard.closed_loop import EVAL_LOG, ClosedLoopConfig, _run_lerobot_evals, run_closed_loop
 from lerobot_contactguard.evaluation.closed_loop import NO_CLOSURE, read_run
 from lerobot_contactguard.guard import ContactGuard
 from lerobot_contactguard.sim.episode import EpisodeRunner
@@ -155,6 +156,7 @@ def test_a_guard_for_another_scene_is_refused(guard_dirs, tmp_path):
         ({"n_action_steps": 51}, "n_action_steps=51"),
         ({"max_episode_s": 0.0}, "max_episode_s=0.0"),
         ({"num_threads": 0}, "num_threads=0"),
+        ({"parallel_runs": 0}, "parallel_runs=0"),
     ],
 )
 def test_config_names_the_bad_value(changes, match):
@@ -176,3 +178,18 @@ def test_a_rerun_replaces_the_earlier_results_whole(guard_dirs, passing):
     ]  # fmt: skip  (the first run's timelines and hold folders are gone)
     assert sorted(p.name for p in (out / "runs").iterdir()) == ["stop", "unguarded"]
     assert second.metrics["stop"]["episodes"] == 1 and first.timelines
+
+
+def test_a_failed_lerobot_eval_run_stops_the_closed_loop_before_the_next_starts(tmp_path):
+    runs = {
+        name: (
+            ["lerobot-eval", "--policy.path=/nonexistent", f"--output_dir={tmp_path / name}"],
+            tmp_path / name,
+        )
+        for name in ("unguarded", "hold")
+    }
+    with tqdm(total=2, disable=True) as bar, pytest.raises(RuntimeError) as error:
+        _run_lerobot_evals(runs, num_threads=1, parallel=1, bar=bar)
+    assert f"last lines of {tmp_path / 'unguarded' / EVAL_LOG}" in str(error.value)
+    assert "/nonexistent" in str(error.value)
+    assert not (tmp_path / "hold").exists()  # never started
