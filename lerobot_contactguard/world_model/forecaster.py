@@ -173,11 +173,13 @@ def fit_forecaster(
     scale = _block_scale(raw, cache.latents.shape[1], cache.actions.shape[1])
     x = raw / scale
     folds = list(GroupKFold(cfg.folds).split(x, target, groups))
+    latent_dim = target.shape[1]
+    held_out = [_clamped_summary(x[te], x[tr], latent_dim) for tr, te in folds]  # as the fitted one clamps
     cv_mse = {}
     for alpha in cfg.alphas:
         errors = [
-            float(((Ridge(alpha=alpha).fit(x[tr], target[tr]).predict(x[te]) - target[te]) ** 2).mean())
-            for tr, te in folds
+            float(((Ridge(alpha=alpha).fit(x[tr], target[tr]).predict(x_te) - target[te]) ** 2).mean())
+            for (tr, te), x_te in zip(folds, held_out, strict=True)
         ]
         cv_mse[float(alpha)] = float(np.mean(errors))
     alpha = min(cv_mse, key=cv_mse.get)
@@ -185,11 +187,11 @@ def fit_forecaster(
     forecaster.weight.copy_(torch.from_numpy(ridge.coef_))
     forecaster.bias.copy_(torch.from_numpy(np.asarray(ridge.intercept_)))
     forecaster.feature_scale.copy_(torch.from_numpy(scale))
-    summary = x[:, target.shape[1] :]  # (M, 2A) scaled
+    summary = x[:, latent_dim:]  # (M, 2A) scaled
     forecaster.summary_low.copy_(torch.from_numpy(summary.min(0)))
     forecaster.summary_high.copy_(torch.from_numpy(summary.max(0)))
     forecaster.fitted.fill_(True)
-    persistence = float(np.mean([((raw[te, : target.shape[1]] - target[te]) ** 2).mean() for _, te in folds]))
+    persistence = float(np.mean([((raw[te, :latent_dim] - target[te]) ** 2).mean() for _, te in folds]))
     return {
         "windows": len(rows),
         "episodes": n_episodes,
@@ -197,6 +199,12 @@ def fit_forecaster(
         "cv_mse": cv_mse,
         "persistence_mse": persistence,
     }
+
+
+def _clamped_summary(x: np.ndarray, fitted: np.ndarray, latent_dim: int) -> np.ndarray:
+    """``x`` (M, D + 2A) with its summary columns clamped to their range over ``fitted`` (N, D + 2A)."""
+    low, high = fitted[:, latent_dim:].min(0), fitted[:, latent_dim:].max(0)  # (2A,)
+    return np.concatenate([x[:, :latent_dim], np.clip(x[:, latent_dim:], low, high)], axis=1)
 
 
 def _block_scale(raw: np.ndarray, latent_dim: int, action_dim: int) -> np.ndarray:
