@@ -26,6 +26,7 @@ import tempfile
 import time
 from dataclasses import asdict, dataclass, field, fields, is_dataclass
 from pathlib import Path
+from typing import TextIO
 
 from tqdm import tqdm
 
@@ -335,7 +336,7 @@ def _run_lerobot_evals(
 
 def _start_lerobot_eval(
     command: list[str], run_dir: Path, env: dict[str, str]
-) -> tuple[subprocess.Popen, object]:
+) -> tuple[subprocess.Popen, TextIO]:
     """Starts one lerobot-eval run, its output going to ``run_dir``/lerobot_eval.log: (process, open log)."""
     run_dir.mkdir(parents=True, exist_ok=True)
     log = (run_dir / EVAL_LOG).open("w")
