@@ -26,7 +26,7 @@ import tempfile
 import time
 from dataclasses import asdict, dataclass, field, fields, is_dataclass
 from pathlib import Path
-from typing import TextIO
+from typing import NoReturn, TextIO
 
 from tqdm import tqdm
 
@@ -186,18 +186,15 @@ def _run_and_report(config: ClosedLoopConfig, guard: dict, staging: Path) -> Clo
         "running %d episodes with lerobot-eval, unguarded and %s; results go to %s once complete",
         config.n_episodes, ", ".join(config.abort_modes), config.output_dir,
     )  # fmt: skip
-    modes = [None, *config.abort_modes]
-    runs_to_do = {}
-    for abort_mode in modes:
-        name = abort_mode or UNGUARDED
+    names = {abort_mode: abort_mode or UNGUARDED for abort_mode in [None, *config.abort_modes]}
+    jobs = {}  # run name -> (lerobot-eval command, run dir)
+    for abort_mode, name in names.items():
         run_dir = staging / RUNS_DIR / name
-        command = lerobot_eval_command(config, policies[name], run_dir, guarded=abort_mode is not None)
-        runs_to_do[name] = (command, run_dir)
-    with tqdm(total=config.n_episodes * len(modes), desc="contactguard-closed-loop", unit="episode") as bar:
-        _run_lerobot_evals(runs_to_do, config.num_threads, config.parallel_runs, bar)
-    for abort_mode in modes:
-        name = abort_mode or UNGUARDED
-        command, run_dir = runs_to_do[name]
+        jobs[name] = (lerobot_eval_command(config, policies[name], run_dir, abort_mode is not None), run_dir)
+    with tqdm(total=config.n_episodes * len(names), desc="contactguard-closed-loop", unit="episode") as bar:
+        _run_lerobot_evals(jobs, config.num_threads, config.parallel_runs, bar)
+    for abort_mode, name in names.items():
+        command, run_dir = jobs[name]
         results[abort_mode] = read_run(run_dir, abort_mode, lambda seed: config.perturbations.draw(seed)[0])
         runs[name] = _run_files(staging, run_dir, policies[name], command, guarded=abort_mode is not None)
     seconds = time.perf_counter() - start
@@ -344,7 +341,7 @@ def _start_lerobot_eval(
     return subprocess.Popen(argv, stdout=log, stderr=subprocess.STDOUT, env=env), log
 
 
-def _raise_failed(run: tuple[list[str], Path], returncode: int) -> None:
+def _raise_failed(run: tuple[list[str], Path], returncode: int) -> NoReturn:
     command, run_dir = run
     log = run_dir / EVAL_LOG
     tail = "\n".join(log.read_text().splitlines()[-15:])

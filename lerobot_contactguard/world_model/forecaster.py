@@ -187,9 +187,9 @@ def fit_forecaster(
     forecaster.weight.copy_(torch.from_numpy(ridge.coef_))
     forecaster.bias.copy_(torch.from_numpy(np.asarray(ridge.intercept_)))
     forecaster.feature_scale.copy_(torch.from_numpy(scale))
-    summary = x[:, latent_dim:]  # (M, 2A) scaled
-    forecaster.summary_low.copy_(torch.from_numpy(summary.min(0)))
-    forecaster.summary_high.copy_(torch.from_numpy(summary.max(0)))
+    low, high = _summary_range(x, latent_dim)
+    forecaster.summary_low.copy_(torch.from_numpy(low))
+    forecaster.summary_high.copy_(torch.from_numpy(high))
     forecaster.fitted.fill_(True)
     persistence = float(np.mean([((raw[te, :latent_dim] - target[te]) ** 2).mean() for _, te in folds]))
     return {
@@ -201,9 +201,14 @@ def fit_forecaster(
     }
 
 
+def _summary_range(x: np.ndarray, latent_dim: int) -> tuple[np.ndarray, np.ndarray]:
+    """(2A,) lowest and highest value of each summary column of ``x`` (M, D + 2A): the range a fit clamps to."""
+    return x[:, latent_dim:].min(0), x[:, latent_dim:].max(0)
+
+
 def _clamped_summary(x: np.ndarray, fitted: np.ndarray, latent_dim: int) -> np.ndarray:
     """``x`` (M, D + 2A) with its summary columns clamped to their range over ``fitted`` (N, D + 2A)."""
-    low, high = fitted[:, latent_dim:].min(0), fitted[:, latent_dim:].max(0)  # (2A,)
+    low, high = _summary_range(fitted, latent_dim)  # (2A,)
     return np.concatenate([x[:, :latent_dim], np.clip(x[:, latent_dim:], low, high)], axis=1)
 
 

@@ -78,15 +78,14 @@ def test_the_fit_reads_what_the_chunk_step_size_decides_and_z_t_does_not():
 
 def test_the_ridge_strength_is_chosen_on_held_out_folds_clamped_as_the_fitted_forecaster_clamps():
     cache, closures = _shaky_episodes(30)
-    wild = (
-        cache.episode == 0
-    )  # one episode's plan 20x shakier than any other, its outcome like the shakiest's
+    # one episode's plan 20x shakier than any other, its outcome like the shakiest's
+    wild = cache.episode == 0
     cache.actions[wild] *= 20.0 / cache.actions[wild].std()
     cache.latents[wild & (torch.arange(len(cache.episode)) % T >= CLOSURE), 0] = 3.3
     cfg = ForecasterConfig(fit=True, k_pre=2, jitter=1, folds=3, alphas=[0.3, 1.0])
     rows = anchor_rows(cache.episode, closures, cfg.k_pre, cfg.jitter, 1, K)
     record = fit_forecaster(LatentForecaster(D, A, K), cache, rows, cfg)
-    # unclamped, the wild fold's forecast extrapolates to ~60 and its MSE is ~50x persistence's
+    # unclamped, the wild fold's forecast extrapolates far: CV MSE about 10x persistence's (12.2 vs 1.24)
     assert max(record["cv_mse"].values()) < 0.5 * record["persistence_mse"]
 
 
