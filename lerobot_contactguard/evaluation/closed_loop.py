@@ -58,6 +58,16 @@ OWN_NAME = re.compile(r"(closed_loop\.(json|md|png)|timeline_\w+\.png|runs|polic
 TIMELINE_KINDS = ("prevented", "missed", "false abort", "correct pass")
 UNGUARDED = "unguarded"
 """Name of the unguarded run's folder."""
+LABEL_KEYS = {"false abort": "false_aborts", "prevented": "prevented", "missed": "missed_failures"}
+BY_MODE_KEYS = (
+    "episodes",
+    "successes_unguarded",
+    "false_aborts",
+    "failures_unguarded",
+    "prevented",
+    "missed_failures",
+)
+"""Columns of ``by_perturbation_mode``: a count of episodes each."""
 
 
 @dataclass
@@ -222,6 +232,7 @@ def mode_metrics(unguarded: list[EpisodeResult], guarded: list[EpisodeResult]) -
         "unchecked_closures": sum(r.unchecked_closures for r in guarded),
         "decision_latency_ms": latency_stats([x for r in guarded for x in r.latencies_ms]),
         "first_decision_auc": first_decision_auc(unguarded, guarded),
+        "by_perturbation_mode": by_perturbation_mode(unguarded, guarded),
     }
     if guarded and guarded[0].abort_mode == "pause_resume":
         metrics["failures_prevented_resumed"] = int((aborted & ~ok_b).sum())
@@ -230,6 +241,23 @@ def mode_metrics(unguarded: list[EpisodeResult], guarded: list[EpisodeResult]) -
             int((aborted & (ok_a == ok_b)).sum()), int(aborted.sum())
         )
     return metrics
+
+
+def by_perturbation_mode(unguarded: list[EpisodeResult], guarded: list[EpisodeResult]) -> dict[str, dict]:
+    """Where the vetoes fall: per perturbation mode of the paired episodes (sorted; empty when the runs record
+    no modes), its episodes, the unguarded run's successes and failures, and the guarded run's false aborts,
+    prevented and missed failures among them (``episode_label``)."""
+    rows: dict[str, Counter] = {}
+    for a, g in zip(unguarded, guarded, strict=True):
+        if a.mode is None:
+            return {}
+        row = rows.setdefault(a.mode, Counter())
+        row["episodes"] += 1
+        row["successes_unguarded" if a.success else "failures_unguarded"] += 1
+        label = episode_label(a, g)
+        if label in LABEL_KEYS:
+            row[LABEL_KEYS[label]] += 1
+    return {mode: {k: rows[mode][k] for k in BY_MODE_KEYS} for mode in sorted(rows)}
 
 
 def first_decision_auc(unguarded: list[EpisodeResult], guarded: list[EpisodeResult]) -> dict:
@@ -301,9 +329,33 @@ class ClosedLoopReport:
                 )
             if mode == "replan":
                 lines.append(f"  Re-sampled chunks judged: {m['replans']}.")
+        lines += self._by_mode_markdown()
         lines += self._runs_markdown()
         lines += self._timelines_markdown()
         return "\n".join(lines) + "\n"
+
+    def _by_mode_markdown(self) -> list[str]:
+        lines = []
+        for mode, m in self.metrics.items():
+            rows = m.get("by_perturbation_mode") or {}
+            if not rows:
+                continue
+            lines += [
+                "",
+                f"## Where the vetoes fall (`{mode}`), by perturbation mode",
+                "",
+                "Each row: the episodes whose drawn perturbation is that mode; false aborts among the unguarded "
+                "run's successes, prevented and missed among its failures.",
+                "",
+                "| perturbation mode | episodes | successes unguarded | false aborts | failures unguarded "
+                "| prevented | missed |",
+                "|---|---|---|---|---|---|---|",
+            ]
+            lines += [
+                f"| {name} | " + " | ".join(str(row[k]) for k in BY_MODE_KEYS) + " |"
+                for name, row in rows.items()
+            ]
+        return lines
 
     def _runs_markdown(self) -> list[str]:
         lines = [

@@ -158,32 +158,34 @@ those of new ones."""
 
 
 def errors_at_k(world_model, attempts) -> tuple[np.ndarray, np.ndarray]:
-    """(N',), (N',) per attempt with a frame K steps ahead: the rollout's and z_t's MSE to the real z_{t+K}."""
+    """(N',), (N',) per attempt with a frame K steps ahead: the guard's z_hat_{t+K}'s and z_t's MSE to the real
+    z_{t+K}."""
     future = attempts.future_latent().astype(np.float64)  # (N, D), NaN past an episode end
     keep = ~np.isnan(future).any(axis=1)
     future = future[keep]
-    rollout = attempts.predicted_latent(world_model)[keep]  # (N', D)
+    z_hat = attempts.predicted_latent(world_model)[keep]  # (N', D)
     persistence = attempts.current_latent()[keep]
-    return ((rollout - future) ** 2).mean(1), ((persistence - future) ** 2).mean(1)
+    return ((z_hat - future) ** 2).mean(1), ((persistence - future) ** 2).mean(1)
 
 
-def rollout_error_by_split(world_model, splits: Splits) -> dict[str, dict[str, float]]:
-    """Per split whose attempts carry their future latents: the rollout's and z_t's MSE to the real z_{t+K},
+def guard_latent_error_by_split(world_model, splits: Splits) -> dict[str, dict[str, float]]:
+    """Per split whose attempts carry their future latents: the guard's z_hat_{t+K}'s (the forecaster's when the
+    world model has one, else the rollout's) and z_t's MSE to the real z_{t+K},
     the median per-attempt ratio of the two, the attempts counted (those with a frame K steps ahead) and, for
     train and val, the one-sided Mann-Whitney p that their ratios are smaller than the test split's."""
     ratios, out = {}, {}
     for split, feats in splits.present().items():
         if feats.future is None:
             continue
-        rollout, persistence = errors_at_k(world_model, feats)  # (N',), (N',)
-        if not len(rollout):
+        z_hat, persistence = errors_at_k(world_model, feats)  # (N',), (N',)
+        if not len(z_hat):
             continue
-        ratios[split] = rollout / np.maximum(persistence, 1e-12)
+        ratios[split] = z_hat / np.maximum(persistence, 1e-12)
         out[split] = {
-            "rollout_mse_at_k": float(rollout.mean()),
+            "guard_latent_mse_at_k": float(z_hat.mean()),
             "persistence_mse_at_k": float(persistence.mean()),
             "median_ratio": float(np.median(ratios[split])),
-            "attempts": len(rollout),
+            "attempts": len(z_hat),
         }
     for split in (s for s in out if s != "test" and "test" in out):
         test = mannwhitneyu(ratios[split], ratios["test"], alternative="less")
@@ -192,8 +194,8 @@ def rollout_error_by_split(world_model, splits: Splits) -> dict[str, dict[str, f
 
 
 def memorised_splits(by_split: dict[str, dict[str, float]]) -> list[str]:
-    """The splits whose rollout/z_t ratios are smaller than the test split's at p < ``MEMORISED_P``
-    (``rollout_error_by_split``): their episodes were in the world model's training data and it has learned
+    """The splits whose z_hat/z_t ratios are smaller than the test split's at p < ``MEMORISED_P``
+    (``guard_latent_error_by_split``): their episodes were in the world model's training data and it has learned
     their futures, so a cross-validation that pools them overstates what it does on new ones."""
     return [s for s, e in by_split.items() if e.get("p_smaller_than_test", 1.0) < MEMORISED_P]
 
@@ -342,9 +344,9 @@ def evaluate_guard(
     ablate(res, ran, world_model, splits, cfg, threshold)
     res.per_kind = {r.name: auc_by_kind(r.labels, r.scores, splits.test.failure_kind) for r in res.run()}
     res.rollout_error = rollout_error(world_model, splits.test)
-    res.rollout_by_split = rollout_error_by_split(world_model, splits)
+    res.guard_latent_by_split = guard_latent_error_by_split(world_model, splits)
     res.outcome_direction = outcome_direction_on_rollout(world_model, probe, splits)
-    res.memorised = memorised_splits(res.rollout_by_split)
+    res.memorised = memorised_splits(res.guard_latent_by_split)
     if res.memorised:
         logger.warning(
             "the world model's rollouts of the %s attempts are much closer to their real futures than those of "

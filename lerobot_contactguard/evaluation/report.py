@@ -64,7 +64,7 @@ class EvaluationResults:
     rollout_error: dict[str, list[float]] | None = None
     """Per rollout step on the test attempts: MSE of the rollout and of z_t to the real latents, the cosine of
     the predicted to the real change (``rollout_step_errors``); None without the future frames."""
-    rollout_by_split: dict[str, dict[str, float]] = field(default_factory=dict)
+    guard_latent_by_split: dict[str, dict[str, float]] = field(default_factory=dict)
     """Split -> the rollout's and z_t's MSE at step K on its attempts, the median per-attempt ratio, the attempts
     counted, and (train, val) the one-sided Mann-Whitney p that its ratios are below the test split's."""
     memorised: list[str] = field(default_factory=list)
@@ -120,7 +120,7 @@ def results_to_dict(res: EvaluationResults) -> dict:
         },
         "cv_auc_within_cause": res.cv_per_cause,
         "rollout_error": res.rollout_error,
-        "rollout_error_by_split": res.rollout_by_split,
+        "guard_latent_error_by_split": res.guard_latent_by_split,
         "memorised_splits": res.memorised,
         "outcome_direction_on_rollout": res.outcome_direction,
         "readout_along_horizon": asdict(res.readout) if res.readout else None,
@@ -250,12 +250,12 @@ def rollout_error_section(res: EvaluationResults) -> list[str]:
         lines.append(
             f"| {k} | {r:.4f} | {p:.4f} | {r / p if p else float('nan'):.2f} | {err['cosine'][k - 1]:.3f} |"
         )
-    if res.guard_feature == "forecast" and "test" in res.rollout_by_split:
-        test = res.rollout_by_split["test"]
+    if res.guard_feature == "forecast" and "test" in res.guard_latent_by_split:
+        test = res.guard_latent_by_split["test"]
         lines += [
             "",
             f"The guard does not read this rollout: its z_hat_{{t+{horizon}}} is the world model's linear forecaster's, "
-            f"whose MSE at k = {horizon} on the same attempts is **{test['rollout_mse_at_k']:.4f}** (rollout "
+            f"whose MSE at k = {horizon} on the same attempts is **{test['guard_latent_mse_at_k']:.4f}** (rollout "
             f"{err['rollout'][-1]:.4f}, z_t {test['persistence_mse_at_k']:.4f}). The rows below are about the "
             "guard's z_hat_{t+K}.",
         ]
@@ -314,7 +314,7 @@ def readout_section(res: EvaluationResults) -> list[str]:
 def memorisation_section(res: EvaluationResults) -> list[str]:
     """The rollout's error at step K per split: a world model that trained on a split's episodes and learned
     their futures predicts them far better than the test split's."""
-    if len(res.rollout_by_split) < 2:
+    if len(res.guard_latent_by_split) < 2:
         return []
     lines = [
         f"Does the world model remember the episodes it trained on? {_guard_latent(res).capitalize()} MSE to the "
@@ -324,10 +324,10 @@ def memorisation_section(res: EvaluationResults) -> list[str]:
         "| split | attempts | z_hat_{t+K} MSE | z_t MSE at K | median z_hat / z_t | p (ratios below the test split's) |",
         "|---|---|---|---|---|---|",
     ]
-    for split, e in res.rollout_by_split.items():
+    for split, e in res.guard_latent_by_split.items():
         p = e.get("p_smaller_than_test")
         lines.append(
-            f"| {split} | {e['attempts']} | {e['rollout_mse_at_k']:.4f} | {e['persistence_mse_at_k']:.4f} | "
+            f"| {split} | {e['attempts']} | {e['guard_latent_mse_at_k']:.4f} | {e['persistence_mse_at_k']:.4f} | "
             f"{e['median_ratio']:.2f} | {'' if p is None else f'{p:.3g}'} |"
         )
     return [*lines, *memorisation_warning(res)]
@@ -337,9 +337,9 @@ def memorisation_warning(res: EvaluationResults) -> list[str]:
     """A blank line and a warning when some split reads as memorised (for the rollout and the CV sections)."""
     if not res.memorised:
         return []
-    test = res.rollout_by_split["test"]["median_ratio"]
+    test = res.guard_latent_by_split["test"]["median_ratio"]
     named = ", ".join(
-        f"{s} {res.rollout_by_split[s]['median_ratio']:.2f}, p = {res.rollout_by_split[s]['p_smaller_than_test']:.2g}"
+        f"{s} {res.guard_latent_by_split[s]['median_ratio']:.2f}, p = {res.guard_latent_by_split[s]['p_smaller_than_test']:.2g}"
         for s in res.memorised
     )
     return [

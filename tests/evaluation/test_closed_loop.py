@@ -7,6 +7,7 @@ import pytest
 
 from lerobot_contactguard.evaluation.closed_loop import (
     NO_CLOSURE,
+    ClosedLoopReport,
     EpisodeResult,
     check_output_dir,
     mode_metrics,
@@ -39,6 +40,31 @@ def test_metrics_pair_each_veto_with_the_unguarded_outcome():
     assert m["decision_latency_ms"] == {"n": 5, "mean": 3.0, "p95": pytest.approx(4.8), "max": 5.0}
     with pytest.raises(ValueError, match="pair up"):
         mode_metrics(unguarded, guarded[::-1])
+
+
+def test_the_vetoes_are_counted_by_the_perturbation_mode_of_each_episode():
+    """Two weak-grip successes vetoed (false aborts) and a weak failure missed; a lateral failure prevented; a
+    nominal success passed and one undecided: each lands in its mode's row, and the report prints the table."""
+    modes = ["weak", "weak", "weak", "lateral", "nominal", "nominal"]
+    unguarded = [_episode(i, ok, None, None) for i, ok in enumerate([True, True, False, False, True, True])]
+    guarded = [_episode(i, False, v) for i, v in enumerate(["abort", "abort", "pass", "abort", "pass", None])]
+    for a, g, mode in zip(unguarded, guarded, modes, strict=True):
+        a.mode = g.mode = mode
+    rows = mode_metrics(unguarded, guarded)["by_perturbation_mode"]
+    assert list(rows) == ["lateral", "nominal", "weak"]
+    assert [list(rows[m].values()) for m in rows] == [
+        [1, 0, 0, 1, 1, 0],
+        [2, 2, 0, 0, 0, 0],
+        [3, 2, 2, 1, 0, 1],
+    ]
+    report = ClosedLoopReport(
+        config={"n_episodes": 6, "seed": 0}, guard={"dir": "g", "tau": 0.5, "k_pre": 15, "horizon": 30, "fps": 25},
+        metrics={"hold": mode_metrics(unguarded, guarded)}, episodes=[], runs={}, seconds=1.0,
+    )  # fmt: skip
+    assert "| weak | 3 | 2 | 2 | 1 | 0 | 1 |" in report.to_markdown()
+    for episode in unguarded:
+        episode.mode = None
+    assert mode_metrics(unguarded, guarded)["by_perturbation_mode"] == {}
 
 
 def test_pause_resume_metrics_score_the_resumed_outcome():

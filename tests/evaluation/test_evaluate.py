@@ -172,7 +172,7 @@ def test_a_split_whose_futures_the_world_model_reproduces_is_flagged_as_memorise
     )
     res = evaluate_guard(wm, _probe(wm, learned), learned, cfg, variants=[])
     assert res.memorised == ["train"]
-    by_split = res.rollout_by_split
+    by_split = res.guard_latent_by_split
     assert by_split["train"]["median_ratio"] < 1e-6 < by_split["test"]["median_ratio"]
     assert by_split["train"]["p_smaller_than_test"] < 1e-6 and by_split["val"]["p_smaller_than_test"] > 0.01
     assert by_split["test"]["attempts"] == 30 and "p_smaller_than_test" not in by_split["test"]
@@ -184,7 +184,7 @@ def test_a_split_whose_futures_the_world_model_reproduces_is_flagged_as_memorise
 
     alike = Splits(**{s: with_future(p, False, i) for i, (s, p) in enumerate(splits.present().items())})
     res = evaluate_guard(wm, _probe(wm, alike), alike, cfg, variants=[])
-    assert res.memorised == [] and set(res.rollout_by_split) == {"train", "val", "test"}
+    assert res.memorised == [] and set(res.guard_latent_by_split) == {"train", "val", "test"}
     assert "**Memorised:**" not in render_markdown(res, {})
 
 
@@ -222,7 +222,7 @@ def test_the_outcome_direction_of_real_futures_is_read_off_the_rollout(world_mod
         assert f"**{d['auc_on_rollout']:.3f} on the rollout's z_hat_{{t+K}}**" in render_markdown(res, {})
 
     no_future = evaluate_guard(wm, _probe(wm, splits), splits, CFG, variants=[])
-    assert no_future.outcome_direction is None and no_future.rollout_by_split == {}
+    assert no_future.outcome_direction is None and no_future.guard_latent_by_split == {}
 
 
 def test_a_world_model_with_a_forecaster_is_scored_and_reported_on_its_forecast(
@@ -262,7 +262,9 @@ def test_a_world_model_with_a_forecaster_is_scored_and_reported_on_its_forecast(
     res = evaluate_guard(wm, _probe(wm, splits), splits, CFG, variants=[])
     auc = {r.name: r.metrics.auc for r in res.run()}
     assert res.guard_feature == "forecast" and auc["ContactGuard"] > 0.85 and auc["Current latent"] < 0.7
-    assert res.rollout_by_split["test"]["rollout_mse_at_k"] < 1e-8  # the forecast is the real future here
+    assert (
+        res.guard_latent_by_split["test"]["guard_latent_mse_at_k"] < 1e-8
+    )  # the forecast is the real future here
     text = render_markdown(res, {})
     assert "The guard does not read this rollout" in text
     assert "on the forecaster's z_hat_{t+K}**" in text
