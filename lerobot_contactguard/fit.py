@@ -115,6 +115,7 @@ def fit_guard(cfg: FitConfig) -> ContactGuard:
         probe_training={
             **split_counts(train, val),
             "threshold": probe.threshold_method,
+            "C": probe.C,
             "train_root": str(cfg.train.root),
             "val_root": str(cfg.val.root),
         },

@@ -14,11 +14,15 @@ import torch
 from safetensors.torch import load_file, save_file
 from sklearn.linear_model import LogisticRegression
 from sklearn.metrics import roc_auc_score, roc_curve
+from sklearn.model_selection import StratifiedKFold, cross_val_score
+from sklearn.pipeline import make_pipeline
 from sklearn.preprocessing import StandardScaler
 
 PROBE_WEIGHTS = "probe.safetensors"
 PROBE_META = "probe.json"
 THRESHOLD_METHODS = ("youden", "far")
+META_KEYS = ("config", "C", "cv_auc", "tau", "threshold_method", "val_metrics")
+"""The keys of probe.json the probe reads back itself; every other key is its ``metadata``."""
 
 
 @dataclass
@@ -27,6 +31,11 @@ class ProbeConfig:
 
     Attributes:
         C: inverse L2 regularisation strength of the logistic regression (rho = 1 in the paper). Default 1.0.
+        C_grid: when non-empty, C is chosen among these values (ignoring ``C``) by the mean ROC AUC of a
+            stratified ``cv_folds``-fold cross-validation on the training split, the standardisation refit
+            in each fold; the validation split stays for tau. Ties go to the smaller C (the stronger
+            regularisation). Default empty: the paper's fixed C.
+        cv_folds: folds of that cross-validation (fewer when a class has fewer attempts). Default 5.
         class_weight: ``balanced`` (N / (2 N_c)) or ``none``. Default ``balanced``.
         max_iter: solver iterations (lbfgs). Default 1000.
         threshold: ``youden`` (max TPR - FPR on validation) or ``far`` (largest recall with validation
@@ -35,6 +44,8 @@ class ProbeConfig:
     """
 
     C: float = 1.0
+    C_grid: list[float] = field(default_factory=list)
+    cv_folds: int = 5
     class_weight: str = "balanced"
     max_iter: int = 1000
     threshold: str = "youden"
@@ -43,6 +54,10 @@ class ProbeConfig:
     def __post_init__(self) -> None:
         if not self.C > 0:
             raise ValueError(f"`C` must be > 0, got {self.C!r}.")
+        if any(not c > 0 for c in self.C_grid):
+            raise ValueError(f"`C_grid` values must all be > 0, got {self.C_grid!r}.")
+        if self.cv_folds < 2:
+            raise ValueError(f"`cv_folds` must be >= 2, got {self.cv_folds!r}.")
         if self.class_weight not in ("balanced", "none"):
             raise ValueError(f"`class_weight` must be 'balanced' or 'none', got {self.class_weight!r}.")
         if self.max_iter < 1:
@@ -74,17 +89,20 @@ class FailureProbe:
     scale: np.ndarray | None = None  # (D,) standardisation scale
     coef: np.ndarray | None = None  # (D,) logistic weights on standardised features
     intercept: float = 0.0
+    C: float | None = None
+    """The C the fit used: ``config.C``, or the one ``config.C_grid``'s cross-validation chose."""
+    cv_auc: dict[float, float] = field(default_factory=dict)
+    """That cross-validation's mean ROC AUC per C of the grid (empty without a grid)."""
 
     # ----- fitting -----------------------------------------------------------------------------------
     def fit(self, X: np.ndarray, y: np.ndarray) -> "FailureProbe":
         """Fits the standardisation and the logistic regression on the training split (N, D), (N,)."""
         X, y = _check_xy(X, y, "training")
+        self.C, self.cv_auc = self.config.C, {}
+        if self.config.C_grid:
+            self.C, self.cv_auc = choose_C(X, y, self.config)
         scaler = StandardScaler().fit(X)
-        weight = "balanced" if self.config.class_weight == "balanced" else None
-        model = LogisticRegression(
-            **_l2_strength(self.config.C), class_weight=weight, max_iter=self.config.max_iter
-        )
-        model.fit(scaler.transform(X), y)
+        model = _logistic(self.config, self.C).fit(scaler.transform(X), y)
         self.mean, self.scale = scaler.mean_.copy(), scaler.scale_.copy()
         self.coef, self.intercept = model.coef_[0].copy(), float(model.intercept_[0])
         return self
@@ -150,6 +168,8 @@ class FailureProbe:
         """The JSON part: config, tau, method, validation metrics and metadata."""
         return {
             "config": asdict(self.config),
+            "C": self.C,
+            "cv_auc": {str(c): auc for c, auc in self.cv_auc.items()},
             "tau": self.tau,
             "threshold_method": self.threshold_method,
             "val_metrics": self.val_metrics,
@@ -171,9 +191,7 @@ class FailureProbe:
                 f"{expected_fingerprint!r}; refit it with contactguard-fit."
             )
         tensors = {k: v.double().numpy() for k, v in load_file(str(directory / PROBE_WEIGHTS)).items()}
-        extra = {
-            k: v for k, v in meta.items() if k not in ("config", "tau", "threshold_method", "val_metrics")
-        }
+        extra = {k: v for k, v in meta.items() if k not in META_KEYS}
         return cls(
             config=ProbeConfig(**meta["config"]),
             tau=float(meta["tau"]),
@@ -184,7 +202,32 @@ class FailureProbe:
             scale=tensors["scale"],
             coef=tensors["coef"],
             intercept=float(tensors["intercept"][0]),
+            C=meta.get("C"),
+            cv_auc={float(c): auc for c, auc in meta.get("cv_auc", {}).items()},
         )
+
+
+def choose_C(X: np.ndarray, y: np.ndarray, config: ProbeConfig) -> tuple[float, dict[float, float]]:
+    """The C of ``config.C_grid`` with the highest mean cross-validated ROC AUC on (N, D), (N,), and every
+    C's mean AUC. Folds: stratified, shuffled with a fixed seed, at most as many as the rarer class has
+    attempts; the standardisation is refit inside each fold."""
+    folds = min(config.cv_folds, int(np.bincount(y).min()))
+    if folds < 2:
+        raise ValueError(
+            f"probe.C_grid needs at least 2 attempts of each class in the training split to cross-validate "
+            f"C, got {np.bincount(y).tolist()} (successes, failures); pass a fixed --probe.C instead."
+        )
+    split = StratifiedKFold(folds, shuffle=True, random_state=0)
+    cv_auc = {
+        float(c): float(
+            cross_val_score(
+                make_pipeline(StandardScaler(), _logistic(config, c)), X, y, cv=split, scoring="roc_auc"
+            ).mean()
+        )
+        for c in sorted(config.C_grid)
+    }
+    best = max(cv_auc.values())
+    return min(c for c, auc in cv_auc.items() if auc == best), cv_auc
 
 
 # ----- thresholds and metrics --------------------------------------------------------------------------
@@ -222,6 +265,12 @@ def metrics_at(y: np.ndarray, p_fail: np.ndarray, tau: float) -> dict:
         "fn": fn,
         "n": len(y),
     }
+
+
+def _logistic(config: ProbeConfig, C: float) -> LogisticRegression:
+    """The probe's unfitted logistic regression with L2 strength ``C`` and ``config``'s class weights."""
+    weight = "balanced" if config.class_weight == "balanced" else None
+    return LogisticRegression(**_l2_strength(C), class_weight=weight, max_iter=config.max_iter)
 
 
 def _l2_strength(C: float) -> dict:

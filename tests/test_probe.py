@@ -110,3 +110,45 @@ def test_bad_inputs():
         ProbeConfig(threshold="median")
     with pytest.raises(FileNotFoundError, match=r"probe\.safetensors"):
         FailureProbe.load("/nonexistent")
+
+
+def nuisance(n, seed=0):
+    """The outcome lies in the difference of two dimensions that share a large nuisance, among 8 of noise: a
+    probe needs weak regularisation to find it (strong shrinkage leans on each dimension alone)."""
+    rng = np.random.default_rng(seed)
+    y = np.arange(n) % 2
+    X = rng.normal(size=(n, 10))
+    shared = 10 * rng.normal(size=n)
+    X[:, 0] = shared + 0.3 * rng.normal(size=n)
+    X[:, 1] = shared + 2.0 * y + 0.3 * rng.normal(size=n)
+    return X, y
+
+
+def test_a_c_grid_chooses_the_regularisation_by_cross_validation_on_the_training_split(tmp_path):
+    """On 40 training attempts the grid's cross-validation picks the C that ranks 2000 new attempts far better
+    than the paper's C = 1 does; the chosen C and every C's CV AUC are saved and read back."""
+    X, y = nuisance(40)
+    X_new, y_new = nuisance(2000, seed=1)
+    grid = ProbeConfig(C_grid=[100.0, 0.001, 1.0])
+    probe = FailureProbe(grid).fit(X, y)
+    fixed = FailureProbe().fit(X, y)
+    assert probe.C == 100.0 and fixed.C == 1.0 and fixed.cv_auc == {}
+    assert list(probe.cv_auc) == [0.001, 1.0, 100.0] and probe.cv_auc[100.0] == max(probe.cv_auc.values())
+    auc = roc_auc_score(y_new, probe.predict_proba(X_new))
+    assert auc > 0.85 and auc > roc_auc_score(y_new, fixed.predict_proba(X_new)) + 0.2
+    probe.choose_threshold(X, y)
+    loaded = FailureProbe.load(probe.save(tmp_path / "p"))
+    assert (loaded.C, loaded.cv_auc, loaded.config) == (probe.C, probe.cv_auc, grid)
+    assert "C" not in loaded.metadata and "cv_auc" not in loaded.metadata
+
+
+def test_a_c_grid_needs_two_attempts_of_each_class():
+    X, y = nuisance(12)
+    y[:] = 0
+    y[0] = 1
+    with pytest.raises(ValueError, match=r"probe\.C_grid needs at least 2 attempts of each class.*\[11, 1\]"):
+        FailureProbe(ProbeConfig(C_grid=[0.1, 1.0])).fit(X, y)
+    with pytest.raises(ValueError, match=r"C_grid.*> 0.*-1"):
+        ProbeConfig(C_grid=[0.1, -1.0])
+    with pytest.raises(ValueError, match="cv_folds"):
+        ProbeConfig(cv_folds=1)

@@ -9,6 +9,7 @@ same attempts.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from functools import partial
 from pathlib import Path
@@ -24,7 +25,7 @@ from lerobot_contactguard.evaluation.methods import (
     step_size_features,
 )
 from lerobot_contactguard.evaluation.mlp import DirectMLP, MLPSweepConfig
-from lerobot_contactguard.probe import FailureProbe
+from lerobot_contactguard.probe import FailureProbe, ProbeConfig
 
 GUARD = "ContactGuard"
 CURRENT = "Current latent"
@@ -94,38 +95,49 @@ def guard_method(world_model, probe: FailureProbe) -> Method:
     )
 
 
-def refit_guard_method(world_model) -> Method:
+def probe_family(config: ProbeConfig) -> Callable[[], FailureProbe]:
+    """Fresh probes with the guard's settings (its C, or its C grid): every probe row is fit alike."""
+    return partial(FailureProbe, config)
+
+
+def refit_guard_method(world_model, config: ProbeConfig) -> Method:
     """The guard's recipe with a fresh probe (for cross-validation and refit ablations)."""
     return Method(
-        GUARD, predicted_latent_features(world_model), FailureProbe, description="probe on z_hat_{t+K}"
+        GUARD,
+        predicted_latent_features(world_model),
+        probe_family(config),
+        description="probe on z_hat_{t+K}",
     )
 
 
-def world_model_method(name: str, world_model) -> Method:
+def world_model_method(name: str, world_model, config: ProbeConfig) -> Method:
     """A world-model variant: the guard's recipe on another checkpoint's rollouts (fit on its own encodings)."""
     return Method(
-        name, predicted_latent_features(world_model), FailureProbe, description="probe on its z_hat_{t+K}"
+        name,
+        predicted_latent_features(world_model),
+        probe_family(config),
+        description="probe on its z_hat_{t+K}",
     )
 
 
-def baseline_methods(cfg: BaselineConfig, world_model) -> list[Method]:
-    """The enabled rows that read the guard's own world model's encodings."""
+def baseline_methods(cfg: BaselineConfig, world_model, config: ProbeConfig) -> list[Method]:
+    """The enabled rows that read the guard's own world model's encodings; the probe rows with the guard
+    probe's settings ``config``."""
+    probe = probe_family(config)
     methods = []
     if cfg.current_latent:
-        methods.append(Method(CURRENT, current_latent_features, FailureProbe, description="probe on z_t"))
+        methods.append(Method(CURRENT, current_latent_features, probe, description="probe on z_t"))
     if cfg.chunk_step_size:
         methods.append(
             Method(
                 STEP_SIZE,
                 step_size_features,
-                FailureProbe,
+                probe,
                 description="probe on [z_t, mean |a_{k+1} - a_k| of each action dimension of the chunk]",
             )
         )
     if cfg.direct_linear:
-        methods.append(
-            Method(DIRECT_LINEAR, direct_features, FailureProbe, description="probe on [z_t, chunk]")
-        )
+        methods.append(Method(DIRECT_LINEAR, direct_features, probe, description="probe on [z_t, chunk]"))
     if cfg.direct_mlp:
         methods += [
             Method(
@@ -152,7 +164,7 @@ def baseline_methods(cfg: BaselineConfig, world_model) -> list[Method]:
             Method(
                 ORACLE,
                 future_latent_features,
-                FailureProbe,
+                probe,
                 description="upper bound, not a monitor: probe on the real latent K frames ahead",
             )
         )

@@ -24,6 +24,7 @@ from lerobot_contactguard.evaluation.baselines import (
     BaselineConfig,
     baseline_methods,
     guard_method,
+    probe_family,
     refit_guard_method,
     world_model_method,
 )
@@ -49,7 +50,7 @@ from lerobot_contactguard.evaluation.metrics import (
 )
 from lerobot_contactguard.evaluation.readout import readout_along_horizon
 from lerobot_contactguard.evaluation.report import CVRow, EvaluationResults
-from lerobot_contactguard.probe import FailureProbe
+from lerobot_contactguard.probe import FailureProbe, ProbeConfig
 from lerobot_contactguard.world_model.latent_training import rollout_step_errors
 
 logger = logging.getLogger(__name__)
@@ -107,7 +108,7 @@ def held_out(
 ) -> tuple[list[MethodResult | NotRun], dict[str, Method]]:
     """The held-out table (guard first) and the methods that ran on the guard's encodings."""
     threshold = cfg.threshold or guard_threshold(probe)
-    methods = [guard_method(world_model, probe), *baseline_methods(cfg.baselines, world_model)]
+    methods = [guard_method(world_model, probe), *baseline_methods(cfg.baselines, world_model, probe.config)]
     missing_future = future_missing(splits)
     rows = [
         NotRun(m.name, missing_future)
@@ -123,7 +124,9 @@ def held_out(
             continue
         same_attempts(splits, variant.splits, variant.name)
         rows.append(
-            evaluate_method(world_model_method(variant.name, variant.world_model), variant.splits, threshold)
+            evaluate_method(
+                world_model_method(variant.name, variant.world_model, probe.config), variant.splits, threshold
+            )
         )
     ran = {m.name: m for m in methods}
     return rows, ran
@@ -276,11 +279,13 @@ def ablate(
     splits: Splits,
     cfg: EvaluationConfig,
     threshold: ThresholdConfig,
+    probe_config: ProbeConfig,
 ) -> None:
-    """Fill res.ablations (corrupted chunks) and res.swap (counterfactual swap)."""
+    """Fill res.ablations (corrupted chunks, re-fit probes with ``probe_config``) and res.swap (counterfactual
+    swap)."""
     if cfg.ablations.enabled:
         res.ablations = run_ablations(
-            ran[GUARD], FailureProbe, splits, cfg.ablations, threshold, zero_action(world_model)
+            ran[GUARD], probe_family(probe_config), splits, cfg.ablations, threshold, zero_action(world_model)
         )
     if cfg.ablations.counterfactual:
         # RND's score is a novelty, not a probability: its change would not read as a change in P(fail); the
@@ -294,7 +299,12 @@ def ablate(
 
 
 def cross_validate_pool(
-    res: EvaluationResults, ran: dict[str, Method], world_model, splits: Splits, cfg: CVConfig
+    res: EvaluationResults,
+    ran: dict[str, Method],
+    world_model,
+    splits: Splits,
+    cfg: CVConfig,
+    probe_config: ProbeConfig,
 ) -> None:
     """Fill res.cv and res.bootstrap, or note why the pool is too small for the folds."""
     counts = np.bincount(splits.pooled_labels(), minlength=2)
@@ -304,7 +314,7 @@ def cross_validate_pool(
             f"the pool has {counts[0]} successes and {counts[1]} failures"
         )
         return
-    trainable = {**ran, GUARD: refit_guard_method(world_model)}
+    trainable = {**ran, GUARD: refit_guard_method(world_model, probe_config)}
     res.cv, res.bootstrap, res.cv_per_cause = cross_validate(trainable, splits, cfg)
     if cfg.readout_every:
         scorer = trainable[GUARD].make_scorer
@@ -341,7 +351,7 @@ def evaluate_guard(
         descriptions={m.name: m.description for m in ran.values()},
         notes=protocol_notes(cfg, threshold),
     )
-    ablate(res, ran, world_model, splits, cfg, threshold)
+    ablate(res, ran, world_model, splits, cfg, threshold, probe.config)
     res.per_kind = {r.name: auc_by_kind(r.labels, r.scores, splits.test.failure_kind) for r in res.run()}
     res.rollout_error = rollout_error(world_model, splits.test)
     res.guard_latent_by_split = guard_latent_error_by_split(world_model, splits)
@@ -354,6 +364,6 @@ def evaluate_guard(
             " and ".join(res.memorised),
         )
     if cfg.cv.enabled:
-        cross_validate_pool(res, ran, world_model, splits, cfg.cv)
+        cross_validate_pool(res, ran, world_model, splits, cfg.cv, probe.config)
     logger.info("guard test AUC %.3f", res.find(GUARD).metrics.auc)
     return res

@@ -20,6 +20,7 @@ def format_summary(probe: FailureProbe, counts: dict) -> str:
     rows = [
         ("train attempts (failures)", f"{counts['train_attempts']} ({counts['train_failures']})"),
         ("val attempts (failures)", f"{counts['val_attempts']} ({counts['val_failures']})"),
+        ("probe C", f"{probe.C:g}" + (" (chosen by CV on train)" if probe.cv_auc else " (fixed)")),
         (f"tau ({probe.threshold_method})", f"{probe.tau:.4f}"),
         ("val AUC", f"{m['auc']:.3f}"),
         ("val recall (TPR)", f"{m['tpr']:.3f}"),

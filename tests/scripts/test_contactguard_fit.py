@@ -73,6 +73,21 @@ def test_fit_writes_a_guard_directory_the_guard_loads(setup):
         FailureProbe.load(out, expected_fingerprint=other.fingerprint())
 
 
+@pytest.mark.slow
+def test_a_c_grid_on_the_command_line_chooses_c_and_the_guard_records_it(setup):
+    out = setup / "guard_grid"
+    result = run_cli([*fit_args(setup, out), "--probe.C_grid=[0.01,1.0]", "--probe.cv_folds=2"])
+    assert result.returncode == 0, result.stderr
+    probe_meta = json.loads((out / "probe.json").read_text())
+    chosen = probe_meta["C"]
+    assert chosen in (0.01, 1.0) and sorted(probe_meta["cv_auc"]) == ["0.01", "1.0"]
+    assert f"probe C                    {chosen:g} (chosen by CV on train)" in result.stdout
+    info = json.loads((out / "guard.json").read_text())
+    assert info["metadata"]["probe_training"]["C"] == chosen
+    assert f"C = `{chosen}`" in (out / "README.md").read_text()  # the model card says how it was fit
+    assert chosen == ContactGuard.from_pretrained(out).probe.C
+
+
 def test_cli_refuses_a_non_empty_output_dir(capsys, tmp_path):
     (tmp_path / "guard").mkdir()
     (tmp_path / "guard" / "notes.txt").write_text("keep me")
