@@ -93,11 +93,14 @@ def run_step(step: Step, root: Path, env: dict[str, str], redo: bool) -> StepRes
             "[%s] already done (%s); skipping. Pass --redo=%s to run it again.", step.name, out, step.name
         )
         return StepResult(step.name, ran=False, seconds=_marker_seconds(marker), output_dir=out)
-    if out.exists():  # an unfinished or redone run: keep it for the user, never delete it
+    log_file = root / "logs" / f"{step.name}.log"
+    if out.exists():  # an unfinished or redone run: keep it and its log for the user, never delete them
         kept = out.with_name(f"{out.name}.previous-{time.strftime('%Y%m%d-%H%M%S')}")
         out.rename(kept)
-        logging.warning("[%s] moved the earlier unfinished output to %s", step.name, kept)
-    log_file = root / "logs" / f"{step.name}.log"
+        if log_file.is_file():
+            log_file.rename(kept / log_file.name)
+        state = "finished" if (kept / DONE_MARKER).exists() else "unfinished"
+        logging.warning("[%s] moved the earlier %s output and its log to %s", step.name, state, kept)
     log_file.parent.mkdir(parents=True, exist_ok=True)
     start = time.perf_counter()
     if step.function is not None:

@@ -11,7 +11,7 @@ from lerobot_contactguard.demo import DONE_MARKER, DemoConfig, Step, build_steps
 
 
 def _writer(text: str) -> Step:
-    code = f"import pathlib, sys; p = pathlib.Path(sys.argv[1]); p.mkdir(parents=True); (p / 'out.txt').write_text({text!r})"
+    code = f"import pathlib, sys; p = pathlib.Path(sys.argv[1]); p.mkdir(parents=True); (p / 'out.txt').write_text({text!r}); print({text!r})"
     return Step("write", "write a file", command=lambda out: [sys.executable, "-c", code, str(out)])
 
 
@@ -30,6 +30,8 @@ def test_a_finished_step_is_skipped_and_a_redone_one_keeps_the_old_output(tmp_pa
     assert (tmp_path / "write" / "out.txt").read_text() == "second"
     kept = [p for p in tmp_path.iterdir() if p.name.startswith("write.previous-")]
     assert len(kept) == 1 and (kept[0] / "out.txt").read_text() == "first"
+    assert (kept[0] / "write.log").read_text() == "first\n"  # the earlier run's log goes with it
+    assert (tmp_path / "logs" / "write.log").read_text() == "second\n"
 
 
 def test_a_failing_step_names_its_log_and_leaves_no_marker(tmp_path):
