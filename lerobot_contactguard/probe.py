@@ -134,7 +134,9 @@ class FailureProbe:
         """Sets and returns tau from the validation split; records the validation metrics at tau.
 
         ``youden``: tau maximising TPR - FPR. ``far``: the lowest tau whose validation false-abort rate
-        FP / (FP + TN) is <= ``target_far`` (the most failures caught within that budget).
+        FP / (FP + TN) is <= ``target_far`` (the most failures caught within that budget). ``tau_low`` and
+        ``tau_high`` in the metrics: how far the same rule moves tau on resampled validation splits
+        (``tau_interval``), i.e. how firmly this many validation attempts fix it.
         """
         method = method or self.config.threshold
         target_far = self.config.target_far if target_far is None else target_far
@@ -145,6 +147,8 @@ class FailureProbe:
         self.val_metrics = metrics_at(y_val, p_fail, self.tau)
         if method == "far":
             self.val_metrics["target_far"] = float(target_far)
+        low, high = tau_interval(y_val, p_fail, method, target_far)
+        self.val_metrics.update(tau_low=low, tau_high=high)
         return self.tau
 
     # ----- I/O ---------------------------------------------------------------------------------------
@@ -239,6 +243,29 @@ def select_threshold(y: np.ndarray, p_fail: np.ndarray, method: str, target_far:
     fpr, tpr, thresholds = roc_curve(y, p_fail, drop_intermediate=False)
     best = int(np.argmax(tpr - fpr)) if method == "youden" else int(np.flatnonzero(fpr <= target_far)[-1])
     return _tau_below(thresholds[best], p_fail)
+
+
+TAU_BOOTSTRAP = 300
+"""Resamples of the validation split behind ``tau_interval``."""
+TAU_COVERAGE = 0.9
+"""Central fraction of the resampled taus that ``tau_interval`` spans."""
+
+
+def tau_interval(
+    y: np.ndarray, p_fail: np.ndarray, method: str, target_far: float = 0.1, seed: int = 0
+) -> tuple[float, float]:
+    """The central ``TAU_COVERAGE`` interval of the tau that ``method`` picks on ``TAU_BOOTSTRAP`` bootstrap
+    resamples of the validation split (labels (N,), scores (N,); each class resampled within itself, so every
+    resample keeps the split's class counts)."""
+    rng = np.random.default_rng(seed)
+    classes = [np.flatnonzero(y == c) for c in (0, 1)]
+    taus = []
+    for _ in range(TAU_BOOTSTRAP):
+        rows = np.concatenate([rng.choice(idx, size=len(idx)) for idx in classes])
+        taus.append(select_threshold(y[rows], p_fail[rows], method, target_far))
+    tail = 100 * (1 - TAU_COVERAGE) / 2
+    low, high = np.percentile(taus, [tail, 100 - tail])
+    return float(low), float(high)
 
 
 def _tau_below(threshold: float, p_fail: np.ndarray) -> float:

@@ -152,3 +152,17 @@ def test_a_c_grid_needs_two_attempts_of_each_class():
         ProbeConfig(C_grid=[0.1, -1.0])
     with pytest.raises(ValueError, match="cv_folds"):
         ProbeConfig(cv_folds=1)
+
+
+def test_the_tau_interval_says_how_firmly_the_validation_split_fixes_tau():
+    """Youden's tau on 40 overlapping validation attempts moves far on resamples of them, on 2000 from the same
+    distribution it hardly moves; the fitted probe records the interval around its own tau."""
+    widths = {}
+    for n in (40, 2000):
+        X_val, y_val = separable(n=n, shift=1.0, seed=3)
+        probe = FailureProbe().fit(*separable(n=80, shift=1.0))
+        probe.choose_threshold(X_val, y_val)
+        m = probe.val_metrics
+        assert m["tau_low"] <= probe.tau <= m["tau_high"]
+        widths[n] = m["tau_high"] - m["tau_low"]
+    assert widths[40] > 2 * widths[2000]

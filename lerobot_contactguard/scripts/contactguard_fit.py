@@ -22,6 +22,7 @@ def format_summary(probe: FailureProbe, counts: dict) -> str:
         ("val attempts (failures)", f"{counts['val_attempts']} ({counts['val_failures']})"),
         ("probe C", f"{probe.C:g}" + (" (chosen by CV on train)" if probe.cv_auc else " (fixed)")),
         (f"tau ({probe.threshold_method})", f"{probe.tau:.4f}"),
+        ("tau on resampled val (90 %)", f"{m['tau_low']:.4f} .. {m['tau_high']:.4f}"),
         ("val AUC", f"{m['auc']:.3f}"),
         ("val recall (TPR)", f"{m['tpr']:.3f}"),
         ("val false-abort rate", f"{m['far']:.3f}"),

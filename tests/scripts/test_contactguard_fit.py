@@ -1,5 +1,6 @@
 import json
 import os
+import re
 import subprocess
 import sys
 
@@ -38,7 +39,7 @@ def test_fit_writes_a_guard_directory_the_guard_loads(setup):
     out = setup / "guard"
     result = run_cli([*fit_args(setup, out), "--train.repo_id=org/grasps"])
     assert result.returncode == 0, result.stderr
-    assert "val false-abort rate" in result.stdout
+    assert "val false-abort rate" in result.stdout and "tau on resampled val (90 %)" in result.stdout
     for name in (
         "guard.json",
         "probe.safetensors",
@@ -81,7 +82,7 @@ def test_a_c_grid_on_the_command_line_chooses_c_and_the_guard_records_it(setup):
     probe_meta = json.loads((out / "probe.json").read_text())
     chosen = probe_meta["C"]
     assert chosen in (0.01, 1.0) and sorted(probe_meta["cv_auc"]) == ["0.01", "1.0"]
-    assert f"probe C                    {chosen:g} (chosen by CV on train)" in result.stdout
+    assert re.search(rf"probe C +{chosen:g} \(chosen by CV on train\)", result.stdout), result.stdout
     info = json.loads((out / "guard.json").read_text())
     assert info["metadata"]["probe_training"]["C"] == chosen
     assert f"C = `{chosen}`" in (out / "README.md").read_text()  # the model card says how it was fit
