@@ -153,6 +153,10 @@ class DemoConfig:
             (``--forecaster.fit=true``); the guard then reads its forecast instead of the rollout's last
             latent. Default True: on both benchmark seeds the rollout's z_hat_{t+K} read the outcome no better
             than z_t, the forecast did (README, "Results of `make demo`").
+        k_pre: frames before the gripper closure at which the guard decides (``contactguard-fit --k_pre``, and
+            the forecaster's anchor, ``--forecaster.k_pre``). Default 15, the paper's (0.6 s at 25 Hz): at 5 the
+            closed-loop decisions separated the outcomes better on both benchmark seeds but the seed-0 guard fell
+            below Current latent on its test split (README, "Tried on 2026-12-18").
         variants: also train the single-view and with-state world models for those two baselines (each as
             long as the main one). Default False: without them their rows say "not run".
         closed_loop_episodes: seeded episodes of the closed-loop comparison. Default 40.
@@ -171,6 +175,7 @@ class DemoConfig:
     train_steps: int | None = None
     predictor_steps: int | None = 50
     forecaster: bool = True
+    k_pre: int = 15
     variants: bool = False
     closed_loop_episodes: int = 40
     closed_loop_modes: list[str] = field(default_factory=lambda: ["hold"])
@@ -191,6 +196,8 @@ class DemoConfig:
         for name in ("train_steps", "predictor_steps"):
             if getattr(self, name) is not None and getattr(self, name) < 1:
                 raise ValueError(f"{name}={getattr(self, name)} must be >= 1.")
+        if not 0 <= self.k_pre < 30:
+            raise ValueError(f"k_pre={self.k_pre} frames must be in 0..29 (the guard's horizon K is 30).")
         if self.closed_loop_episodes < 1:
             raise ValueError(f"closed_loop_episodes={self.closed_loop_episodes} must be >= 1.")
         if not self.closed_loop_max_episode_s > 0:
@@ -257,7 +264,11 @@ def build_steps(cfg: DemoConfig) -> list[Step]:
     predictor_steps = [] if cfg.predictor_steps is None else [f"--training.steps={cfg.predictor_steps}"]
     predictor_steps.append("--training.eval_every=25")
     if cfg.forecaster:
-        predictor_steps += ["--forecaster.fit=true", "--trigger.preset=aloha_sim"]
+        predictor_steps += [
+            "--forecaster.fit=true",
+            f"--forecaster.k_pre={cfg.k_pre}",
+            "--trigger.preset=aloha_sim",
+        ]
     splits = {f"--{s}.root={data / f'probe_{s}'}" for s in ("train", "val")}
     variants = []
     if cfg.variants:
@@ -323,6 +334,7 @@ def build_steps(cfg: DemoConfig) -> list[Step]:
                 "--labels.source=sim",
                 "--trigger.preset=aloha_sim",
                 "--task=pick up the cube (simulated ALOHA)",
+                f"--k_pre={cfg.k_pre}",
                 f"--output_dir={out}",
             ],
         ),

@@ -68,6 +68,13 @@ def test_the_pipeline_runs_installed_commands_in_order(tmp_path):
     assert "--max_episode_s=10.0" in closed_loop and "--abort_modes=[hold]" in closed_loop
     stage2 = next(s for s in steps if s.name == "train_predictor").command(tmp_path / "train_predictor")
     assert "--forecaster.fit=true" in stage2 and "--trigger.preset=aloha_sim" in stage2
+    assert "--forecaster.k_pre=15" in stage2
+    assert "--k_pre=15" in next(s for s in steps if s.name == "fit").command(tmp_path / "fit")
+    later = build_steps(
+        DemoConfig(output_dir=tmp_path, k_pre=5)
+    )  # the guard's anchor and the forecaster's move together
+    assert "--forecaster.k_pre=5" in later[2].command(tmp_path / "train_predictor")
+    assert "--k_pre=5" in next(s for s in later if s.name == "fit").command(tmp_path / "fit")
     plain = build_steps(DemoConfig(output_dir=tmp_path, forecaster=False))
     assert "--forecaster.fit=true" not in plain[2].command(tmp_path / "train_predictor")
     without = [s.name for s in build_steps(DemoConfig(output_dir=tmp_path))]
@@ -79,6 +86,8 @@ def test_bad_options_are_named(tmp_path):
         DemoConfig(output_dir=tmp_path, redo=["nope"])
     with pytest.raises(FileNotFoundError, match=r"missing\.json"):
         DemoConfig(output_dir=tmp_path, world_model_config=tmp_path / "missing.json")
+    with pytest.raises(ValueError, match=r"k_pre=30 frames must be in 0\.\.29"):
+        DemoConfig(output_dir=tmp_path, k_pre=30)
     with pytest.raises(ValueError, match="train_steps=0"):
         DemoConfig(output_dir=tmp_path, train_steps=0)
     with pytest.raises(ValueError, match="closed_loop_max_episode_s=0 s must be > 0"):
