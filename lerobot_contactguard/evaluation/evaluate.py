@@ -180,15 +180,15 @@ def guard_latent_error_by_split(world_model, splits: Splits) -> dict[str, dict[s
     for split, feats in splits.present().items():
         if feats.future is None:
             continue
-        z_hat, persistence = errors_at_k(world_model, feats)  # (N',), (N',)
-        if not len(z_hat):
+        guard_mse, persistence_mse = errors_at_k(world_model, feats)  # (N',), (N',)
+        if not len(guard_mse):
             continue
-        ratios[split] = z_hat / np.maximum(persistence, 1e-12)
+        ratios[split] = guard_mse / np.maximum(persistence_mse, 1e-12)
         out[split] = {
-            "guard_latent_mse_at_k": float(z_hat.mean()),
-            "persistence_mse_at_k": float(persistence.mean()),
+            "guard_latent_mse_at_k": float(guard_mse.mean()),
+            "persistence_mse_at_k": float(persistence_mse.mean()),
             "median_ratio": float(np.median(ratios[split])),
-            "attempts": len(z_hat),
+            "attempts": len(guard_mse),
         }
     for split in (s for s in out if s != "test" and "test" in out):
         test = mannwhitneyu(ratios[split], ratios["test"], alternative="less")

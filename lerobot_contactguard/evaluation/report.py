@@ -65,7 +65,7 @@ class EvaluationResults:
     """Per rollout step on the test attempts: MSE of the rollout and of z_t to the real latents, the cosine of
     the predicted to the real change (``rollout_step_errors``); None without the future frames."""
     guard_latent_by_split: dict[str, dict[str, float]] = field(default_factory=dict)
-    """Split -> the rollout's and z_t's MSE at step K on its attempts, the median per-attempt ratio, the attempts
+    """Split -> the guard's z_hat_{t+K}'s (forecast or rollout) and z_t's MSE at step K on its attempts, the median per-attempt ratio, the attempts
     counted, and (train, val) the one-sided Mann-Whitney p that its ratios are below the test split's."""
     memorised: list[str] = field(default_factory=list)
     """Splits whose futures the world model predicts far better than the test split's (it trained on them)."""
@@ -312,7 +312,7 @@ def readout_section(res: EvaluationResults) -> list[str]:
 
 
 def memorisation_section(res: EvaluationResults) -> list[str]:
-    """The rollout's error at step K per split: a world model that trained on a split's episodes and learned
+    """The guard's z_hat_{t+K} error at step K per split: a world model that trained on a split's episodes and learned
     their futures predicts them far better than the test split's."""
     if len(res.guard_latent_by_split) < 2:
         return []
