@@ -108,13 +108,16 @@ def fit_guard(cfg: FitConfig) -> ContactGuard:
     }
     action_range, frame_shapes = training_ranges(train, val)
     probe = FailureProbe(cfg.probe, metadata=metadata).fit(train.predicted_latent(world_model), train.labels)
-    probe.choose_threshold(val.predicted_latent(world_model), val.labels)
+    z_hat_val = val.predicted_latent(world_model)  # (N_val, D)
+    probe.choose_threshold(z_hat_val, val.labels)
+    probe.record_tau_interval(z_hat_val, val.labels)
     guard_meta = GuardMetadata(
         task=cfg.task,
         dataset_repo_id=cfg.train.repo_id,
         probe_training={
             **split_counts(train, val),
             "threshold": probe.threshold_method,
+            "tau_resamples": probe.val_metrics["tau_resamples"],
             "C": probe.C,
             "train_root": str(cfg.train.root),
             "val_root": str(cfg.val.root),

@@ -41,6 +41,9 @@ class ProbeConfig:
         threshold: ``youden`` (max TPR - FPR on validation) or ``far`` (largest recall with validation
             false-abort rate <= ``target_far``). Default ``youden``.
         target_far: target false-abort rate FP / (FP + TN) for ``far`` (fraction). Default 0.1.
+        tau_resamples: tau is the median of the taus that ``threshold`` picks on this many class-stratified
+            bootstrap resamples of the validation split (a bagged estimate of the same rule, steadier on a
+            few dozen attempts); 0: the rule on the split itself, the paper's point estimate. Default 300.
     """
 
     C: float = 1.0
@@ -50,6 +53,7 @@ class ProbeConfig:
     max_iter: int = 1000
     threshold: str = "youden"
     target_far: float = 0.1
+    tau_resamples: int = 300
 
     def __post_init__(self) -> None:
         if not self.C > 0:
@@ -66,6 +70,8 @@ class ProbeConfig:
             raise ValueError(f"`threshold` must be one of {THRESHOLD_METHODS}, got {self.threshold!r}.")
         if not 0 <= self.target_far <= 1:
             raise ValueError(f"`target_far` must be in [0, 1], got {self.target_far!r}.")
+        if not isinstance(self.tau_resamples, int) or self.tau_resamples < 0:
+            raise ValueError(f"`tau_resamples` must be an integer >= 0, got {self.tau_resamples!r}.")
 
 
 @dataclass
@@ -130,26 +136,37 @@ class FailureProbe:
         y_val: np.ndarray,
         method: str | None = None,
         target_far: float | None = None,
+        resamples: int | None = None,
     ) -> float:
         """Sets and returns tau from the validation split; records the validation metrics at tau.
 
         ``youden``: tau maximising TPR - FPR. ``far``: the lowest tau whose validation false-abort rate
-        FP / (FP + TN) is <= ``target_far`` (the most failures caught within that budget). ``tau_low`` and
-        ``tau_high`` in the metrics: how far the same rule moves tau on resampled validation splits
-        (``tau_interval``), i.e. how firmly this many validation attempts fix it.
+        FP / (FP + TN) is <= ``target_far`` (the most failures caught within that budget). ``resamples``
+        (default ``config.tau_resamples``) > 0: the median of the rule's taus on that many resamples.
         """
         method = method or self.config.threshold
         target_far = self.config.target_far if target_far is None else target_far
+        resamples = self.config.tau_resamples if resamples is None else resamples
         X_val, y_val = _check_xy(X_val, y_val, "validation")
         p_fail = self.predict_proba(X_val)  # (N,)
-        self.tau = select_threshold(y_val, p_fail, method, target_far)
+        self.tau = select_threshold(y_val, p_fail, method, target_far, resamples)
         self.threshold_method = method
-        self.val_metrics = metrics_at(y_val, p_fail, self.tau)
+        self.val_metrics = {**metrics_at(y_val, p_fail, self.tau), "tau_resamples": resamples}
         if method == "far":
             self.val_metrics["target_far"] = float(target_far)
-        low, high = tau_interval(y_val, p_fail, method, target_far)
-        self.val_metrics.update(tau_low=low, tau_high=high)
         return self.tau
+
+    def record_tau_interval(self, X_val: np.ndarray, y_val: np.ndarray) -> tuple[float, float]:
+        """How firmly the validation split (N, D), (N,) fixes tau: the interval of the taus that the rule
+        :meth:`choose_threshold` used picks on resamples of it (``tau_interval``; a bagged tau is their
+        median), recorded as ``tau_low`` and ``tau_high`` in the validation metrics and returned."""
+        if self.threshold_method is None:
+            raise RuntimeError("record_tau_interval needs a tau: call choose_threshold(X_val, y_val) first.")
+        X_val, y_val = _check_xy(X_val, y_val, "validation")
+        target_far = self.val_metrics.get("target_far", self.config.target_far)
+        low, high = tau_interval(y_val, self.predict_proba(X_val), self.threshold_method, target_far)
+        self.val_metrics.update(tau_low=low, tau_high=high)
+        return low, high
 
     # ----- I/O ---------------------------------------------------------------------------------------
     def save(self, directory: str | Path) -> Path:
@@ -197,7 +214,7 @@ class FailureProbe:
         tensors = {k: v.double().numpy() for k, v in load_file(str(directory / PROBE_WEIGHTS)).items()}
         extra = {k: v for k, v in meta.items() if k not in META_KEYS}
         return cls(
-            config=ProbeConfig(**meta["config"]),
+            config=ProbeConfig(**{"tau_resamples": 0, **meta["config"]}),  # older probes: the point rule
             tau=float(meta["tau"]),
             threshold_method=meta["threshold_method"],
             val_metrics=meta["val_metrics"],
@@ -235,10 +252,20 @@ def choose_C(X: np.ndarray, y: np.ndarray, config: ProbeConfig) -> tuple[float, 
 
 
 # ----- thresholds and metrics --------------------------------------------------------------------------
-def select_threshold(y: np.ndarray, p_fail: np.ndarray, method: str, target_far: float = 0.1) -> float:
-    """tau on P(fail) for labels (N,) 1 = failure, scores (N,); decisions are ``p_fail > tau``."""
+def select_threshold(
+    y: np.ndarray, p_fail: np.ndarray, method: str, target_far: float = 0.1, resamples: int = 0
+) -> float:
+    """tau on P(fail) for labels (N,) 1 = failure, scores (N,); decisions are ``p_fail > tau``. ``resamples``
+    > 0: the median of the taus the rule picks on that many class-stratified resamples (``resampled_taus``)."""
     if method not in THRESHOLD_METHODS:
         raise ValueError(f"Unknown threshold method {method!r}; choose one of {THRESHOLD_METHODS}.")
+    if resamples:
+        return float(np.median(resampled_taus(y, p_fail, method, target_far, resamples)))
+    return _point_threshold(y, p_fail, method, target_far)
+
+
+def _point_threshold(y: np.ndarray, p_fail: np.ndarray, method: str, target_far: float) -> float:
+    """The rule ``method`` on the split itself: the tau of its best point of the ROC curve."""
     # roc_curve flags score >= threshold; tau sits just below it since the guard aborts on p_fail > tau
     fpr, tpr, thresholds = roc_curve(y, p_fail, drop_intermediate=False)
     best = int(np.argmax(tpr - fpr)) if method == "youden" else int(np.flatnonzero(fpr <= target_far)[-1])
@@ -251,19 +278,30 @@ TAU_COVERAGE = 0.9
 """Central fraction of the resampled taus that ``tau_interval`` spans."""
 
 
+def resampled_taus(
+    y: np.ndarray, p_fail: np.ndarray, method: str, target_far: float, resamples: int, seed: int = 0
+) -> np.ndarray:
+    """(resamples,) the tau that ``method`` picks on each of that many bootstrap resamples of the validation
+    split (labels (N,), scores (N,); each class resampled within itself, so every resample keeps the split's
+    class counts). The same ``seed`` draws the same resamples."""
+    y, p_fail = np.asarray(y), np.asarray(p_fail)
+    rng = np.random.default_rng(seed)
+    classes = [np.flatnonzero(y == c) for c in (0, 1)]
+    taus = np.empty(resamples)
+    for i in range(resamples):
+        rows = np.concatenate([rng.choice(idx, size=len(idx)) for idx in classes])
+        taus[i] = _point_threshold(y[rows], p_fail[rows], method, target_far)
+    return taus
+
+
 def tau_interval(
     y: np.ndarray, p_fail: np.ndarray, method: str, target_far: float = 0.1, seed: int = 0
 ) -> tuple[float, float]:
-    """The central ``TAU_COVERAGE`` interval of the tau that ``method`` picks on ``TAU_BOOTSTRAP`` bootstrap
-    resamples of the validation split (labels (N,), scores (N,); each class resampled within itself, so every
-    resample keeps the split's class counts)."""
-    rng = np.random.default_rng(seed)
-    classes = [np.flatnonzero(y == c) for c in (0, 1)]
-    taus = []
-    for _ in range(TAU_BOOTSTRAP):
-        rows = np.concatenate([rng.choice(idx, size=len(idx)) for idx in classes])
-        taus.append(select_threshold(y[rows], p_fail[rows], method, target_far))
+    """The central ``TAU_COVERAGE`` interval of the tau that ``method`` picks on ``TAU_BOOTSTRAP`` resamples
+    of the validation split (``resampled_taus``: with the default seed, the draws whose median a bagged tau of
+    as many resamples is)."""
     tail = 100 * (1 - TAU_COVERAGE) / 2
+    taus = resampled_taus(y, p_fail, method, target_far, TAU_BOOTSTRAP, seed)
     low, high = np.percentile(taus, [tail, 100 - tail])
     return float(low), float(high)
 

@@ -38,6 +38,7 @@ def test_fit_guard_records_what_it_was_fit_on_and_never_refits_into_its_director
         "val_failures": 2,
         "val_weak": 4,
         "threshold": "youden",
+        "tau_resamples": 300,  # the median of Youden's tau on 300 resamples of the validation split
         "C": 1.0,  # the paper's, fixed
         "train_root": str(setup / "train"),
         "val_root": str(setup / "val"),

@@ -6,7 +6,14 @@ from sklearn.linear_model import LogisticRegression
 from sklearn.metrics import roc_auc_score
 from sklearn.preprocessing import StandardScaler
 
-from lerobot_contactguard.probe import PROBE_META, PROBE_WEIGHTS, FailureProbe, ProbeConfig, select_threshold
+from lerobot_contactguard.probe import (
+    PROBE_META,
+    PROBE_WEIGHTS,
+    FailureProbe,
+    ProbeConfig,
+    resampled_taus,
+    select_threshold,
+)
 
 
 def separable(n=60, d=4, shift=1.5, seed=0):
@@ -162,7 +169,42 @@ def test_the_tau_interval_says_how_firmly_the_validation_split_fixes_tau():
         X_val, y_val = separable(n=n, shift=1.0, seed=3)
         probe = FailureProbe().fit(*separable(n=80, shift=1.0))
         probe.choose_threshold(X_val, y_val)
+        assert "tau_low" not in probe.val_metrics  # only a fit that asks for it pays for the resamples
+        probe.record_tau_interval(X_val, y_val)
         m = probe.val_metrics
         assert m["tau_low"] <= probe.tau <= m["tau_high"]
         widths[n] = m["tau_high"] - m["tau_low"]
     assert widths[40] > 2 * widths[2000]
+    with pytest.raises(RuntimeError, match="choose_threshold"):
+        FailureProbe().fit(*separable(n=80, shift=1.0)).record_tau_interval(X_val, y_val)
+
+
+def test_the_tau_interval_of_a_false_abort_budget_keeps_that_budget():
+    """A tau chosen for a 5 % budget moves on resamples inside the taus of that budget, above those of 30 %."""
+    X_val, y_val = separable(n=400, shift=1.0, seed=3)
+    probe = FailureProbe(ProbeConfig(threshold="far")).fit(*separable(n=80, shift=1.0))
+    intervals = {}
+    for budget in (0.05, 0.3):
+        probe.choose_threshold(X_val, y_val, target_far=budget)
+        intervals[budget] = probe.record_tau_interval(X_val, y_val)
+        assert intervals[budget][0] <= probe.tau <= intervals[budget][1]
+    assert intervals[0.05][0] > intervals[0.3][1]
+
+
+def test_a_bagged_tau_moves_less_between_validation_splits_than_the_point_rule():
+    """Youden's tau on 40 validation attempts, drawn 30 times from one distribution: the median over 300
+    resamples of each split varies less from split to split than the rule on the split itself, and it is the
+    median of the resampled taus whose interval the fit records."""
+    probe = FailureProbe().fit(*separable(n=200, shift=1.0))
+    taus = {0: [], 300: []}
+    for seed in range(30):
+        X_val, y_val = separable(n=40, shift=1.0, seed=100 + seed)
+        for resamples in taus:
+            taus[resamples].append(probe.choose_threshold(X_val, y_val, resamples=resamples))
+    assert np.std(taus[300]) < np.std(taus[0])
+    assert probe.val_metrics["tau_resamples"] == 300
+    p_fail = probe.predict_proba(X_val)
+    assert probe.tau == np.median(resampled_taus(y_val, p_fail, "youden", 0.1, 300))
+    low, high = probe.record_tau_interval(X_val, y_val)
+    assert low <= probe.tau <= high
+    assert select_threshold(y_val, p_fail, "youden", resamples=0) == taus[0][-1]

@@ -83,7 +83,8 @@ class WorldModelVariant:
 def guard_threshold(probe: FailureProbe) -> ThresholdConfig:
     """The guard's own threshold rule, so baselines are thresholded like the guard."""
     method = probe.threshold_method or "youden"
-    return ThresholdConfig(method, float(probe.val_metrics.get("target_far", probe.config.target_far)))
+    target_far = float(probe.val_metrics.get("target_far", probe.config.target_far))
+    return ThresholdConfig(method, target_far, int(probe.val_metrics.get("tau_resamples", 0)))
 
 
 def zero_action(world_model) -> np.ndarray:
@@ -256,6 +257,11 @@ def protocol_notes(cfg: EvaluationConfig, threshold: ThresholdConfig) -> list[st
     return [
         f"Fitted baselines choose tau on validation by {threshold.method}"
         + (f" (target FAR {threshold.target_far})" if threshold.method == "far" else "")
+        + (
+            f", the median of its taus on {threshold.resamples} resamples of the validation split"
+            if threshold.resamples
+            else ""
+        )
         + ".",
         f"Ablations re-roll the world model under the corrupted test chunks, scored with {scoring}.",
         f"Direct-MLP sweep: {grid} configuration{'s' if grid != 1 else ''}, early stopping patience {mlp.patience} on internal validation AUC.",

@@ -24,12 +24,17 @@ class ThresholdConfig:
     """"youden" (max TPR - FPR, the paper) or "far" (the lowest tau with validation FAR <= target_far)."""
     target_far: float = 0.1
     """Target false-abort rate FP / (FP + TN) for method "far", in (0, 1)."""
+    resamples: int = 0
+    """> 0: tau is the median of the method's taus on this many class-stratified resamples of the
+    validation split (``probe.select_threshold``); 0: the method on the split itself."""
 
     def __post_init__(self) -> None:
         if self.method not in ("youden", "far"):
             raise ValueError(f"threshold method must be 'youden' or 'far', got {self.method!r}")
         if not 0.0 < self.target_far < 1.0:
             raise ValueError(f"target_far must be in (0, 1), got {self.target_far}")
+        if not isinstance(self.resamples, int) or self.resamples < 0:
+            raise ValueError(f"threshold resamples must be an integer >= 0, got {self.resamples!r}")
 
 
 @dataclass(frozen=True)
@@ -88,7 +93,11 @@ def fit_threshold_score(
     check_binary_labels(y["val"], "validation split")
     scorer.fit(x["train"], y["train"])
     tau = scorer.choose_threshold(
-        x["val"], y["val"], method=threshold.method, target_far=threshold.target_far
+        x["val"],
+        y["val"],
+        method=threshold.method,
+        target_far=threshold.target_far,
+        resamples=threshold.resamples,
     )
     return np.asarray(scorer.predict_proba(x["test"]), dtype=np.float64), float(tau)
 

@@ -2,7 +2,7 @@
 
 A feature builder turns labelled attempts (an `AttemptFeatures`) and optional replacement actions into a feature
 matrix X (N, F). A scorer has FailureProbe's interface (`fit(X, y)`, `predict_proba(X)`,
-`choose_threshold(X_val, y_val, method, target_far)`, `tau`). Evaluation then runs the same procedure for every
+`choose_threshold(X_val, y_val, method, target_far, resamples)`, `tau`). Evaluation then runs the same procedure for every
 method: fit on train, threshold on validation, score the test split.
 """
 
@@ -31,7 +31,12 @@ class Scorer(Protocol):
     def predict_proba(self, x: np.ndarray) -> np.ndarray: ...
 
     def choose_threshold(
-        self, x_val: np.ndarray, y_val: np.ndarray, method: str = "youden", target_far: float = 0.1
+        self,
+        x_val: np.ndarray,
+        y_val: np.ndarray,
+        method: str = "youden",
+        target_far: float = 0.1,
+        resamples: int = 0,
     ) -> float: ...
 
 
@@ -64,11 +69,17 @@ class ValidationThreshold:
         raise NotImplementedError
 
     def choose_threshold(
-        self, x_val: np.ndarray, y_val: np.ndarray, method: str = "youden", target_far: float = 0.1
+        self,
+        x_val: np.ndarray,
+        y_val: np.ndarray,
+        method: str = "youden",
+        target_far: float = 0.1,
+        resamples: int = 0,
     ) -> float:
-        """Set and return tau from validation attempts (Youden's J or the lowest tau with FAR <= target_far)."""
+        """Set and return tau from validation attempts (Youden's J or the lowest tau with FAR <= target_far;
+        resamples > 0: the median of that rule's taus on as many resamples of them)."""
         y_val = check_binary_labels(y_val, "validation split")
-        self.tau = select_threshold(y_val, self.predict_proba(x_val), method, target_far)
+        self.tau = select_threshold(y_val, self.predict_proba(x_val), method, target_far, resamples)
         return self.tau
 
 
@@ -89,7 +100,12 @@ class FrozenScorer:
         return self._scorer.predict_proba(x)
 
     def choose_threshold(
-        self, x_val: np.ndarray, y_val: np.ndarray, method: str = "youden", target_far: float = 0.1
+        self,
+        x_val: np.ndarray,
+        y_val: np.ndarray,
+        method: str = "youden",
+        target_far: float = 0.1,
+        resamples: int = 0,
     ) -> float:
         """No-op: returns the frozen tau."""
         return self.tau

@@ -56,6 +56,9 @@ class EvalConfig:
     """tau rule of the fitted baselines: "youden" or "far"; None: the rule the guard's probe used."""
     target_far: float = 0.1
     """Target validation false-abort rate for threshold="far"."""
+    tau_resamples: int = 300
+    """With --threshold: tau is the median of the rule's taus on this many resamples of the validation split
+    (0: the rule on the split itself)."""
     baselines: BaselineConfig = field(default_factory=BaselineConfig)
     ablations: AblationConfig = field(default_factory=AblationConfig)
     cv: CVConfig = field(default_factory=CVConfig)
@@ -78,7 +81,11 @@ class EvalConfig:
             )
 
     def evaluation(self) -> EvaluationConfig:
-        threshold = None if self.threshold is None else ThresholdConfig(self.threshold, self.target_far)
+        threshold = (
+            None
+            if self.threshold is None
+            else ThresholdConfig(self.threshold, self.target_far, self.tau_resamples)
+        )
         return EvaluationConfig(threshold, self.baselines, self.ablations, self.cv)
 
 

@@ -21,7 +21,7 @@ def format_summary(probe: FailureProbe, counts: dict) -> str:
         ("train attempts (failures)", f"{counts['train_attempts']} ({counts['train_failures']})"),
         ("val attempts (failures)", f"{counts['val_attempts']} ({counts['val_failures']})"),
         ("probe C", f"{probe.C:g}" + (" (chosen by CV on train)" if probe.cv_auc else " (fixed)")),
-        (f"tau ({probe.threshold_method})", f"{probe.tau:.4f}"),
+        (f"tau ({tau_rule(probe)})", f"{probe.tau:.4f}"),
         ("tau on resampled val (90 %)", f"{m['tau_low']:.4f} .. {m['tau_high']:.4f}"),
         ("val AUC", f"{m['auc']:.3f}"),
         ("val recall (TPR)", f"{m['tpr']:.3f}"),
@@ -30,6 +30,12 @@ def format_summary(probe: FailureProbe, counts: dict) -> str:
     ]
     width = max(len(k) for k, _ in rows)
     return "\n".join(f"{k:<{width}}  {v}" for k, v in rows)
+
+
+def tau_rule(probe: FailureProbe) -> str:
+    """How tau was chosen, e.g. ``youden, median of 300 resamples``."""
+    resamples = probe.val_metrics.get("tau_resamples", 0)
+    return probe.threshold_method + (f", median of {resamples} resamples" if resamples else "")
 
 
 @cli_main("contactguard-fit")

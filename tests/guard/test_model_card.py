@@ -3,8 +3,9 @@
 import tomllib
 from fnmatch import fnmatch
 
+import numpy as np
 from helpers.paths import REPO_ROOT
-from helpers.tiny_guard import tiny_guard, tiny_probe, tiny_world_model
+from helpers.tiny_guard import predicted_latents, tiny_guard, tiny_probe, tiny_world_model
 from huggingface_hub import ModelCard
 
 from lerobot_contactguard.guard.model_card import template_text
@@ -65,3 +66,20 @@ def test_the_template_is_package_data_so_a_wheel_ships_it():
     setuptools = tomllib.loads((REPO_ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]
     patterns = setuptools.get("package-data", {}).get("lerobot_contactguard", [])
     assert any(fnmatch("templates/guard_card.md", p) for p in patterns), patterns
+
+
+def test_the_card_says_how_tau_was_chosen_and_how_firmly_its_attempts_fix_it(tmp_path):
+    """A bagged tau with its interval (as contactguard-fit records it) is described; a point-rule tau is not."""
+    world_model = tiny_world_model()
+    probe = tiny_probe(world_model)
+    labels = np.array([0, 1] * 8)
+    z_hat = predicted_latents(world_model, ["success", "failure"] * 8, 30, 2)  # (16, D)
+    low, high = probe.record_tau_interval(z_hat, labels)
+    text = ModelCard.load(tiny_guard(world_model, probe).save_pretrained(tmp_path / "g") / "README.md").text
+    assert (
+        f"on 300 class-stratified resamples of these attempts; 90 % of those taus lie in {low:.4g}-{high:.4g}"
+        in text
+    )
+    probe.choose_threshold(z_hat, labels, resamples=0)
+    text = ModelCard.load(tiny_guard(world_model, probe).save_pretrained(tmp_path / "p") / "README.md").text
+    assert "resamples of these attempts" not in text

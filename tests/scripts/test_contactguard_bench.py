@@ -125,3 +125,36 @@ def test_sim_benchmark_row(tmp_path: Path, capsys):
 def test_unknown_benchmark_name_is_rejected(capsys):
     message = main_error(contactguard_bench.main, ["--only=[rollout,warp]"], capsys, "contactguard-bench")
     assert message.startswith("`only`: unknown benchmark(s) ['warp']")
+
+
+def test_threshold_rows_show_the_bagged_tau_closer_to_the_best_one(tmp_path: Path, capsys):
+    """On 40-attempt splits of scores whose best tau is known, the median of Youden's taus on resamples
+    moves less between splits and loses less of the best TPR - FPR than Youden's J on the split itself."""
+    output = tmp_path / "threshold.json"
+    stdout = _run_cli(
+        capsys,
+        [
+            f"--output={output}",
+            "--only=[threshold]",
+            "--threshold_draws=60",
+            "--threshold_separations=[1.0]",
+            "--threshold_val_sizes=[40]",
+            "--threshold_resamples=100",
+        ],
+    )
+    point, bagged = json.loads(output.read_text())["rows"]
+    assert (point["rule"], bagged["rule"]) == ("point", "bagged (100)")
+    assert point["optimal_J"] == bagged["optimal_J"] == pytest.approx(0.383, abs=1e-3)  # 2 Phi(1/2) - 1
+    assert bagged["sd_logit_tau"] < point["sd_logit_tau"]
+    assert point["mean_J"] < bagged["mean_J"] < bagged["optimal_J"]
+    assert "bagged (100)" in stdout
+
+
+def test_threshold_sizes_without_both_classes_are_rejected(capsys):
+    message = main_error(
+        contactguard_bench.main,
+        ["--only=[threshold]", "--threshold_val_sizes=[3]"],
+        capsys,
+        "contactguard-bench",
+    )
+    assert "threshold_val_sizes" in message and "[3]" in message
