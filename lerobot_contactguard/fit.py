@@ -108,9 +108,7 @@ def fit_guard(cfg: FitConfig) -> ContactGuard:
     }
     action_range, frame_shapes = training_ranges(train, val)
     probe = FailureProbe(cfg.probe, metadata=metadata).fit(train.predicted_latent(world_model), train.labels)
-    z_hat_val = val.predicted_latent(world_model)  # (N_val, D)
-    probe.choose_threshold(z_hat_val, val.labels)
-    probe.record_tau_interval(z_hat_val, val.labels)
+    probe.choose_threshold(val.predicted_latent(world_model), val.labels, interval=True)
     guard_meta = GuardMetadata(
         task=cfg.task,
         dataset_repo_id=cfg.train.repo_id,

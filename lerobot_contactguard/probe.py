@@ -137,36 +137,35 @@ class FailureProbe:
         method: str | None = None,
         target_far: float | None = None,
         resamples: int | None = None,
+        interval: bool = False,
     ) -> float:
         """Sets and returns tau from the validation split; records the validation metrics at tau.
 
         ``youden``: tau maximising TPR - FPR. ``far``: the lowest tau whose validation false-abort rate
         FP / (FP + TN) is <= ``target_far`` (the most failures caught within that budget). ``resamples``
         (default ``config.tau_resamples``) > 0: the median of the rule's taus on that many resamples.
+        ``interval``: also records how firmly the split fixes tau, ``tau_low`` and ``tau_high``: the central
+        ``TAU_COVERAGE`` of those resampled taus (of ``TAU_BOOTSTRAP`` of them under the point rule).
         """
         method = method or self.config.threshold
         target_far = self.config.target_far if target_far is None else target_far
         resamples = self.config.tau_resamples if resamples is None else resamples
+        check_threshold_method(method)
         X_val, y_val = _check_xy(X_val, y_val, "validation")
         p_fail = self.predict_proba(X_val)  # (N,)
-        self.tau = select_threshold(y_val, p_fail, method, target_far, resamples)
+        draws = resamples or (TAU_BOOTSTRAP if interval else 0)
+        taus = resampled_taus(y_val, p_fail, method, target_far, draws) if draws else None  # (draws,)
+        self.tau = (
+            float(np.median(taus)) if resamples else _point_threshold(y_val, p_fail, method, target_far)
+        )
         self.threshold_method = method
         self.val_metrics = {**metrics_at(y_val, p_fail, self.tau), "tau_resamples": resamples}
         if method == "far":
             self.val_metrics["target_far"] = float(target_far)
+        if interval:
+            low, high = central_interval(taus)
+            self.val_metrics.update(tau_low=low, tau_high=high)
         return self.tau
-
-    def record_tau_interval(self, X_val: np.ndarray, y_val: np.ndarray) -> tuple[float, float]:
-        """How firmly the validation split (N, D), (N,) fixes tau: the interval of the taus that the rule
-        :meth:`choose_threshold` used picks on resamples of it (``tau_interval``; a bagged tau is their
-        median), recorded as ``tau_low`` and ``tau_high`` in the validation metrics and returned."""
-        if self.threshold_method is None:
-            raise RuntimeError("record_tau_interval needs a tau: call choose_threshold(X_val, y_val) first.")
-        X_val, y_val = _check_xy(X_val, y_val, "validation")
-        target_far = self.val_metrics.get("target_far", self.config.target_far)
-        low, high = tau_interval(y_val, self.predict_proba(X_val), self.threshold_method, target_far)
-        self.val_metrics.update(tau_low=low, tau_high=high)
-        return low, high
 
     # ----- I/O ---------------------------------------------------------------------------------------
     def save(self, directory: str | Path) -> Path:
@@ -252,13 +251,18 @@ def choose_C(X: np.ndarray, y: np.ndarray, config: ProbeConfig) -> tuple[float, 
 
 
 # ----- thresholds and metrics --------------------------------------------------------------------------
+def check_threshold_method(method: str) -> None:
+    """Raise on a tau rule other than ``THRESHOLD_METHODS``, naming it."""
+    if method not in THRESHOLD_METHODS:
+        raise ValueError(f"Unknown threshold method {method!r}; choose one of {THRESHOLD_METHODS}.")
+
+
 def select_threshold(
     y: np.ndarray, p_fail: np.ndarray, method: str, target_far: float = 0.1, resamples: int = 0
 ) -> float:
     """tau on P(fail) for labels (N,) 1 = failure, scores (N,); decisions are ``p_fail > tau``. ``resamples``
     > 0: the median of the taus the rule picks on that many class-stratified resamples (``resampled_taus``)."""
-    if method not in THRESHOLD_METHODS:
-        raise ValueError(f"Unknown threshold method {method!r}; choose one of {THRESHOLD_METHODS}.")
+    check_threshold_method(method)
     if resamples:
         return float(np.median(resampled_taus(y, p_fail, method, target_far, resamples)))
     return _point_threshold(y, p_fail, method, target_far)
@@ -273,9 +277,9 @@ def _point_threshold(y: np.ndarray, p_fail: np.ndarray, method: str, target_far:
 
 
 TAU_BOOTSTRAP = 300
-"""Resamples of the validation split behind ``tau_interval``."""
+"""Resamples behind the tau interval of a point-rule tau (a bagged tau's interval uses its own resamples)."""
 TAU_COVERAGE = 0.9
-"""Central fraction of the resampled taus that ``tau_interval`` spans."""
+"""Central fraction of the resampled taus that the tau interval spans."""
 
 
 def resampled_taus(
@@ -294,14 +298,9 @@ def resampled_taus(
     return taus
 
 
-def tau_interval(
-    y: np.ndarray, p_fail: np.ndarray, method: str, target_far: float = 0.1, seed: int = 0
-) -> tuple[float, float]:
-    """The central ``TAU_COVERAGE`` interval of the tau that ``method`` picks on ``TAU_BOOTSTRAP`` resamples
-    of the validation split (``resampled_taus``: with the default seed, the draws whose median a bagged tau of
-    as many resamples is)."""
+def central_interval(taus: np.ndarray) -> tuple[float, float]:
+    """The central ``TAU_COVERAGE`` interval (low, high) of resampled taus (R,)."""
     tail = 100 * (1 - TAU_COVERAGE) / 2
-    taus = resampled_taus(y, p_fail, method, target_far, TAU_BOOTSTRAP, seed)
     low, high = np.percentile(taus, [tail, 100 - tail])
     return float(low), float(high)
 

@@ -9,8 +9,10 @@ from sklearn.preprocessing import StandardScaler
 from lerobot_contactguard.probe import (
     PROBE_META,
     PROBE_WEIGHTS,
+    TAU_BOOTSTRAP,
     FailureProbe,
     ProbeConfig,
+    central_interval,
     resampled_taus,
     select_threshold,
 )
@@ -169,14 +171,23 @@ def test_the_tau_interval_says_how_firmly_the_validation_split_fixes_tau():
         X_val, y_val = separable(n=n, shift=1.0, seed=3)
         probe = FailureProbe().fit(*separable(n=80, shift=1.0))
         probe.choose_threshold(X_val, y_val)
-        assert "tau_low" not in probe.val_metrics  # only a fit that asks for it pays for the resamples
-        probe.record_tau_interval(X_val, y_val)
+        assert "tau_low" not in probe.val_metrics  # only a fit that asks for it records the interval
+        tau = probe.choose_threshold(X_val, y_val, interval=True)
         m = probe.val_metrics
-        assert m["tau_low"] <= probe.tau <= m["tau_high"]
+        assert m["tau_low"] <= tau <= m["tau_high"]
         widths[n] = m["tau_high"] - m["tau_low"]
     assert widths[40] > 2 * widths[2000]
-    with pytest.raises(RuntimeError, match="choose_threshold"):
-        FailureProbe().fit(*separable(n=80, shift=1.0)).record_tau_interval(X_val, y_val)
+
+
+def test_a_point_rule_tau_keeps_its_value_when_its_interval_is_recorded():
+    """Under the point rule the interval comes from TAU_BOOTSTRAP resamples; the tau stays the split's own."""
+    X_val, y_val = separable(n=40, shift=1.0, seed=3)
+    probe = FailureProbe(ProbeConfig(tau_resamples=0)).fit(*separable(n=80, shift=1.0))
+    point = probe.choose_threshold(X_val, y_val)
+    assert probe.choose_threshold(X_val, y_val, interval=True) == point
+    taus = resampled_taus(y_val, probe.predict_proba(X_val), "youden", 0.1, TAU_BOOTSTRAP)
+    assert (probe.val_metrics["tau_low"], probe.val_metrics["tau_high"]) == central_interval(taus)
+    assert probe.val_metrics["tau_low"] < probe.val_metrics["tau_high"]
 
 
 def test_the_tau_interval_of_a_false_abort_budget_keeps_that_budget():
@@ -185,9 +196,9 @@ def test_the_tau_interval_of_a_false_abort_budget_keeps_that_budget():
     probe = FailureProbe(ProbeConfig(threshold="far")).fit(*separable(n=80, shift=1.0))
     intervals = {}
     for budget in (0.05, 0.3):
-        probe.choose_threshold(X_val, y_val, target_far=budget)
-        intervals[budget] = probe.record_tau_interval(X_val, y_val)
-        assert intervals[budget][0] <= probe.tau <= intervals[budget][1]
+        tau = probe.choose_threshold(X_val, y_val, target_far=budget, interval=True)
+        intervals[budget] = probe.val_metrics["tau_low"], probe.val_metrics["tau_high"]
+        assert intervals[budget][0] <= tau <= intervals[budget][1]
     assert intervals[0.05][0] > intervals[0.3][1]
 
 
@@ -204,7 +215,9 @@ def test_a_bagged_tau_moves_less_between_validation_splits_than_the_point_rule()
     assert np.std(taus[300]) < np.std(taus[0])
     assert probe.val_metrics["tau_resamples"] == 300
     p_fail = probe.predict_proba(X_val)
-    assert probe.tau == np.median(resampled_taus(y_val, p_fail, "youden", 0.1, 300))
-    low, high = probe.record_tau_interval(X_val, y_val)
-    assert low <= probe.tau <= high
+    draws = resampled_taus(y_val, p_fail, "youden", 0.1, 300)
+    assert probe.tau == np.median(draws)
+    probe.choose_threshold(X_val, y_val, interval=True)  # the interval of the very draws the median came from
+    assert (probe.val_metrics["tau_low"], probe.val_metrics["tau_high"]) == central_interval(draws)
+    assert probe.val_metrics["tau_low"] <= probe.tau <= probe.val_metrics["tau_high"]
     assert select_threshold(y_val, p_fail, "youden", resamples=0) == taus[0][-1]

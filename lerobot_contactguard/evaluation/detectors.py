@@ -15,8 +15,6 @@ import torch
 from sklearn.preprocessing import StandardScaler
 from torch import nn
 
-from lerobot_contactguard.evaluation.methods import ValidationThreshold
-
 
 @dataclass
 class RNDConfig:
@@ -51,8 +49,8 @@ def _mlp(in_dim: int, hidden: int, out_dim: int) -> nn.Sequential:
     return nn.Sequential(nn.Linear(in_dim, hidden), nn.ReLU(), nn.Linear(hidden, out_dim))
 
 
-class RNDDetector(ValidationThreshold):
-    """Failure scorer with the FailureProbe interface; `fit` reads only the rows with label 0."""
+class RNDDetector:
+    """Novelty scorer for evaluation (a ``Scorer``); `fit` reads only the rows with label 0."""
 
     def __init__(self, cfg: RNDConfig | None = None) -> None:
         self.cfg = cfg or RNDConfig()

@@ -9,6 +9,7 @@ import numpy as np
 
 from lerobot_contactguard.evaluation.methods import Method, Scorer
 from lerobot_contactguard.evaluation.metrics import BinaryMetrics, binary_metrics, check_binary_labels
+from lerobot_contactguard.probe import select_threshold
 
 if TYPE_CHECKING:
     from lerobot_contactguard.features import AttemptFeatures
@@ -88,18 +89,14 @@ def fit_threshold_score(
     y: dict[str, np.ndarray],
     threshold: ThresholdConfig,
 ) -> tuple[np.ndarray, float]:
-    """Fit on x["train"], choose tau on x["val"], return (test scores (N_test,), tau)."""
+    """Fit on x["train"], set the scorer's tau from its scores on x["val"] (``threshold``'s rule), return
+    (test scores (N_test,), tau)."""
     check_binary_labels(y["train"], "training split")
-    check_binary_labels(y["val"], "validation split")
+    y_val = check_binary_labels(y["val"], "validation split")
     scorer.fit(x["train"], y["train"])
-    tau = scorer.choose_threshold(
-        x["val"],
-        y["val"],
-        method=threshold.method,
-        target_far=threshold.target_far,
-        resamples=threshold.resamples,
-    )
-    return np.asarray(scorer.predict_proba(x["test"]), dtype=np.float64), float(tau)
+    p_val = np.asarray(scorer.predict_proba(x["val"]), dtype=np.float64)  # (N_val,)
+    scorer.tau = select_threshold(y_val, p_val, threshold.method, threshold.target_far, threshold.resamples)
+    return np.asarray(scorer.predict_proba(x["test"]), dtype=np.float64), scorer.tau
 
 
 def build_features(

@@ -1,9 +1,9 @@
 """A monitor under evaluation = a feature builder + a scorer; baselines and ablations are all of this form.
 
 A feature builder turns labelled attempts (an `AttemptFeatures`) and optional replacement actions into a feature
-matrix X (N, F). A scorer has FailureProbe's interface (`fit(X, y)`, `predict_proba(X)`,
-`choose_threshold(X_val, y_val, method, target_far, resamples)`, `tau`). Evaluation then runs the same procedure for every
-method: fit on train, threshold on validation, score the test split.
+matrix X (N, F). A scorer fits (`fit(X, y)`), scores (`predict_proba(X)`) and carries its threshold (`tau`).
+Evaluation then runs the same procedure for every method: fit on train, threshold its validation scores with
+the guard's rule (`select_threshold`), score the test split.
 """
 
 from __future__ import annotations
@@ -14,9 +14,6 @@ from typing import TYPE_CHECKING, Protocol
 
 import numpy as np
 
-from lerobot_contactguard.evaluation.metrics import check_binary_labels
-from lerobot_contactguard.probe import select_threshold
-
 if TYPE_CHECKING:
     from lerobot_contactguard.features import AttemptFeatures
 
@@ -25,19 +22,11 @@ class Scorer(Protocol):
     """What evaluation needs of a failure monitor (FailureProbe, DirectMLP and RNDDetector provide it)."""
 
     tau: float | None
+    """Abort when the score > tau; set by evaluation from the validation split (None until then)."""
 
     def fit(self, x: np.ndarray, y: np.ndarray) -> Scorer: ...
 
     def predict_proba(self, x: np.ndarray) -> np.ndarray: ...
-
-    def choose_threshold(
-        self,
-        x_val: np.ndarray,
-        y_val: np.ndarray,
-        method: str = "youden",
-        target_far: float = 0.1,
-        resamples: int = 0,
-    ) -> float: ...
 
 
 FeatureBuilder = Callable[["AttemptFeatures", "np.ndarray | None"], np.ndarray]
@@ -60,29 +49,6 @@ class Method:
     """One line for the report."""
 
 
-class ValidationThreshold:
-    """choose_threshold for scorers that define predict_proba, with FailureProbe's conventions."""
-
-    tau: float | None = None
-
-    def predict_proba(self, x: np.ndarray) -> np.ndarray:
-        raise NotImplementedError
-
-    def choose_threshold(
-        self,
-        x_val: np.ndarray,
-        y_val: np.ndarray,
-        method: str = "youden",
-        target_far: float = 0.1,
-        resamples: int = 0,
-    ) -> float:
-        """Set and return tau from validation attempts (Youden's J or the lowest tau with FAR <= target_far;
-        resamples > 0: the median of that rule's taus on as many resamples of them)."""
-        y_val = check_binary_labels(y_val, "validation split")
-        self.tau = select_threshold(y_val, self.predict_proba(x_val), method, target_far, resamples)
-        return self.tau
-
-
 class FrozenScorer:
     """A fitted scorer whose fit and threshold are frozen: the guard's own probe and tau, used as deployed."""
 
@@ -98,17 +64,6 @@ class FrozenScorer:
 
     def predict_proba(self, x: np.ndarray) -> np.ndarray:
         return self._scorer.predict_proba(x)
-
-    def choose_threshold(
-        self,
-        x_val: np.ndarray,
-        y_val: np.ndarray,
-        method: str = "youden",
-        target_far: float = 0.1,
-        resamples: int = 0,
-    ) -> float:
-        """No-op: returns the frozen tau."""
-        return self.tau
 
 
 def current_latent_features(attempts: AttemptFeatures, actions: np.ndarray | None = None) -> np.ndarray:

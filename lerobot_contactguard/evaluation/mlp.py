@@ -18,7 +18,6 @@ from sklearn.preprocessing import StandardScaler
 from torch import nn
 from tqdm.auto import tqdm
 
-from lerobot_contactguard.evaluation.methods import ValidationThreshold
 from lerobot_contactguard.evaluation.metrics import check_binary_labels, roc_auc
 
 logger = logging.getLogger(__name__)
@@ -121,8 +120,8 @@ def train_early_stopped(
     return float(best_auc)
 
 
-class DirectMLP(ValidationThreshold):
-    """Failure scorer with the FailureProbe interface: fit(X, y), predict_proba(X), choose_threshold, tau."""
+class DirectMLP:
+    """Failure scorer for evaluation (a ``Scorer``): fit(X, y) sweeps the grid, predict_proba(X), tau."""
 
     def __init__(self, n_hidden_layers: int, cfg: MLPSweepConfig | None = None) -> None:
         if n_hidden_layers not in (1, 2):

@@ -3,6 +3,7 @@ import pytest
 from sklearn.metrics import roc_auc_score
 
 from lerobot_contactguard.evaluation.detectors import RNDConfig, RNDDetector
+from lerobot_contactguard.evaluation.held_out import ThresholdConfig, fit_threshold_score
 
 
 def test_rnd_scores_novel_failures_above_successes(latent_splits):
@@ -23,10 +24,12 @@ def test_rnd_never_reads_the_failures(make_latents):
 
 
 def test_rnd_threshold_for_a_target_false_abort_rate(latent_splits):
-    rnd = RNDDetector(RNDConfig(epochs=100)).fit(*latent_splits["train"])
-    x_val, y_val = latent_splits["val"]
-    tau = rnd.choose_threshold(x_val, y_val, method="far", target_far=0.1)
-    assert np.mean(rnd.predict_proba(x_val)[y_val == 0] > tau) <= 0.1
+    x = {s: v[0] for s, v in latent_splits.items()}
+    y = {s: v[1] for s, v in latent_splits.items()}
+    rnd = RNDDetector(RNDConfig(epochs=100))
+    _, tau = fit_threshold_score(rnd, x, y, ThresholdConfig("far", 0.1))
+    assert rnd.tau == tau
+    assert np.mean(rnd.predict_proba(x["val"])[y["val"] == 0] > tau) <= 0.1
 
 
 def test_rnd_needs_successes(make_latents):

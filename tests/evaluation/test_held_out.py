@@ -3,7 +3,7 @@ import pytest
 from sklearn.metrics import roc_auc_score
 
 from lerobot_contactguard.evaluation.held_out import ThresholdConfig, fit_threshold_score
-from lerobot_contactguard.probe import FailureProbe
+from lerobot_contactguard.probe import FailureProbe, select_threshold
 
 
 def test_fit_on_train_threshold_on_val_score_test(latent_splits):
@@ -13,8 +13,10 @@ def test_fit_on_train_threshold_on_val_score_test(latent_splits):
     scores, tau = fit_threshold_score(probe, x, y, ThresholdConfig())
     assert scores.shape == (60,) and roc_auc_score(y["test"], scores) > 0.9
     assert tau == probe.tau
-    # the threshold is the validation split's, not the test split's
-    assert tau == FailureProbe().fit(x["train"], y["train"]).choose_threshold(x["val"], y["val"])
+    # the threshold is the rule on the validation split's scores, not on the test split's
+    refit = FailureProbe().fit(x["train"], y["train"])
+    assert tau == select_threshold(y["val"], refit.predict_proba(x["val"]), "youden")
+    assert tau != select_threshold(y["test"], scores, "youden")
 
 
 def test_far_threshold_respects_its_budget_on_validation(latent_splits):

@@ -95,5 +95,5 @@ def test_frozen_scorer_keeps_the_fitted_probe_and_tau():
     frozen = FrozenScorer(probe)
     before = probe.predict_proba(x)
     frozen.fit(rng.normal(size=(40, 3)), 1 - y)
-    assert frozen.choose_threshold(x, 1 - y) == 0.37
+    assert frozen.tau == 0.37
     np.testing.assert_array_equal(frozen.predict_proba(x), before)

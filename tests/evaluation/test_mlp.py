@@ -6,16 +6,14 @@ from sklearn.metrics import roc_auc_score
 from lerobot_contactguard.evaluation.mlp import DirectMLP, MLPSweepConfig, make_mlp, train_early_stopped
 
 
-def test_direct_mlp_learns_a_separable_signal_and_thresholds_on_validation(make_latents):
+def test_direct_mlp_learns_a_separable_signal(make_latents):
     cfg = MLPSweepConfig(hidden_sizes=[16], dropouts=[0.0, 0.2], weight_decays=[1e-3], max_epochs=40)
     mlp = DirectMLP(n_hidden_layers=2, cfg=cfg).fit(*make_latents(240, 8, 1.5, seed=0))
     assert mlp.selected["dropout"] in (0.0, 0.2) and mlp.selected["hidden"] == 16
-    tau = mlp.choose_threshold(*make_latents(60, 8, 1.5, seed=1))
     x_test, y_test = make_latents(100, 8, 1.5, seed=2)
     p = mlp.predict_proba(x_test)
     assert p.shape == (100,) and np.all((p >= 0) & (p <= 1))
     assert roc_auc_score(y_test, p) > 0.85
-    assert 0.0 < tau < 1.0 and mlp.tau == tau
 
 
 def test_early_stopping_restores_the_best_validation_weights(make_latents):

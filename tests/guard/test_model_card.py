@@ -74,7 +74,8 @@ def test_the_card_says_how_tau_was_chosen_and_how_firmly_its_attempts_fix_it(tmp
     probe = tiny_probe(world_model)
     labels = np.array([0, 1] * 8)
     z_hat = predicted_latents(world_model, ["success", "failure"] * 8, 30, 2)  # (16, D)
-    low, high = probe.record_tau_interval(z_hat, labels)
+    probe.choose_threshold(z_hat, labels, interval=True)
+    low, high = probe.val_metrics["tau_low"], probe.val_metrics["tau_high"]
     text = ModelCard.load(tiny_guard(world_model, probe).save_pretrained(tmp_path / "g") / "README.md").text
     assert (
         f"on 300 class-stratified resamples of these attempts; 90 % of those taus lie in {low:.4g}-{high:.4g}"
