@@ -343,7 +343,8 @@ class ContactGuard:
         self, chunk: Tensor | np.ndarray, start: float, previous: Tensor | np.ndarray | None
     ) -> Decision:
         actions = self._chunk(chunk)  # (T, A) float32, robot units, on the world model's device
-        problem, kind = self._unusable(actions)
+        # a non-finite chunk, or grippers in other units, would make the closure search itself untrustworthy
+        problem, kind = self._unusable(actions, self.trigger.gripper_indices)
         if problem:
             return self._fail_safe(start, None, None, problem, kind=kind)
         offset = self._closure_offset(actions, previous)
@@ -354,6 +355,9 @@ class ContactGuard:
         if offset > self.config.k_pre:
             reason = f"closure {offset} steps ahead > k_pre={self.config.k_pre}"
             return self._decision(start, offset, None, "not_yet", reason)
+        problem, kind = self._unusable(actions)  # the arm's joints matter once the rollout is to judge them
+        if problem:
+            return self._fail_safe(start, offset, None, problem, kind=kind)
         try:
             p_fail, padded, note = self._score(actions)
         except Exception as err:  # fail safe, keeping the closure offset in the record
@@ -382,10 +386,10 @@ class ContactGuard:
         offset = self.trigger.first_closure(torch.cat([before, actions]))  # (T + 1, A)
         return None if offset is None else offset - 1
 
-    def _unusable(self, actions: Tensor) -> tuple[str | None, str | None]:
-        """Why a chunk (T, A) cannot be judged (a non-finite value anywhere, a value among the first K far
-        outside the training range: normalised units, a rescaled gripper), and the fail-safe cause;
-        (None, None) if usable."""
+    def _unusable(self, actions: Tensor, dims: Sequence[int] | None = None) -> tuple[str | None, str | None]:
+        """Why a chunk (T, A) cannot be judged (a non-finite value anywhere, a value of the action dimensions
+        ``dims`` (default all) among the first K far outside the training range: normalised units, a rescaled
+        gripper), and the fail-safe cause; (None, None) if usable."""
         finite = torch.isfinite(actions)  # (T, A)
         if not finite.all():
             steps, dims = torch.nonzero(~finite, as_tuple=True)
@@ -397,7 +401,11 @@ class ContactGuard:
             )
         low, high = (bound.to(actions.device) for bound in self._allowed)
         judged = actions[: self.config.horizon]  # (<=K, A): the actions the guard rolls out
-        outside = (judged < low) | (judged > high)
+        outside = (judged < low) | (judged > high)  # (<=K, A)
+        if dims is not None:
+            checked = torch.zeros(outside.shape[1], dtype=torch.bool, device=outside.device)  # (A,)
+            checked[list(dims)] = True
+            outside &= checked
         if outside.any():
             step, dim = (int(i) for i in torch.nonzero(outside)[0])
             trained = f"{self.action_range['min'][dim]:.4g}..{self.action_range['max'][dim]:.4g}"

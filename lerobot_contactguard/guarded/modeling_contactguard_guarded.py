@@ -270,8 +270,9 @@ class GuardedPolicy(PreTrainedPolicy):
         return decision
 
     # ----- vetoes ----------------------------------------------------------------------------------------
-    def _abort(self, decision: Decision, batch: dict[str, Tensor]) -> Tensor:
-        """Applies ``config.abort`` to a veto; returns this tick's action (1, A) normalised."""
+    def _abort(self, decision: Decision, batch: dict[str, Tensor], source: str = "plan") -> Tensor:
+        """Applies ``config.abort`` to a veto of the guard's check of the plan (``source`` "plan") or of the
+        closure watchdog ("watchdog"); returns this tick's action (1, A) normalised."""
         mode, self._last_pass_tick = self.config.abort, None
         replacement = self._replan(batch) if mode == "replan" and self._base_ran else None
         hold = self._hold_action()  # (1, A)
@@ -291,7 +292,7 @@ class GuardedPolicy(PreTrainedPolicy):
             outcome = "hold" if mode == "hold" else "hold (replan: no candidate passed)"
             if mode == "replan" and not self._base_ran:
                 outcome = "hold (replan: the base policy's history is not current during a guarded plan)"
-        self._record(decision, outcome, "plan" if decision.closure_offset is not None else "watchdog")
+        self._record(decision, outcome, source)
         self.base.reset()  # drops the vetoed chunk from the base policy's queue / ensembler
         self._plan = replacement
         if mode == "stop":
@@ -399,7 +400,7 @@ class GuardedPolicy(PreTrainedPolicy):
         logger.warning("ContactGuard tick %d: %s", self._tick, reason)
         decision = Decision(self._tick, None, None, self.guard.tau, verdict, 0.0, reason, fail_safe=True)
         if verdict == "abort":
-            return self._abort(decision, batch)
+            return self._abort(decision, batch, "watchdog")
         self._record(decision, "run (fail-safe pass)", "watchdog")
         return action
 

@@ -12,6 +12,7 @@ from helpers.tiny_guard import (
     ACTION_NAMES,
     ACTION_STD,
     CAMERAS,
+    GRIPPERS,
     aloha_trigger,
     chunk,
     frames,
@@ -498,6 +499,37 @@ def test_a_chunk_in_other_units_is_fail_safe_not_a_confident_verdict(world_model
     assert (decision.verdict, decision.fail_safe, decision.closure_offset) == ("abort", True, None), name
     assert "far outside the training action range" in decision.reason and "robot units" in decision.reason
     assert guard.summary()["fail_safe"] == {"out_of_range": 1}
+
+
+def test_an_arm_joint_outside_the_training_range_is_fail_safe_only_for_a_closure_it_judges(
+    world_model, probe, rng
+):
+    """A pose the training chunks never had leaves the closure search sound: a chunk that closes beyond k_pre or
+    never is not vetoed, the closure the guard is to judge gets the fail-safe verdict at its offset; grippers in
+    other units make the search itself unsound, so they are fail-safe with no closure in sight."""
+    training = np.concatenate([chunk(kind, seed=i) for i, kind in enumerate(["success", "failure"] * 4)])
+    action_range = {"min": training.min(axis=0).tolist(), "max": training.max(axis=0).tolist()}
+    guard = tiny_guard(world_model, probe, action_range=action_range)
+    guard.observe(frames(rng)[0])
+    span = training[:, 0].max() - training[:, 0].min()
+
+    def far_waist(closure):
+        actions = chunk("success", closure=closure)
+        actions[:, 0] = training[:, 0].min() - 2 * span  # 'left_waist.pos', an arm joint
+        return actions
+
+    assert guard.check(far_waist(None)).verdict == "no_closure"
+    assert guard.check(far_waist(20)).verdict == "not_yet"
+    decision = guard.check(far_waist(10))
+    assert (decision.verdict, decision.fail_safe, decision.closure_offset) == ("abort", True, 10)
+    assert (
+        "'left_waist.pos'" in decision.reason and "far outside the training action range" in decision.reason
+    )
+    scaled = chunk("success", closure=None)
+    scaled[:, GRIPPERS] *= 100
+    decision = guard.check(scaled)
+    assert (decision.verdict, decision.fail_safe, decision.closure_offset) == ("abort", True, None)
+    assert guard.summary()["fail_safe"] == {"out_of_range": 2}
 
 
 def test_an_action_constant_in_training_accepts_float_noise_only(world_model, probe, rng):

@@ -219,6 +219,24 @@ def test_a_chunk_that_starts_closed_is_judged_as_a_closure_now(piper_dataset, fr
             assert out[8][GRIPPER] == pytest.approx(gripper_after)
 
 
+def test_a_fail_safe_veto_of_the_plan_is_the_plans_not_the_closure_watchdogs(piper_dataset, frames, tmp_path):
+    """A guard that cannot judge any chunk (its grippers far outside the stored training range) vetoes each
+    plan before any closure is found: the log says the plan's check vetoed it, so a closed-loop run does not
+    count it as a closure that executed unchecked."""
+    stats = piper_dataset.meta.stats["action"]
+    action_range = {"min": [-1e6] * 7, "max": [1e6] * 7}
+    action_range["min"][GRIPPER] = action_range["max"][GRIPPER] = 1e3  # no gripper value is ever accepted
+    assert float(np.max(stats["max"])) < 1e3
+    policy, pre, post = guarded(
+        "diffusion", piper_dataset, "pass", tmp_path, guard_kwargs={"action_range": action_range}
+    )
+    actions = run(policy, pre, post, frames, 12, kind="diffusion")
+    decided = records(policy)
+    assert decided and all(r["fail_safe"] and r["closure_offset"] is None for r in decided)
+    assert {r["source"] for r in decided} == {"plan"}
+    assert not executed_closures(actions)
+
+
 def test_guard_over_its_latency_budget_aborts_without_crashing(piper_dataset, frames, tmp_path):
     policy, pre, post = guarded(
         "act", piper_dataset, "pass", tmp_path, guard_kwargs={"latency_budget_ms": 1e-6}
