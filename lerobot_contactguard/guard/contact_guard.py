@@ -229,6 +229,10 @@ class ContactGuard:
         low, high = (torch.tensor(self.action_range[k], dtype=torch.float32) for k in ("min", "max"))
         slack = torch.clamp_min(RANGE_MARGIN * (high - low), RANGE_FLOOR)  # (A,)
         self._allowed = (low - slack, high + slack)  # 2 x (A,)
+        self._grippers = torch.zeros(
+            len(self.action_names), dtype=torch.bool
+        )  # (A,) the trigger's dimensions
+        self._grippers[list(self.trigger.gripper_indices)] = True
         self.records: deque[Decision] = deque(maxlen=max_records)
         self.on_decision = on_decision
         self._counts: Counter[str] = Counter()  # verdicts since construction
@@ -344,7 +348,7 @@ class ContactGuard:
     ) -> Decision:
         actions = self._chunk(chunk)  # (T, A) float32, robot units, on the world model's device
         # a non-finite chunk, or grippers in other units, would make the closure search itself untrustworthy
-        problem, kind = self._unusable(actions, self.trigger.gripper_indices)
+        problem, kind = self._unusable(actions, self._grippers)
         if problem:
             return self._fail_safe(start, None, None, problem, kind=kind)
         offset = self._closure_offset(actions, previous)
@@ -355,7 +359,9 @@ class ContactGuard:
         if offset > self.config.k_pre:
             reason = f"closure {offset} steps ahead > k_pre={self.config.k_pre}"
             return self._decision(start, offset, None, "not_yet", reason)
-        problem, kind = self._unusable(actions)  # the arm's joints matter once the rollout is to judge them
+        problem, kind = self._out_of_range(
+            actions, ~self._grippers
+        )  # the arm matters once a closure is judged
         if problem:
             return self._fail_safe(start, offset, None, problem, kind=kind)
         try:
@@ -386,10 +392,9 @@ class ContactGuard:
         offset = self.trigger.first_closure(torch.cat([before, actions]))  # (T + 1, A)
         return None if offset is None else offset - 1
 
-    def _unusable(self, actions: Tensor, dims: Sequence[int] | None = None) -> tuple[str | None, str | None]:
-        """Why a chunk (T, A) cannot be judged (a non-finite value anywhere, a value of the action dimensions
-        ``dims`` (default all) among the first K far outside the training range: normalised units, a rescaled
-        gripper), and the fail-safe cause; (None, None) if usable."""
+    def _unusable(self, actions: Tensor, checked: Tensor) -> tuple[str | None, str | None]:
+        """Why a chunk (T, A) cannot be judged (a non-finite value anywhere, or ``_out_of_range`` in the
+        dimensions ``checked``), and the fail-safe cause; (None, None) if usable."""
         finite = torch.isfinite(actions)  # (T, A)
         if not finite.all():
             steps, dims = torch.nonzero(~finite, as_tuple=True)
@@ -399,13 +404,14 @@ class ContactGuard:
                 f"{sorted(set(steps.tolist()))[:10]}, actions {names}",
                 "non_finite",
             )
+        return self._out_of_range(actions, checked)
+
+    def _out_of_range(self, actions: Tensor, checked: Tensor) -> tuple[str | None, str | None]:
+        """A value of the dimensions ``checked`` (A,) bool among the chunk's first K far outside the training
+        range (normalised units, a rescaled gripper) as a fail-safe reason and cause; (None, None) if none."""
         low, high = (bound.to(actions.device) for bound in self._allowed)
         judged = actions[: self.config.horizon]  # (<=K, A): the actions the guard rolls out
-        outside = (judged < low) | (judged > high)  # (<=K, A)
-        if dims is not None:
-            checked = torch.zeros(outside.shape[1], dtype=torch.bool, device=outside.device)  # (A,)
-            checked[list(dims)] = True
-            outside &= checked
+        outside = ((judged < low) | (judged > high)) & checked.to(actions.device)  # (<=K, A)
         if outside.any():
             step, dim = (int(i) for i in torch.nonzero(outside)[0])
             trained = f"{self.action_range['min'][dim]:.4g}..{self.action_range['max'][dim]:.4g}"
