@@ -39,6 +39,7 @@ from lerobot_contactguard.evaluation.closed_loop import (
     UNGUARDED,
     ClosedLoopReport,
     EpisodeResult,
+    OperatingTargets,
     check_output_dir,
     closed_loop_timelines,
     commit_outputs,
@@ -91,6 +92,8 @@ class ClosedLoopConfig:
             decisions are the same either way. Default 2 (one per core of a 2-core laptop at one thread each).
         timelines_per_kind: timeline pictures of the first abort mode's episodes, at most this many of each
             kind (prevented, missed, false abort, correct pass); 0: none. Default 2.
+        targets: the operating point the report reads every tau's trade-off against (``--targets.prevention``,
+            ``--targets.false_abort_rate``). Default 0.6 / 0.1.
         scene: the scene (use the image size and action repeat of the guard's training data).
         policy: the scripted policy's timing and geometry.
         outcome: how grasps are judged.
@@ -112,6 +115,7 @@ class ClosedLoopConfig:
     num_threads: int | None = 1
     parallel_runs: int = 2
     timelines_per_kind: int = 2
+    targets: OperatingTargets = field(default_factory=OperatingTargets)
     scene: SceneConfig = field(default_factory=SceneConfig)
     policy: ScriptedPickConfig = field(default_factory=ScriptedPickConfig)
     outcome: OutcomeConfig = field(default_factory=OutcomeConfig)
@@ -206,7 +210,10 @@ def _run_and_report(config: ClosedLoopConfig, guard: dict, staging: Path) -> Clo
     report = ClosedLoopReport(
         config=json.loads(json.dumps(asdict(config), default=str)),
         guard={**_guard_summary(guard), "dir": str(config.guard_dir)},
-        metrics={m: mode_metrics(results[None], results[m]) for m in config.abort_modes},
+        metrics={
+            m: mode_metrics(results[None], results[m], guard["tau"], config.targets)
+            for m in config.abort_modes
+        },
         episodes=[_episode_row(r) for rows in results.values() for r in rows],
         runs=runs,
         seconds=seconds,

@@ -5,7 +5,8 @@ run of the base policy and one of its guarded composition per abort mode, on the
 holds lerobot-eval's ``eval_info.json``, the benchmark env's ``outcomes.jsonl`` (one line per episode: seeds,
 closure frame, outcome, failure kind) and, guarded, the guarded policy's ``decisions.jsonl`` (``DecisionLog``).
 ``read_run`` turns a folder into one ``EpisodeResult`` per episode; ``mode_metrics`` scores a guarded run
-against the unguarded one episode by episode; ``ClosedLoopReport`` writes closed_loop.json / .md / .png, and
+against the unguarded one episode by episode; ``first_decision_tradeoff`` reads what any other tau would have
+given on the same episodes (against ``OperatingTargets``); ``ClosedLoopReport`` writes closed_loop.json / .md / .png, and
 ``timeline.py`` draws a few episodes (prevented, missed, false abort, correct pass) as
 ``timeline_<episode>.png``.
 
@@ -23,7 +24,7 @@ import re
 import signal
 import threading
 from collections import Counter
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from contextlib import contextmanager
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -196,8 +197,15 @@ def latency_stats(values: list[float]) -> dict[str, float | int | None]:
     }
 
 
-def mode_metrics(unguarded: list[EpisodeResult], guarded: list[EpisodeResult]) -> dict:
-    """Closed-loop metrics of one abort mode from paired episodes (same index = same episode seed).
+def mode_metrics(
+    unguarded: list[EpisodeResult],
+    guarded: list[EpisodeResult],
+    tau: float,
+    targets: OperatingTargets | None = None,
+) -> dict:
+    """Closed-loop metrics of one abort mode from paired episodes (same index = same episode seed), the
+    guard's ``tau`` and the ``targets`` (default ``OperatingTargets()``) its ``first_decision_tradeoff`` is
+    read against.
 
     An episode is *aborted* when the guard vetoed a closure before the first one executed. Against the unguarded outcome of the
     same seed: failures prevented (aborted, unguarded failed), false aborts (aborted, unguarded succeeded),
@@ -232,6 +240,12 @@ def mode_metrics(unguarded: list[EpisodeResult], guarded: list[EpisodeResult]) -
         "unchecked_closures": sum(r.unchecked_closures for r in guarded),
         "decision_latency_ms": latency_stats([x for r in guarded for x in r.latencies_ms]),
         "first_decision_auc": first_decision_auc(unguarded, guarded),
+        "first_decision_tradeoff": first_decision_tradeoff(
+            [not r.success for r in unguarded],
+            [r.first_p_fail for r in guarded],
+            tau,
+            targets or OperatingTargets(),
+        ),
         "by_perturbation_mode": by_perturbation_mode(unguarded, guarded),
     }
     if guarded and guarded[0].abort_mode == "pause_resume":
@@ -268,6 +282,96 @@ def first_decision_auc(unguarded: list[EpisodeResult], guarded: list[EpisodeResu
     labels = np.array([y for y, _ in pairs], dtype=np.int64)
     auc = roc_auc(labels, np.array([p for _, p in pairs])) if 0 < labels.sum() < len(labels) else None
     return {"auc": auc, "episodes": len(pairs), "failures": int(labels.sum())}
+
+
+@dataclass
+class OperatingTargets:
+    """The operating point a closed loop is read against (``--targets.*``): a guard worth deploying prevents
+    at least ``prevention`` of the failures and aborts at most ``false_abort_rate`` of the successes.
+
+    Attributes:
+        prevention: fraction of the unguarded run's failures to prevent. Default 0.6.
+        false_abort_rate: fraction of the unguarded run's successes that may be aborted. Default 0.1.
+    """
+
+    prevention: float = 0.6
+    false_abort_rate: float = 0.1
+
+    def __post_init__(self) -> None:
+        for name in ("prevention", "false_abort_rate"):
+            value = getattr(self, name)
+            if not 0 <= value <= 1:
+                raise ValueError(f"targets.{name}={value!r} must be a fraction in [0, 1].")
+
+
+def first_decision_tradeoff(
+    failed: Sequence[bool], first_p_fail: Sequence[float | None], tau: float, targets: OperatingTargets
+) -> dict:
+    """What any tau would have given on these episodes: the grasp vetoed when its first P(fail) exceeds it.
+
+    ``failed[i]``: the unguarded run's episode i failed; ``first_p_fail[i]``: the guarded run's first scored
+    P(fail) on that grasp (None: not scored, left out). Until that decision a guarded episode is the
+    unguarded one, so each threshold's prevented and false aborts follow from these pairs alone. The curve is
+    read off the run's own outcomes: it says what a threshold *can* reach with this guard's scores, never
+    which to choose (tau comes from the validation split).
+
+    Returns ``points`` (one per threshold, from 0.0 = veto every grasp up to the highest P(fail) = veto
+    none; each with tau, prevented, false_aborts, prevention_rate, false_abort_rate), ``at_tau`` (the
+    guard's own tau), ``best_within_false_aborts`` (the most prevention with a false-abort rate within
+    ``targets.false_abort_rate``), ``fewest_false_aborts`` (the fewest false aborts that prevent at least
+    ``targets.prevention``), ``meets_targets`` (some threshold does both), ``episodes``, ``failures``; the
+    points and the three picks are empty / None without both outcomes among the scored episodes.
+    """
+    pairs = [(bool(f), float(p)) for f, p in zip(failed, first_p_fail, strict=True) if p is not None]
+    y = np.array([f for f, _ in pairs], dtype=bool)  # (N,)
+    p = np.array([q for _, q in pairs], dtype=np.float64)  # (N,)
+    result = {"episodes": len(pairs), "failures": int(y.sum()), "targets": asdict(targets)}
+    if y.all() or not y.any():
+        return {**result, "points": [], "at_tau": None, "best_within_false_aborts": None,
+                "fewest_false_aborts": None, "meets_targets": None}  # fmt: skip
+
+    def point(threshold: float) -> dict:
+        veto = p > threshold
+        prevented, false_aborts = int((veto & y).sum()), int((veto & ~y).sum())
+        return {
+            "tau": float(threshold),
+            "prevented": prevented,
+            "false_aborts": false_aborts,
+            "prevention_rate": prevented / int(y.sum()),
+            "false_abort_rate": false_aborts / int((~y).sum()),
+        }
+
+    points = [point(t) for t in [0.0, *np.unique(p)]]
+    # never empty: the highest threshold vetoes nothing (no false abort), 0.0 vetoes every grasp
+    within = [q for q in points if q["false_abort_rate"] <= targets.false_abort_rate]
+    enough = [q for q in points if q["prevention_rate"] >= targets.prevention]
+    best = max(within, key=lambda q: (q["prevention_rate"], q["tau"]))
+    fewest = min(enough, key=lambda q: (q["false_abort_rate"], -q["prevention_rate"]))
+    return {
+        **result,
+        "points": points,
+        "at_tau": point(tau),
+        "best_within_false_aborts": best,
+        "fewest_false_aborts": fewest,
+        "meets_targets": best["prevention_rate"] >= targets.prevention,
+    }
+
+
+def tradeoff_sentence(tradeoff: dict) -> str:
+    """One Markdown sentence: the guard's tau, the two picks against the targets, and whether one tau meets
+    both."""
+    if tradeoff["at_tau"] is None:
+        return "Any other tau: n/a (the scored first decisions have one outcome only)."
+    t, at = tradeoff["targets"], tradeoff["at_tau"]
+    best, fewest = tradeoff["best_within_false_aborts"], tradeoff["fewest_false_aborts"]
+    verdict = "some tau meets both" if tradeoff["meets_targets"] else "no tau meets both"
+    return (
+        f"Any other tau, read off these first decisions (not a way to choose tau): at tau {at['tau']:.3f} "
+        f"{_pct(at['prevention_rate'])} prevented with {_pct(at['false_abort_rate'])} false aborts; with false "
+        f"aborts <= {_pct(t['false_abort_rate'])} at most {_pct(best['prevention_rate'])} prevented (tau "
+        f"{best['tau']:.3f}); preventing >= {_pct(t['prevention'])} costs at least "
+        f"{_pct(fewest['false_abort_rate'])} false aborts (tau {fewest['tau']:.3f}): {verdict}."
+    )
 
 
 # ----- the evaluation and its report ------------------------------------------------------------------------------
@@ -321,6 +425,7 @@ class ClosedLoopReport:
                 f"on each grasp against the unguarded outcome of the same episode: AUC "
                 f"{auc} ({first['episodes']} episodes, {first['failures']} failures)."
             )
+            lines.append(f"  {tradeoff_sentence(m['first_decision_tradeoff'])}")
             if "failures_prevented_resumed" in m:
                 lines.append(
                     f"  Against the resumed chunks' own outcomes: prevented {m['failures_prevented_resumed']}, "
@@ -420,9 +525,10 @@ def _markdown_row(mode: str, m: dict) -> str:
 
 
 def plot_closed_loop(metrics: dict[str, dict], path: Path) -> Path:
-    """Success rate with and without the guard, and the veto confusion counts, per abort mode."""
-    fig = Figure(figsize=(8, 3.5))
-    left, right = fig.subplots(1, 2)
+    """Success rate with and without the guard, the veto confusion counts per abort mode, and every tau's
+    prevention against its false aborts on the first decisions (the targets' corner shaded)."""
+    fig = Figure(figsize=(12, 3.5))
+    left, right, curve = fig.subplots(1, 3)
     modes, x = list(metrics), np.arange(len(metrics))
     for offset, key, label in (
         (-0.2, "success_rate_unguarded", "unguarded"),
@@ -440,9 +546,34 @@ def plot_closed_loop(metrics: dict[str, dict], path: Path) -> Path:
     right.set_xticks(x, modes)
     right.set(ylabel="episodes", title="Vetoes against the unguarded outcome")
     right.legend(fontsize=8)
+    _plot_tradeoff(curve, metrics)
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     return path
+
+
+def _plot_tradeoff(ax, metrics: dict[str, dict]) -> None:
+    """Prevention rate against false-abort rate at every tau on each mode's first decisions."""
+    for mode, m in metrics.items():
+        tradeoff = m["first_decision_tradeoff"]
+        if not tradeoff["points"]:
+            continue
+        targets = tradeoff["targets"]
+        points = sorted(tradeoff["points"], key=lambda q: (q["false_abort_rate"], q["prevention_rate"]))
+        line = ax.step(
+            [q["false_abort_rate"] for q in points], [q["prevention_rate"] for q in points], where="post",
+            label=f"{mode}: any tau",
+        )[0]  # fmt: skip
+        at = tradeoff["at_tau"]
+        ax.plot(
+            at["false_abort_rate"], at["prevention_rate"], "o", color=line.get_color(), label=f"{mode}: tau"
+        )
+    if ax.lines:
+        ax.fill_between([0, targets["false_abort_rate"]], targets["prevention"], 1, color="green", alpha=0.15,
+                        label="targets")  # fmt: skip
+        ax.legend(fontsize=8, loc="lower right")
+    ax.set(xlim=(-0.02, 1.02), ylim=(0, 1.02), xlabel="false-abort rate", ylabel="prevention rate",
+           title="First decisions at any tau")  # fmt: skip
 
 
 def _episode_row(result: EpisodeResult) -> dict:

@@ -4,13 +4,16 @@ replicate and which belong to one split.
 A run is a folder with ``evaluate/metrics.json`` (a demo output) or ``metrics.json`` (a ``contactguard-eval``
 output); a demo's ``closed_loop/closed_loop.json`` and its benchmark's ``simulate/report/report.json`` are read
 when present. A bootstrap difference *replicates* when its 95 % interval excludes 0 with the same sign in every
-run.
+run. For a closed loop it also reads, from the episodes of its report, what any tau would have given on the
+guard's first decisions against one set of ``OperatingTargets`` for every run (``first_decision_tradeoff``).
 """
 
 from __future__ import annotations
 
 import json
 from pathlib import Path
+
+from lerobot_contactguard.evaluation.closed_loop import OperatingTargets, first_decision_tradeoff
 
 METRICS = ("evaluate/metrics.json", "metrics.json")
 CLOSED_LOOP = "closed_loop/closed_loop.json"
@@ -27,8 +30,9 @@ def metrics_path(run: Path) -> Path:
     )
 
 
-def read_run(run: Path) -> dict:
-    """What one run measured: CV AUC, test AUC and bootstrap per method, closed loop and plan predictability."""
+def read_run(run: Path, targets: OperatingTargets | None = None) -> dict:
+    """What one run measured: CV AUC, test AUC and bootstrap per method, closed loop (with its first
+    decisions' trade-off against ``targets``, default ``OperatingTargets()``) and plan predictability."""
     run = Path(run)
     metrics = json.loads(metrics_path(run).read_text())
     summary: dict = {
@@ -45,8 +49,15 @@ def read_run(run: Path) -> dict:
     closed = run / CLOSED_LOOP
     if closed.is_file():
         keys = ("prevention_rate", "false_abort_rate", "success_rate_unguarded", "success_rate_guarded")
-        modes = json.loads(closed.read_text())["metrics"]
-        summary["closed_loop"] = {mode: {k: m.get(k) for k in keys} for mode, m in modes.items()}
+        report = json.loads(closed.read_text())
+        summary["closed_loop"] = {
+            mode: {
+                **{k: m.get(k) for k in keys},
+                "first_decision_auc": m["first_decision_auc"]["auc"],
+                "tradeoff": _tradeoff(report, mode, targets or OperatingTargets()),
+            }
+            for mode, m in report["metrics"].items()
+        }
     sim = run / SIM_REPORT
     if sim.is_file():
         plan = json.loads(sim.read_text()).get("plan_predictability")
@@ -54,11 +65,21 @@ def read_run(run: Path) -> dict:
     return summary
 
 
-def compare_runs(runs: list[Path]) -> dict:
+def _tradeoff(report: dict, mode: str, targets: OperatingTargets) -> dict:
+    """``first_decision_tradeoff`` of one abort mode from a closed-loop report's episode rows (paired by
+    index with the unguarded run's) and its guard's tau."""
+    rows = {(r["abort_mode"], r["index"]): r for r in report["episodes"]}
+    indices = sorted(i for m, i in rows if m == mode)
+    failed = [not rows[(None, i)]["success"] for i in indices]
+    first = [rows[(mode, i)]["first_p_fail"] for i in indices]
+    return first_decision_tradeoff(failed, first, report["guard"]["tau"], targets)
+
+
+def compare_runs(runs: list[Path], targets: OperatingTargets | None = None) -> dict:
     """Every run's summary and, per method, whether its bootstrap difference replicates across the runs."""
     if len(runs) < 2:
         raise ValueError(f"compare needs at least two runs, got {len(runs)}: {[str(r) for r in runs]}")
-    summaries = [read_run(r) for r in runs]
+    summaries = [read_run(r, targets) for r in runs]
     references = {s["reference"] for s in summaries}
     if len(references) > 1:
         raise ValueError(
@@ -107,13 +128,32 @@ def render_markdown(comparison: dict) -> str:
         lines.append(f"| {name} | " + " | ".join(cells) + " |")
     closed = [(n, r["closed_loop"]) for n, r in zip(names, runs, strict=True) if "closed_loop" in r]
     if closed:
-        lines += ["", "| run | abort mode | prevented | false aborts | success unguarded | success guarded |"]
-        lines.append("|---|---|---|---|---|---|")
+        targets = next(iter(closed[0][1].values()))["tradeoff"]["targets"]
+        budget, floor = (f"{100 * targets[k]:.0f} %" for k in ("false_abort_rate", "prevention"))
+        lines += [
+            "",
+            "Closed loop; the last three columns read every tau off the guard's first decisions (the run's own "
+            "outcomes: what a threshold can reach, not a way to choose it).",
+            "",
+            "| run | abort mode | prevented | false aborts | success unguarded | success guarded | first-decision "
+            f"AUC | most prevented, false aborts <= {budget} | fewest false aborts, prevented >= {floor} "
+            "| a tau meets both |",
+            "|---|---|---|---|---|---|---|---|---|---|",
+        ]
         for n, modes in closed:
             for mode, m in modes.items():
                 vals = [m["prevention_rate"], m["false_abort_rate"]]
-                vals += [m["success_rate_unguarded"], m["success_rate_guarded"]]
-                lines.append(f"| {n} | `{mode}` | " + " | ".join(_f(v) for v in vals) + " |")
+                vals += [m["success_rate_unguarded"], m["success_rate_guarded"], m["first_decision_auc"]]
+                t = m["tradeoff"]
+                picks = ["n/a", "n/a", "n/a"]
+                if t["at_tau"] is not None:
+                    best, fewest = t["best_within_false_aborts"], t["fewest_false_aborts"]
+                    picks = [
+                        f"{best['prevention_rate']:.3f} (tau {best['tau']:.3f})",
+                        f"{fewest['false_abort_rate']:.3f} (tau {fewest['tau']:.3f})",
+                        "yes" if t["meets_targets"] else "no",
+                    ]
+                lines.append(f"| {n} | `{mode}` | " + " | ".join([*map(_f, vals), *picks]) + " |")
     plans = [(n, r["plan_auc"]) for n, r in zip(names, runs, strict=True) if "plan_auc" in r]
     if plans:
         lines += ["", "What the drawn perturbation decides (benchmark report, CV AUC): "]
@@ -121,15 +161,15 @@ def render_markdown(comparison: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
-def write_comparison(runs: list[Path], output_dir: Path) -> dict:
+def write_comparison(runs: list[Path], output_dir: Path, targets: OperatingTargets | None = None) -> dict:
     """``compare.json`` and ``compare.md`` in ``output_dir`` (which must not hold them yet)."""
     output_dir = Path(output_dir)
-    targets = [output_dir / "compare.json", output_dir / "compare.md"]
-    existing = [str(t) for t in targets if t.exists()]
+    files = [output_dir / "compare.json", output_dir / "compare.md"]
+    existing = [str(t) for t in files if t.exists()]
     if existing:
         raise FileExistsError(f"{existing} exist already: choose another --output_dir (nothing was changed).")
-    comparison = compare_runs(runs)
+    comparison = compare_runs(runs, targets)
     output_dir.mkdir(parents=True, exist_ok=True)
-    targets[0].write_text(json.dumps(comparison, indent=2))
-    targets[1].write_text(render_markdown(comparison))
+    files[0].write_text(json.dumps(comparison, indent=2))
+    files[1].write_text(render_markdown(comparison))
     return comparison

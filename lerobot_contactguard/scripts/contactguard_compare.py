@@ -3,7 +3,8 @@
     contactguard-compare --runs='[outputs/demo,outputs/demo4242]' --output_dir=outputs/compare
 
 Writes ``compare.json`` and ``compare.md`` (CV and test AUC, the bootstrap difference against the reference and
-whether it replicates, the closed loop and what the benchmark's perturbations decide, per run).
+whether it replicates, the closed loop with what any tau would have given on its first decisions against
+``--targets.prevention`` / ``--targets.false_abort_rate``, and what the benchmark's perturbations decide, per run).
 """
 
 import logging
@@ -12,6 +13,7 @@ from pathlib import Path
 
 import draccus
 
+from lerobot_contactguard.evaluation.closed_loop import OperatingTargets
 from lerobot_contactguard.evaluation.compare import write_comparison
 from lerobot_contactguard.scripts.cli import cli_main
 
@@ -25,10 +27,13 @@ class CompareConfig:
     Attributes:
         runs: contactguard-demo output folders (or contactguard-eval ones), at least two.
         output_dir: where ``compare.json`` and ``compare.md`` go. Default ``outputs/compare``.
+        targets: the operating point every closed loop's first decisions are read against (fractions).
+            Default 0.6 prevented / 0.1 false aborts.
     """
 
     runs: list[Path] = field(default_factory=list)
     output_dir: Path = Path("outputs/compare")
+    targets: OperatingTargets = field(default_factory=OperatingTargets)
 
 
 @cli_main("contactguard-compare")
@@ -36,7 +41,7 @@ def main(argv: list[str] | None = None) -> None:
     """Console entry point: parse the flags, compare, write; bad input exits with its reason."""
     logging.basicConfig(level=logging.INFO, format="%(name)s: %(message)s", force=True)
     cfg = draccus.parse(config_class=CompareConfig, args=argv)
-    write_comparison(cfg.runs, cfg.output_dir)
+    write_comparison(cfg.runs, cfg.output_dir, cfg.targets)
     logger.info("wrote %s", Path(cfg.output_dir) / "compare.md")
 
 

@@ -9,9 +9,12 @@ from lerobot_contactguard.evaluation.closed_loop import (
     NO_CLOSURE,
     ClosedLoopReport,
     EpisodeResult,
+    OperatingTargets,
     check_output_dir,
+    first_decision_tradeoff,
     mode_metrics,
     read_run,
+    tradeoff_sentence,
 )
 
 
@@ -27,7 +30,7 @@ def test_metrics_pair_each_veto_with_the_unguarded_outcome():
     verdicts = ["abort", "abort", "pass", "pass", None]
     outcomes = [False, False, False, True, False]  # hold: vetoed episodes do not grasp
     guarded = [_episode(i, ok, v) for i, (ok, v) in enumerate(zip(outcomes, verdicts, strict=True))]
-    m = mode_metrics(unguarded, guarded)
+    m = mode_metrics(unguarded, guarded, tau=0.5)
     assert (m["failures_prevented"], m["false_aborts"], m["missed_failures"], m["correct_passes"]) == (
         1,
         1,
@@ -39,7 +42,7 @@ def test_metrics_pair_each_veto_with_the_unguarded_outcome():
     assert m["prevention_rate"] == pytest.approx(1 / 3) and m["false_abort_rate"] == 0.5
     assert m["decision_latency_ms"] == {"n": 5, "mean": 3.0, "p95": pytest.approx(4.8), "max": 5.0}
     with pytest.raises(ValueError, match="pair up"):
-        mode_metrics(unguarded, guarded[::-1])
+        mode_metrics(unguarded, guarded[::-1], tau=0.5)
 
 
 def test_the_vetoes_are_counted_by_the_perturbation_mode_of_each_episode():
@@ -50,7 +53,7 @@ def test_the_vetoes_are_counted_by_the_perturbation_mode_of_each_episode():
     guarded = [_episode(i, False, v) for i, v in enumerate(["abort", "abort", "pass", "abort", "pass", None])]
     for a, g, mode in zip(unguarded, guarded, modes, strict=True):
         a.mode = g.mode = mode
-    rows = mode_metrics(unguarded, guarded)["by_perturbation_mode"]
+    rows = mode_metrics(unguarded, guarded, tau=0.5)["by_perturbation_mode"]
     assert list(rows) == ["lateral", "nominal", "weak"]
     assert [list(rows[m].values()) for m in rows] == [
         [1, 0, 0, 1, 1, 0],
@@ -59,18 +62,18 @@ def test_the_vetoes_are_counted_by_the_perturbation_mode_of_each_episode():
     ]
     report = ClosedLoopReport(
         config={"n_episodes": 6, "seed": 0}, guard={"dir": "g", "tau": 0.5, "k_pre": 15, "horizon": 30, "fps": 25},
-        metrics={"hold": mode_metrics(unguarded, guarded)}, episodes=[], runs={}, seconds=1.0,
+        metrics={"hold": mode_metrics(unguarded, guarded, tau=0.5)}, episodes=[], runs={}, seconds=1.0,
     )  # fmt: skip
     assert "| weak | 3 | 2 | 2 | 1 | 0 | 1 |" in report.to_markdown()
     for episode in unguarded:
         episode.mode = None
-    assert mode_metrics(unguarded, guarded)["by_perturbation_mode"] == {}
+    assert mode_metrics(unguarded, guarded, tau=0.5)["by_perturbation_mode"] == {}
 
 
 def test_pause_resume_metrics_score_the_resumed_outcome():
     unguarded = [_episode(i, ok, None, None) for i, ok in enumerate([False, True, True])]
     guarded = [_episode(i, ok, "abort", "pause_resume") for i, ok in enumerate([False, True, False])]
-    m = mode_metrics(unguarded, guarded)
+    m = mode_metrics(unguarded, guarded, tau=0.5)
     assert (m["failures_prevented_resumed"], m["false_aborts_resumed"]) == (2, 1)
     assert m["resumed_agrees_with_unguarded"] == pytest.approx(2 / 3)
 
@@ -126,12 +129,12 @@ def test_the_first_decision_of_each_grasp_is_scored_against_the_unguarded_outcom
     guarded = [_episode(i, False, "abort") for i in range(5)]
     for episode, p in zip(guarded, [0.9, 0.2, 0.4, 0.5, None], strict=True):
         episode.first_p_fail = p
-    first = mode_metrics(unguarded, guarded)["first_decision_auc"]
+    first = mode_metrics(unguarded, guarded, tau=0.5)["first_decision_auc"]
     assert first == {"auc": 0.75, "episodes": 4, "failures": 2}  # failures 0.9, 0.4 vs successes 0.2, 0.5
     guarded[2].first_p_fail = 0.6
-    assert mode_metrics(unguarded, guarded)["first_decision_auc"]["auc"] == 1.0
+    assert mode_metrics(unguarded, guarded, tau=0.5)["first_decision_auc"]["auc"] == 1.0
     all_fail = [_episode(i, False, None, None) for i in range(5)]
-    assert mode_metrics(all_fail, guarded)["first_decision_auc"]["auc"] is None
+    assert mode_metrics(all_fail, guarded, tau=0.5)["first_decision_auc"]["auc"] is None
 
 
 def test_read_run_refuses_files_that_disagree(tmp_path):
@@ -149,3 +152,39 @@ def test_an_output_dir_with_other_files_is_refused(tmp_path):
         check_output_dir(tmp_path)
     (tmp_path / "notes.txt").unlink()
     check_output_dir(tmp_path)  # only what a closed loop writes
+
+
+def test_every_tau_is_read_off_the_first_decisions_against_the_targets():
+    """Hand-made first decisions: failures at 0.9, 0.7, 0.3 and successes at 0.8, 0.2, 0.1, 0.05 (one
+    grasp unscored). Vetoing above each threshold gives the exact counts; within 25 % false aborts (1 of 4)
+    tau 0.2 prevents all 3; within 10 % (none) tau 0.8 prevents 1 of 3, short of the 60 % target."""
+    failed = [True, True, True, False, False, False, False, False]
+    first = [0.9, 0.7, 0.3, 0.8, 0.2, 0.1, 0.05, None]
+    targets = OperatingTargets(prevention=0.6, false_abort_rate=0.25)
+    t = first_decision_tradeoff(failed, first, tau=0.5, targets=targets)
+    assert (t["episodes"], t["failures"]) == (7, 3)
+    counts = [(q["tau"], q["prevented"], q["false_aborts"]) for q in t["points"]]
+    assert counts == [
+        (0.0, 3, 4), (0.05, 3, 3), (0.1, 3, 2), (0.2, 3, 1), (0.3, 2, 1), (0.7, 1, 1), (0.8, 1, 0), (0.9, 0, 0),
+    ]  # fmt: skip
+    assert (t["at_tau"]["prevented"], t["at_tau"]["false_aborts"]) == (2, 1)
+    best, fewest = t["best_within_false_aborts"], t["fewest_false_aborts"]
+    assert (best["tau"], best["prevention_rate"], best["false_abort_rate"]) == (0.2, 1.0, 0.25)
+    assert (fewest["tau"], fewest["false_abort_rate"]) == (0.2, 0.25) and t["meets_targets"]
+    strict = first_decision_tradeoff(
+        failed, first, 0.5, OperatingTargets(prevention=0.6, false_abort_rate=0.1)
+    )
+    assert strict["best_within_false_aborts"]["prevented"] == 1 and strict["meets_targets"] is False
+    assert strict["best_within_false_aborts"]["tau"] == 0.8
+    assert "no tau meets both" in tradeoff_sentence(strict) and "at most 33 % prevented" in tradeoff_sentence(
+        strict
+    )
+    one_outcome = first_decision_tradeoff([True, True], [0.4, 0.6], 0.5, targets)
+    assert one_outcome["points"] == [] and one_outcome["meets_targets"] is None
+    assert "n/a" in tradeoff_sentence(one_outcome)
+
+
+@pytest.mark.parametrize("field", ["prevention", "false_abort_rate"])
+def test_targets_name_the_bad_fraction(field):
+    with pytest.raises(ValueError, match=f"targets.{field}=1.5"):
+        OperatingTargets(**{field: 1.5})

@@ -1,6 +1,7 @@
 import json
 import shutil
 import sys
+from dataclasses import asdict, replace
 from pathlib import Path
 
 import numpy as np
@@ -12,6 +13,13 @@ from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
 from lerobot_contactguard.attempts.extract import extract_attempts
 from lerobot_contactguard.attempts.labels import LabelConfig, label_attempts
+from lerobot_contactguard.evaluation.closed_loop import (
+    NO_CLOSURE,
+    ClosedLoopReport,
+    EpisodeResult,
+    mode_metrics,
+    write_report,
+)
 from lerobot_contactguard.features import AttemptFeatures
 from lerobot_contactguard.probe import FailureProbe
 from lerobot_contactguard.robots.trigger import GripperTrigger
@@ -215,6 +223,32 @@ def test_a_used_output_dir_is_refused_before_anything_is_written(guard_and_data,
     assert [p.name for p in out.iterdir()] == ["ablations.png"]
 
 
+def _write_closed_loop(folder, first_p_fail):
+    """A closed-loop report as contactguard-closed-loop writes it: the first two episodes fail unguarded, the
+    guard (tau 0.5, ``hold``) scores each grasp's first decision at ``first_p_fail``."""
+    failed = [True, True, False, False]
+    unguarded = [
+        EpisodeResult(i, i, 100 + i, "nominal", None, not f, "miss" if f else None, True, 80)
+        for i, f in enumerate(failed)
+    ]
+    guarded = [
+        EpisodeResult(i, i, 100 + i, "nominal", "hold", False, NO_CLOSURE, False, 150, verdict="abort",
+                      first_p_fail=p) if p > 0.5 else replace(unguarded[i], abort_mode="hold", verdict="pass",
+                      first_p_fail=p)
+        for i, p in enumerate(first_p_fail)
+    ]  # fmt: skip
+    report = ClosedLoopReport(
+        config={"n_episodes": 4, "seed": 0},
+        guard={"dir": "guard", "tau": 0.5, "k_pre": 15, "horizon": 30, "fps": 25},
+        metrics={"hold": mode_metrics(unguarded, guarded, tau=0.5)},
+        episodes=[asdict(r) for r in unguarded + guarded],
+        runs={},
+        seconds=1.0,
+    )
+    folder.mkdir()
+    write_report(report, folder)
+
+
 def test_two_eval_runs_side_by_side_through_contactguard_compare(guard_and_data, tmp_path, capsys):
     """Two real contactguard-eval outputs (different CV seeds): compare's table holds each run's own numbers."""
     from lerobot_contactguard.scripts import contactguard_compare
@@ -224,10 +258,20 @@ def test_two_eval_runs_side_by_side_through_contactguard_compare(guard_and_data,
     for run, seeds in zip(runs, ("[0,1]", "[2,3]"), strict=True):
         argv = [a for a in _argv(guard, roots, run) if not a.startswith("--cv.seeds")]
         contactguard_eval.main([*argv, f"--cv.seeds={seeds}"])
+    for run, p_success in zip(
+        runs, (0.2, 0.8), strict=True
+    ):  # a closed loop beside each: 2 failures, 2 successes
+        _write_closed_loop(run / "closed_loop", [0.9, 0.7, p_success, 0.1])
     out = tmp_path / "compare"
     contactguard_compare.main([f"--runs=[{runs[0]},{runs[1]}]", f"--output_dir={out}"])
     comparison = json.loads((out / "compare.json").read_text())
     assert comparison["reference"] == "Current latent"
+    # read off each run's own episodes: seed_a separates them (tau 0.2 prevents both, no false abort), seed_b's
+    # success at 0.8 costs one false abort of two to prevent both
+    tradeoffs = [r["closed_loop"]["hold"]["tradeoff"] for r in comparison["runs"]]
+    assert [t["meets_targets"] for t in tradeoffs] == [True, False]
+    assert [t["fewest_false_aborts"]["false_abort_rate"] for t in tradeoffs] == [0.0, 0.5]
+    assert "| seed_b | `hold` |" in (out / "compare.md").read_text()
     for run, summary in zip(runs, comparison["runs"], strict=True):
         metrics = json.loads((run / "metrics.json").read_text())
         cv = {r["name"]: r["mean"] for r in metrics["cross_validation"]}
