@@ -5,9 +5,9 @@ run of the base policy and one of its guarded composition per abort mode, on the
 holds lerobot-eval's ``eval_info.json``, the benchmark env's ``outcomes.jsonl`` (one line per episode: seeds,
 closure frame, outcome, failure kind) and, guarded, the guarded policy's ``decisions.jsonl`` (``DecisionLog``).
 ``read_run`` turns a folder into one ``EpisodeResult`` per episode; ``mode_metrics`` scores a guarded run
-against the unguarded one episode by episode; ``first_decision_tradeoff`` reads what any other tau would have
-given on the same episodes (against ``OperatingTargets``); ``ClosedLoopReport`` writes closed_loop.json / .md / .png, and
-``timeline.py`` draws a few episodes (prevented, missed, false abort, correct pass) as
+against the unguarded one episode by episode, with ``first_decision_tradeoff``: what any other tau would have
+given on the same episodes, against ``OperatingTargets``. ``ClosedLoopReport`` writes closed_loop.json / .md /
+.png, and ``timeline.py`` draws a few episodes (prevented, missed, false abort, correct pass) as
 ``timeline_<episode>.png``.
 
 The report is written atomically: everything goes to a hidden staging folder inside ``output_dir`` and is
