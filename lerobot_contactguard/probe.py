@@ -155,9 +155,7 @@ class FailureProbe:
         p_fail = self.predict_proba(X_val)  # (N,)
         draws = resamples or (TAU_BOOTSTRAP if interval else 0)
         taus = resampled_taus(y_val, p_fail, method, target_far, draws) if draws else None  # (draws,)
-        self.tau = (
-            float(np.median(taus)) if resamples else _point_threshold(y_val, p_fail, method, target_far)
-        )
+        self.tau = _threshold(y_val, p_fail, method, target_far, taus if resamples else None)
         self.threshold_method = method
         self.val_metrics = {**metrics_at(y_val, p_fail, self.tau), "tau_resamples": resamples}
         if method == "far":
@@ -263,9 +261,15 @@ def select_threshold(
     """tau on P(fail) for labels (N,) 1 = failure, scores (N,); decisions are ``p_fail > tau``. ``resamples``
     > 0: the median of the taus the rule picks on that many class-stratified resamples (``resampled_taus``)."""
     check_threshold_method(method)
-    if resamples:
-        return float(np.median(resampled_taus(y, p_fail, method, target_far, resamples)))
-    return _point_threshold(y, p_fail, method, target_far)
+    taus = resampled_taus(y, p_fail, method, target_far, resamples) if resamples else None
+    return _threshold(y, p_fail, method, target_far, taus)
+
+
+def _threshold(
+    y: np.ndarray, p_fail: np.ndarray, method: str, target_far: float, taus: np.ndarray | None
+) -> float:
+    """The bagged tau (the median of the resampled ``taus``) or, with None, the point rule on the split."""
+    return float(np.median(taus)) if taus is not None else _point_threshold(y, p_fail, method, target_far)
 
 
 def _point_threshold(y: np.ndarray, p_fail: np.ndarray, method: str, target_far: float) -> float:
