@@ -214,6 +214,7 @@ def mode_metrics(
     """
     if [r.episode_seed for r in unguarded] != [r.episode_seed for r in guarded]:
         raise ValueError("unguarded and guarded episodes must pair up by episode seed, in the same order.")
+    failed, first = [not r.success for r in unguarded], [r.first_p_fail for r in guarded]
     ok_a = np.array([r.success for r in unguarded], dtype=bool)
     ok_b = np.array([r.success for r in guarded], dtype=bool)
     aborted = np.array([r.verdict == "abort" for r in guarded], dtype=bool)
@@ -239,13 +240,8 @@ def mode_metrics(
         "replans": sum(r.replans for r in guarded),
         "unchecked_closures": sum(r.unchecked_closures for r in guarded),
         "decision_latency_ms": latency_stats([x for r in guarded for x in r.latencies_ms]),
-        "first_decision_auc": first_decision_auc(unguarded, guarded),
-        "first_decision_tradeoff": first_decision_tradeoff(
-            [not r.success for r in unguarded],
-            [r.first_p_fail for r in guarded],
-            tau,
-            targets or OperatingTargets(),
-        ),
+        "first_decision_auc": first_decision_auc(failed, first),
+        "first_decision_tradeoff": first_decision_tradeoff(failed, first, tau, targets or OperatingTargets()),
         "by_perturbation_mode": by_perturbation_mode(unguarded, guarded),
     }
     if guarded and guarded[0].abort_mode == "pause_resume":
@@ -274,14 +270,21 @@ def by_perturbation_mode(unguarded: list[EpisodeResult], guarded: list[EpisodeRe
     return {mode: {k: rows[mode][k] for k in BY_MODE_KEYS} for mode in sorted(rows)}
 
 
-def first_decision_auc(unguarded: list[EpisodeResult], guarded: list[EpisodeResult]) -> dict:
-    """How well the guard's first P(fail) on each episode's grasp separates the unguarded outcomes of the same
-    episodes: ROC AUC (None with one outcome only) over the ``episodes`` that had a scored decision."""
-    pairs = [(not a.success, g.first_p_fail) for a, g in zip(unguarded, guarded, strict=True)]
-    pairs = [(y, p) for y, p in pairs if p is not None]
-    labels = np.array([y for y, _ in pairs], dtype=np.int64)
-    auc = roc_auc(labels, np.array([p for _, p in pairs])) if 0 < labels.sum() < len(labels) else None
-    return {"auc": auc, "episodes": len(pairs), "failures": int(labels.sum())}
+def _scored_first_decisions(
+    failed: Sequence[bool], first_p_fail: Sequence[float | None]
+) -> tuple[np.ndarray, np.ndarray]:
+    """The episodes whose grasp got a scored first decision: unguarded failed (N,) bool, first P(fail) (N,)."""
+    pairs = [(bool(f), float(p)) for f, p in zip(failed, first_p_fail, strict=True) if p is not None]
+    return np.array([f for f, _ in pairs], dtype=bool), np.array([q for _, q in pairs], dtype=np.float64)
+
+
+def first_decision_auc(failed: Sequence[bool], first_p_fail: Sequence[float | None]) -> dict:
+    """How well the guard's first P(fail) on each episode's grasp (None: not scored, left out) separates the
+    unguarded outcomes of the same episodes (``failed``): ROC AUC (None with one outcome only) over the
+    ``episodes`` that had a scored decision."""
+    y, p = _scored_first_decisions(failed, first_p_fail)
+    auc = roc_auc(y.astype(np.int64), p) if 0 < y.sum() < len(y) else None
+    return {"auc": auc, "episodes": len(y), "failures": int(y.sum())}
 
 
 @dataclass
@@ -322,10 +325,8 @@ def first_decision_tradeoff(
     ``targets.prevention``), ``meets_targets`` (some threshold does both), ``episodes``, ``failures``; the
     points and the three picks are empty / None without both outcomes among the scored episodes.
     """
-    pairs = [(bool(f), float(p)) for f, p in zip(failed, first_p_fail, strict=True) if p is not None]
-    y = np.array([f for f, _ in pairs], dtype=bool)  # (N,)
-    p = np.array([q for _, q in pairs], dtype=np.float64)  # (N,)
-    result = {"episodes": len(pairs), "failures": int(y.sum()), "targets": asdict(targets)}
+    y, p = _scored_first_decisions(failed, first_p_fail)  # (N,), (N,)
+    result = {"episodes": len(y), "failures": int(y.sum()), "targets": asdict(targets)}
     if y.all() or not y.any():
         return {**result, "points": [], "at_tau": None, "best_within_false_aborts": None,
                 "fewest_false_aborts": None, "meets_targets": None}  # fmt: skip

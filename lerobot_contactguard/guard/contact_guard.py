@@ -229,9 +229,8 @@ class ContactGuard:
         low, high = (torch.tensor(self.action_range[k], dtype=torch.float32) for k in ("min", "max"))
         slack = torch.clamp_min(RANGE_MARGIN * (high - low), RANGE_FLOOR)  # (A,)
         self._allowed = (low - slack, high + slack)  # 2 x (A,)
-        self._grippers = torch.zeros(
-            len(self.action_names), dtype=torch.bool
-        )  # (A,) the trigger's dimensions
+        # (A,) the trigger's dimensions
+        self._grippers = torch.zeros(len(self.action_names), dtype=torch.bool)
         self._grippers[list(self.trigger.gripper_indices)] = True
         self.records: deque[Decision] = deque(maxlen=max_records)
         self.on_decision = on_decision
@@ -359,9 +358,8 @@ class ContactGuard:
         if offset > self.config.k_pre:
             reason = f"closure {offset} steps ahead > k_pre={self.config.k_pre}"
             return self._decision(start, offset, None, "not_yet", reason)
-        problem, kind = self._out_of_range(
-            actions, ~self._grippers
-        )  # the arm matters once a closure is judged
+        # the arm matters once a closure is judged
+        problem, kind = self._out_of_range(actions, ~self._grippers)
         if problem:
             return self._fail_safe(start, offset, None, problem, kind=kind)
         try:
