@@ -2,8 +2,9 @@
 replicate and which belong to one split.
 
 A run is a folder with ``evaluate/metrics.json`` (a demo output) or ``metrics.json`` (a ``contactguard-eval``
-output); a demo's ``closed_loop/closed_loop.json`` and its benchmark's ``simulate/report/report.json`` are read
-when present. A bootstrap difference *replicates* when its 95 % interval excludes 0 with the same sign in every
+output), or with ``closed_loop.json`` alone (a ``contactguard-closed-loop`` output, e.g. a longer closed loop of a
+demo's guard); a demo's ``closed_loop/closed_loop.json`` and its benchmark's ``simulate/report/report.json`` are
+read when present. A bootstrap difference *replicates* when its 95 % interval excludes 0 with the same sign in every
 run. For a closed loop it also reads, from the episodes of its report, what any tau would have given on the
 guard's first decisions against one set of ``OperatingTargets`` for every run (``first_decision_tradeoff``).
 """
@@ -16,40 +17,31 @@ from pathlib import Path
 from lerobot_contactguard.evaluation.closed_loop import OperatingTargets, first_decision_tradeoff
 
 METRICS = ("evaluate/metrics.json", "metrics.json")
-CLOSED_LOOP = "closed_loop/closed_loop.json"
+CLOSED_LOOPS = ("closed_loop/closed_loop.json", "closed_loop.json")
 SIM_REPORT = "simulate/report/report.json"
 
 
-def metrics_path(run: Path) -> Path:
-    """The run's contactguard-eval ``metrics.json``; a clear error naming both places looked at."""
-    for name in METRICS:
-        if (Path(run) / name).is_file():
-            return Path(run) / name
-    raise FileNotFoundError(
-        f"run {run} has no {' or '.join(METRICS)}: pass a contactguard-demo output_dir or a contactguard-eval one."
-    )
+def _first_file(run: Path, names: tuple[str, ...]) -> Path | None:
+    return next((run / n for n in names if (run / n).is_file()), None)
 
 
 def read_run(run: Path, targets: OperatingTargets | None = None) -> dict:
-    """What one run measured: CV AUC, test AUC and bootstrap per method, closed loop (with its first
-    decisions' trade-off against ``targets``, default ``OperatingTargets()``) and plan predictability."""
+    """What one run measured: CV AUC, test AUC and bootstrap per method (a run with metrics), its closed loop
+    (with its first decisions' trade-off against ``targets``, default ``OperatingTargets()``) and plan
+    predictability, each where the run has it; a clear error naming the files looked for when it has none."""
     run = Path(run)
-    metrics = json.loads(metrics_path(run).read_text())
-    summary: dict = {
-        "run": str(run),
-        "cv": {r["name"]: {"mean": r["mean"], "std": r["std"]} for r in metrics["cross_validation"]},
-        "test_auc": {r["name"]: r.get("auc") for r in metrics["held_out"] if r.get("status") == "ok"},
-        "bootstrap": {
-            name: {k: b[k] for k in ("difference", "low", "high", "excludes_zero")}
-            for name, b in metrics["bootstrap_vs_reference"].items()
-        },
-    }
-    references = {b.get("reference") for b in metrics["bootstrap_vs_reference"].values()}
-    summary["reference"] = next(iter(references), None)
-    closed = run / CLOSED_LOOP
-    if closed.is_file():
+    metrics_file, closed_file = _first_file(run, METRICS), _first_file(run, CLOSED_LOOPS)
+    if metrics_file is None and closed_file is None:
+        raise FileNotFoundError(
+            f"run {run} has no {' or '.join(METRICS + CLOSED_LOOPS)}: pass a contactguard-demo output_dir, a "
+            "contactguard-eval one or a contactguard-closed-loop one."
+        )
+    summary: dict = {"run": str(run)}
+    if metrics_file is not None:
+        summary.update(_offline(json.loads(metrics_file.read_text())))
+    if closed_file is not None:
         keys = ("prevention_rate", "false_abort_rate", "success_rate_unguarded", "success_rate_guarded")
-        report = json.loads(closed.read_text())
+        report = json.loads(closed_file.read_text())
         summary["closed_loop"] = {
             mode: {
                 **{k: m.get(k) for k in keys},
@@ -63,6 +55,20 @@ def read_run(run: Path, targets: OperatingTargets | None = None) -> dict:
         plan = json.loads(sim.read_text()).get("plan_predictability")
         summary["plan_auc"] = None if plan is None else plan["auc"]
     return summary
+
+
+def _offline(metrics: dict) -> dict:
+    """CV AUC, test AUC, bootstrap per method and the bootstrap's reference, from a ``metrics.json``."""
+    references = {b.get("reference") for b in metrics["bootstrap_vs_reference"].values()}
+    return {
+        "cv": {r["name"]: {"mean": r["mean"], "std": r["std"]} for r in metrics["cross_validation"]},
+        "test_auc": {r["name"]: r.get("auc") for r in metrics["held_out"] if r.get("status") == "ok"},
+        "bootstrap": {
+            name: {k: b[k] for k in ("difference", "low", "high", "excludes_zero")}
+            for name, b in metrics["bootstrap_vs_reference"].items()
+        },
+        "reference": next(iter(references), None),
+    }
 
 
 def _tradeoff(report: dict, mode: str, targets: OperatingTargets) -> dict:
@@ -80,20 +86,22 @@ def compare_runs(runs: list[Path], targets: OperatingTargets | None = None) -> d
     if len(runs) < 2:
         raise ValueError(f"compare needs at least two runs, got {len(runs)}: {[str(r) for r in runs]}")
     summaries = [read_run(r, targets) for r in runs]
-    references = {s["reference"] for s in summaries}
+    offline = [s for s in summaries if "cv" in s]  # the runs with metrics; a closed-loop folder has none
+    references = {s["reference"] for s in offline}
     if len(references) > 1:
         raise ValueError(
             f"the runs bootstrap against different reference methods: {sorted(map(str, references))}"
         )
-    methods = [m for m in summaries[0]["cv"] if all(m in s["cv"] for s in summaries)]
+    methods = [m for m in offline[0]["cv"] if all(m in s["cv"] for s in offline)] if offline else []
     replicates = {}
     for name in methods:
-        boots = [s["bootstrap"].get(name) for s in summaries]
+        boots = [s["bootstrap"].get(name) for s in offline]
         if any(b is None for b in boots):
             continue
         signs = {(b["difference"] > 0) for b in boots}
         replicates[name] = all(b["excludes_zero"] for b in boots) and len(signs) == 1
-    return {"reference": references.pop(), "methods": methods, "runs": summaries, "replicates": replicates}
+    reference = references.pop() if references else None
+    return {"reference": reference, "methods": methods, "runs": summaries, "replicates": replicates}
 
 
 def _f(value: float | None) -> str:
@@ -101,31 +109,13 @@ def _f(value: float | None) -> str:
 
 
 def render_markdown(comparison: dict) -> str:
-    """The comparison as tables: CV AUC, test AUC and the bootstrap difference per method and run."""
+    """The comparison as tables: CV AUC, test AUC and the bootstrap difference per method and run with
+    metrics, then every run's closed loop."""
     runs = comparison["runs"]
     names = [Path(r["run"]).name for r in runs]
-    ref = comparison["reference"]
-    lines = [
-        "# ContactGuard: runs side by side",
-        "",
-        f"Runs: {', '.join(f'`{r["run"]}`' for r in runs)}. CV: mean +- std over the CV seeds; bootstrap: the "
-        f"paired 95 % interval of the CV AUC difference against {ref}; replicates: it excludes 0 with the same "
-        "sign in every run.",
-        "",
-        "| method | " + " | ".join(f"CV {n}" for n in names) + " | " + " | ".join(f"test {n}" for n in names),
-    ]
-    lines[-1] += " | " + " | ".join(f"vs {ref} {n}" for n in names) + " | replicates |"
-    lines.append("|---|" + "---|" * (3 * len(runs) + 1))
-    for name in comparison["methods"]:
-        cv = [f"{r['cv'][name]['mean']:.3f} +- {r['cv'][name]['std']:.3f}" for r in runs]
-        test = [_f(r["test_auc"].get(name)) for r in runs]
-        boot = []
-        for r in runs:
-            b = r["bootstrap"].get(name)
-            boot.append("" if b is None else f"{b['difference']:+.3f} [{b['low']:+.3f}, {b['high']:+.3f}]")
-        rep = comparison["replicates"].get(name)
-        cells = [*cv, *test, *boot, "" if rep is None else ("yes" if rep else "no")]
-        lines.append(f"| {name} | " + " | ".join(cells) + " |")
+    lines = ["# ContactGuard: runs side by side", "", f"Runs: {', '.join(f'`{r["run"]}`' for r in runs)}."]
+    if comparison["methods"]:
+        lines += _offline_markdown(comparison)
     closed = [(n, r["closed_loop"]) for n, r in zip(names, runs, strict=True) if "closed_loop" in r]
     if closed:
         targets = next(iter(closed[0][1].values()))["tradeoff"]["targets"]
@@ -159,6 +149,32 @@ def render_markdown(comparison: dict) -> str:
         lines += ["", "What the drawn perturbation decides (benchmark report, CV AUC): "]
         lines[-1] += ", ".join(f"{n} {_f(v)}" for n, v in plans)
     return "\n".join(lines) + "\n"
+
+
+def _offline_markdown(comparison: dict) -> list[str]:
+    """CV AUC, test AUC and the bootstrap difference per method, one column group per run with metrics."""
+    runs = [r for r in comparison["runs"] if "cv" in r]
+    names = [Path(r["run"]).name for r in runs]
+    ref = comparison["reference"]
+    lines = [
+        f"CV: mean +- std over the CV seeds; bootstrap: the paired 95 % interval of the CV AUC difference against "
+        f"{ref}; replicates: it excludes 0 with the same sign in every run with metrics.",
+        "",
+        "| method | " + " | ".join(f"CV {n}" for n in names) + " | " + " | ".join(f"test {n}" for n in names),
+    ]
+    lines[-1] += " | " + " | ".join(f"vs {ref} {n}" for n in names) + " | replicates |"
+    lines.append("|---|" + "---|" * (3 * len(runs) + 1))
+    for name in comparison["methods"]:
+        cv = [f"{r['cv'][name]['mean']:.3f} +- {r['cv'][name]['std']:.3f}" for r in runs]
+        test = [_f(r["test_auc"].get(name)) for r in runs]
+        boot = []
+        for r in runs:
+            b = r["bootstrap"].get(name)
+            boot.append("" if b is None else f"{b['difference']:+.3f} [{b['low']:+.3f}, {b['high']:+.3f}]")
+        rep = comparison["replicates"].get(name)
+        cells = [*cv, *test, *boot, "" if rep is None else ("yes" if rep else "no")]
+        lines.append(f"| {name} | " + " | ".join(cells) + " |")
+    return lines
 
 
 def write_comparison(runs: list[Path], output_dir: Path, targets: OperatingTargets | None = None) -> dict:

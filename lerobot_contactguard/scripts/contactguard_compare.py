@@ -1,6 +1,7 @@
 """contactguard-compare: the results of several runs side by side, e.g. the demo on two benchmark seeds.
 
     contactguard-compare --runs='[outputs/demo,outputs/demo4242]' --output_dir=outputs/compare
+    contactguard-compare --runs='[outputs/demo,outputs/closed_loop_80]' --output_dir=outputs/compare_80
 
 Writes ``compare.json`` and ``compare.md`` (CV and test AUC, the bootstrap difference against the reference and
 whether it replicates, the closed loop with what any tau would have given on its first decisions against
@@ -25,7 +26,8 @@ class CompareConfig:
     """What contactguard-compare reads and where it writes.
 
     Attributes:
-        runs: contactguard-demo output folders (or contactguard-eval ones), at least two.
+        runs: contactguard-demo output folders, contactguard-eval ones or contactguard-closed-loop ones (a
+            closed loop alone, e.g. a longer one of a demo's guard), at least two.
         output_dir: where ``compare.json`` and ``compare.md`` go. Default ``outputs/compare``.
         targets: the operating point every closed loop's first decisions are read against (fractions).
             Default 0.6 prevented / 0.1 false aborts.

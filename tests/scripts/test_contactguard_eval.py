@@ -295,4 +295,37 @@ def test_two_eval_runs_side_by_side_through_contactguard_compare(guard_and_data,
     assert "at least two runs" in capsys.readouterr().err
     with pytest.raises(SystemExit):
         contactguard_compare.main([f"--runs=[{runs[0]},{tmp_path}]", f"--output_dir={tmp_path / 'no'}"])
-    assert f"run {tmp_path} has no evaluate/metrics.json or metrics.json" in capsys.readouterr().err
+    assert (
+        f"run {tmp_path} has no evaluate/metrics.json or metrics.json or closed_loop"
+        in capsys.readouterr().err
+    )
+
+
+def test_compare_reads_a_closed_loop_folder_beside_a_run_with_metrics(guard_and_data, tmp_path):
+    """A contactguard-closed-loop output alone (no metrics) is a run: its closed loop and trade-off are read,
+    the offline table holds only the run with metrics, and two closed loops alone compare without one."""
+    from lerobot_contactguard.scripts import contactguard_compare
+
+    guard, roots, _ = guard_and_data
+    run = tmp_path / "demo"
+    contactguard_eval.main(_argv(guard, roots, run))
+    # cl_a separates its outcomes (a tau prevents both failures, no false abort); cl_b at tau 0.5 prevents one
+    # failure and falsely aborts one success
+    _write_closed_loop(tmp_path / "cl_a", [0.9, 0.7, 0.2, 0.1])
+    _write_closed_loop(tmp_path / "cl_b", [0.9, 0.1, 0.8, 0.2])
+    out = tmp_path / "compare"
+    contactguard_compare.main([f"--runs=[{run},{tmp_path / 'cl_a'}]", f"--output_dir={out}"])
+    comparison = json.loads((out / "compare.json").read_text())
+    with_metrics, closed_only = comparison["runs"]
+    assert "cv" in with_metrics and "closed_loop" not in with_metrics
+    assert "cv" not in closed_only and closed_only["closed_loop"]["hold"]["tradeoff"]["meets_targets"] is True
+    table = (out / "compare.md").read_text()
+    assert "| CV demo | test demo |" in table and "CV cl_a" not in table and "| cl_a | `hold` |" in table
+    contactguard_compare.main(
+        [f"--runs=[{tmp_path / 'cl_a'},{tmp_path / 'cl_b'}]", f"--output_dir={tmp_path / 'cl'}"]
+    )
+    comparison = json.loads((tmp_path / "cl" / "compare.json").read_text())
+    assert comparison["methods"] == [] and comparison["reference"] is None
+    b = comparison["runs"][1]["closed_loop"]["hold"]
+    assert (b["prevention_rate"], b["false_abort_rate"]) == (0.5, 0.5)
+    assert "| method |" not in (tmp_path / "cl" / "compare.md").read_text()
