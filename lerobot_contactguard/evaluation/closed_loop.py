@@ -68,7 +68,7 @@ BY_MODE_KEYS = (
     "prevented",
     "missed_failures",
 )
-"""Columns of ``by_perturbation_mode``: a count of episodes each."""
+"""Columns of ``by_perturbation_mode``: a count of episodes each (and then its ``first_decision_auc``)."""
 
 
 @dataclass
@@ -255,9 +255,12 @@ def mode_metrics(
 
 def by_perturbation_mode(unguarded: list[EpisodeResult], guarded: list[EpisodeResult]) -> dict[str, dict]:
     """Where the vetoes fall: per perturbation mode of the paired episodes (sorted; empty when the runs record
-    no modes), its episodes, the unguarded run's successes and failures, and the guarded run's false aborts,
-    prevented and missed failures among them (``episode_label``)."""
+    no modes), its episodes, the unguarded run's successes and failures, the guarded run's false aborts,
+    prevented and missed failures among them (``episode_label``), and how well the first decisions separate
+    the outcomes within the mode (``first_decision_auc``'s AUC; None with one outcome only): a sample rich in
+    a mode the guard reads poorly reads lower as a whole."""
     rows: dict[str, Counter] = {}
+    firsts: dict[str, list[tuple[bool, float | None]]] = {}
     for a, g in zip(unguarded, guarded, strict=True):
         if a.mode is None:
             return {}
@@ -267,7 +270,14 @@ def by_perturbation_mode(unguarded: list[EpisodeResult], guarded: list[EpisodeRe
         label = episode_label(a, g)
         if label in LABEL_KEYS:
             row[LABEL_KEYS[label]] += 1
-    return {mode: {k: rows[mode][k] for k in BY_MODE_KEYS} for mode in sorted(rows)}
+        firsts.setdefault(a.mode, []).append((not a.success, g.first_p_fail))
+    return {
+        mode: {
+            **{k: rows[mode][k] for k in BY_MODE_KEYS},
+            "first_decision_auc": first_decision_auc(*zip(*firsts[mode], strict=True))["auc"],
+        }
+        for mode in sorted(rows)
+    }
 
 
 def _scored_first_decisions(
@@ -451,14 +461,15 @@ class ClosedLoopReport:
                 f"## Where the vetoes fall (`{mode}`), by perturbation mode",
                 "",
                 "Each row: the episodes whose drawn perturbation is that mode; false aborts among the unguarded "
-                "run's successes, prevented and missed among its failures.",
+                "run's successes, prevented and missed among its failures; the first decisions' AUC within the "
+                "mode (n/a: one outcome only).",
                 "",
                 "| perturbation mode | episodes | successes unguarded | false aborts | failures unguarded "
-                "| prevented | missed |",
-                "|---|---|---|---|---|---|---|",
+                "| prevented | missed | first-decision AUC |",
+                "|---|---|---|---|---|---|---|---|",
             ]
             lines += [
-                f"| {name} | " + " | ".join(str(row[k]) for k in BY_MODE_KEYS) + " |"
+                f"| {name} | " + " | ".join(str(row[k]) for k in BY_MODE_KEYS) + f" | {_auc(row)} |"
                 for name, row in rows.items()
             ]
         return lines
@@ -503,6 +514,11 @@ class ClosedLoopReport:
 
 def _pct(value: float | None) -> str:
     return "n/a" if value is None else f"{100 * value:.0f} %"
+
+
+def _auc(row: dict) -> str:
+    value = row["first_decision_auc"]
+    return "n/a" if value is None else f"{value:.3f}"
 
 
 def _ms(value: float | None) -> str:

@@ -14,7 +14,12 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from lerobot_contactguard.evaluation.closed_loop import OperatingTargets, first_decision_tradeoff
+from lerobot_contactguard.evaluation.closed_loop import (
+    EpisodeResult,
+    OperatingTargets,
+    by_perturbation_mode,
+    first_decision_tradeoff,
+)
 
 METRICS = ("evaluate/metrics.json", "metrics.json")
 CLOSED_LOOPS = ("closed_loop/closed_loop.json", "closed_loop.json")
@@ -42,14 +47,16 @@ def read_run(run: Path, targets: OperatingTargets | None = None) -> dict:
     if closed_file is not None:
         keys = ("prevention_rate", "false_abort_rate", "success_rate_unguarded", "success_rate_guarded")
         report = json.loads(closed_file.read_text())
-        summary["closed_loop"] = {
-            mode: {
+        summary["closed_loop"], targets = {}, targets or OperatingTargets()
+        for mode, m in report["metrics"].items():
+            unguarded, guarded = _paired_episodes(report, mode)
+            failed, first = [not r.success for r in unguarded], [r.first_p_fail for r in guarded]
+            summary["closed_loop"][mode] = {
                 **{k: m.get(k) for k in keys},
                 "first_decision_auc": m["first_decision_auc"]["auc"],
-                "tradeoff": _tradeoff(report, mode, targets or OperatingTargets()),
+                "tradeoff": first_decision_tradeoff(failed, first, report["guard"]["tau"], targets),
+                "by_perturbation_mode": by_perturbation_mode(unguarded, guarded),
             }
-            for mode, m in report["metrics"].items()
-        }
     sim = run / SIM_REPORT
     if sim.is_file():
         plan = json.loads(sim.read_text()).get("plan_predictability")
@@ -71,14 +78,15 @@ def _offline(metrics: dict) -> dict:
     }
 
 
-def _tradeoff(report: dict, mode: str, targets: OperatingTargets) -> dict:
-    """``first_decision_tradeoff`` of one abort mode from a closed-loop report's episode rows (paired by
-    index with the unguarded run's) and its guard's tau."""
+def _paired_episodes(report: dict, mode: str) -> tuple[list[EpisodeResult], list[EpisodeResult]]:
+    """The unguarded and ``mode``-guarded episodes of a closed-loop report's rows, paired by index."""
     rows = {(r["abort_mode"], r["index"]): r for r in report["episodes"]}
     indices = sorted(i for m, i in rows if m == mode)
-    failed = [not rows[(None, i)]["success"] for i in indices]
-    first = [rows[(mode, i)]["first_p_fail"] for i in indices]
-    return first_decision_tradeoff(failed, first, report["guard"]["tau"], targets)
+
+    def episode(row: dict) -> EpisodeResult:
+        return EpisodeResult(**{k: v for k, v in row.items() if k != "latency_ms"})  # a summary, not the list
+
+    return [episode(rows[(None, i)]) for i in indices], [episode(rows[(mode, i)]) for i in indices]
 
 
 def compare_runs(runs: list[Path], targets: OperatingTargets | None = None) -> dict:
@@ -144,11 +152,36 @@ def render_markdown(comparison: dict) -> str:
                         "yes" if t["meets_targets"] else "no",
                     ]
                 lines.append(f"| {n} | `{mode}` | " + " | ".join([*map(_f, vals), *picks]) + " |")
+        lines += _by_mode_markdown(closed)
     plans = [(n, r["plan_auc"]) for n, r in zip(names, runs, strict=True) if "plan_auc" in r]
     if plans:
         lines += ["", "What the drawn perturbation decides (benchmark report, CV AUC): "]
         lines[-1] += ", ".join(f"{n} {_f(v)}" for n, v in plans)
     return "\n".join(lines) + "\n"
+
+
+def _by_mode_markdown(closed: list[tuple[str, dict]]) -> list[str]:
+    """The first decisions' AUC within each perturbation mode, one row per run and abort mode."""
+    modes = sorted({name for _, ms in closed for m in ms.values() for name in m["by_perturbation_mode"]})
+    if not modes:
+        return []
+    lines = [
+        "",
+        "First-decision AUC within each perturbation mode (its episodes; n/a: one outcome only): a run rich in "
+        "a mode its guard reads poorly reads lower as a whole.",
+        "",
+        "| run | abort mode | " + " | ".join(modes) + " |",
+        "|---|---|" + "---|" * len(modes),
+    ]
+    for n, ms in closed:
+        for mode, m in ms.items():
+            rows = m["by_perturbation_mode"]
+            cells = [
+                f"{_f(rows[k]['first_decision_auc'])} ({rows[k]['episodes']})" if k in rows else ""
+                for k in modes
+            ]
+            lines.append(f"| {n} | `{mode}` | " + " | ".join(cells) + " |")
+    return lines
 
 
 def _offline_markdown(comparison: dict) -> list[str]:

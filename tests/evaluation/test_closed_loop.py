@@ -47,24 +47,28 @@ def test_metrics_pair_each_veto_with_the_unguarded_outcome():
 
 def test_the_vetoes_are_counted_by_the_perturbation_mode_of_each_episode():
     """Two weak-grip successes vetoed (false aborts) and a weak failure missed; a lateral failure prevented; a
-    nominal success passed and one undecided: each lands in its mode's row, and the report prints the table."""
+    nominal success passed and one undecided: each lands in its mode's row with the first decisions' AUC within
+    it, and the report prints the table."""
     modes = ["weak", "weak", "weak", "lateral", "nominal", "nominal"]
     unguarded = [_episode(i, ok, None, None) for i, ok in enumerate([True, True, False, False, True, True])]
     guarded = [_episode(i, False, v) for i, v in enumerate(["abort", "abort", "pass", "abort", "pass", None])]
-    for a, g, mode in zip(unguarded, guarded, modes, strict=True):
+    first_p_fail = [0.9, 0.6, 0.7, 0.8, 0.2, None]  # weak: the failure (0.7) above one success of two
+    for a, g, mode, p in zip(unguarded, guarded, modes, first_p_fail, strict=True):
         a.mode = g.mode = mode
+        g.first_p_fail = p
     rows = mode_metrics(unguarded, guarded, tau=0.5)["by_perturbation_mode"]
     assert list(rows) == ["lateral", "nominal", "weak"]
     assert [list(rows[m].values()) for m in rows] == [
-        [1, 0, 0, 1, 1, 0],
-        [2, 2, 0, 0, 0, 0],
-        [3, 2, 2, 1, 0, 1],
+        [1, 0, 0, 1, 1, 0, None],
+        [2, 2, 0, 0, 0, 0, None],
+        [3, 2, 2, 1, 0, 1, 0.5],
     ]
     report = ClosedLoopReport(
         config={"n_episodes": 6, "seed": 0}, guard={"dir": "g", "tau": 0.5, "k_pre": 15, "horizon": 30, "fps": 25},
         metrics={"hold": mode_metrics(unguarded, guarded, tau=0.5)}, episodes=[], runs={}, seconds=1.0,
     )  # fmt: skip
-    assert "| weak | 3 | 2 | 2 | 1 | 0 | 1 |" in report.to_markdown()
+    assert "| weak | 3 | 2 | 2 | 1 | 0 | 1 | 0.500 |" in report.to_markdown()
+    assert "| nominal | 2 | 2 | 0 | 0 | 0 | 0 | n/a |" in report.to_markdown()
     for episode in unguarded:
         episode.mode = None
     assert mode_metrics(unguarded, guarded, tau=0.5)["by_perturbation_mode"] == {}

@@ -272,6 +272,11 @@ def test_two_eval_runs_side_by_side_through_contactguard_compare(guard_and_data,
     assert [t["meets_targets"] for t in tradeoffs] == [True, False]
     assert [t["fewest_false_aborts"]["false_abort_rate"] for t in tradeoffs] == [0.0, 0.5]
     assert "| seed_b | `hold` |" in (out / "compare.md").read_text()
+    # every episode is `nominal` here: the one mode's AUC is the run's (seed_b: 3 of 4 pairs ordered)
+    assert [
+        r["closed_loop"]["hold"]["by_perturbation_mode"]["nominal"]["first_decision_auc"]
+        for r in comparison["runs"]
+    ] == [1.0, 0.75]
     for run, summary in zip(runs, comparison["runs"], strict=True):
         metrics = json.loads((run / "metrics.json").read_text())
         cv = {r["name"]: r["mean"] for r in metrics["cross_validation"]}
