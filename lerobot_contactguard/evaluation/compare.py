@@ -6,7 +6,8 @@ output), or with ``closed_loop.json`` alone (a ``contactguard-closed-loop`` outp
 demo's guard); a demo's ``closed_loop/closed_loop.json`` and its benchmark's ``simulate/report/report.json`` are
 read when present. A bootstrap difference *replicates* when its 95 % interval excludes 0 with the same sign in every
 run. For a closed loop it also reads, from the episodes of its report, what any tau would have given on the
-guard's first decisions against one set of ``OperatingTargets`` for every run (``first_decision_tradeoff``).
+guard's first decisions against one set of ``OperatingTargets`` for every run (``mode_metrics`` on its episode
+rows).
 """
 
 from __future__ import annotations
@@ -14,12 +15,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from lerobot_contactguard.evaluation.closed_loop import (
-    EpisodeResult,
-    OperatingTargets,
-    by_perturbation_mode,
-    first_decision_tradeoff,
-)
+from lerobot_contactguard.evaluation.closed_loop import EpisodeResult, OperatingTargets, mode_metrics
 
 METRICS = ("evaluate/metrics.json", "metrics.json")
 CLOSED_LOOPS = ("closed_loop/closed_loop.json", "closed_loop.json")
@@ -47,15 +43,15 @@ def read_run(run: Path, targets: OperatingTargets | None = None) -> dict:
     if closed_file is not None:
         keys = ("prevention_rate", "false_abort_rate", "success_rate_unguarded", "success_rate_guarded")
         report = json.loads(closed_file.read_text())
-        summary["closed_loop"], targets = {}, targets or OperatingTargets()
-        for mode, m in report["metrics"].items():
-            unguarded, guarded = _paired_episodes(report, mode)
-            failed, first = [not r.success for r in unguarded], [r.first_p_fail for r in guarded]
+        summary["closed_loop"] = {}
+        # each abort mode scored again from its episode rows, so an older report gets every column too
+        for mode in report["metrics"]:
+            m = mode_metrics(*_paired_episodes(report, mode), report["guard"]["tau"], targets)
             summary["closed_loop"][mode] = {
-                **{k: m.get(k) for k in keys},
+                **{k: m[k] for k in keys},
                 "first_decision_auc": m["first_decision_auc"]["auc"],
-                "tradeoff": first_decision_tradeoff(failed, first, report["guard"]["tau"], targets),
-                "by_perturbation_mode": by_perturbation_mode(unguarded, guarded),
+                "tradeoff": m["first_decision_tradeoff"],
+                "by_perturbation_mode": m["by_perturbation_mode"],
             }
     sim = run / SIM_REPORT
     if sim.is_file():
