@@ -152,11 +152,11 @@ class DemoConfig:
         forecaster: fit the world model's linear forecaster of z_{t+K} in the second stage
             (``--forecaster.fit=true``); the guard then reads its forecast instead of the rollout's last
             latent. Default True: on both benchmark seeds the rollout's z_hat_{t+K} read the outcome no better
-            than z_t, the forecast did (README, "Results of `make demo`").
+            than z_t, the forecast did (docs/results.md).
         k_pre: frames before the gripper closure at which the guard decides (``contactguard-fit --k_pre``, and
             the forecaster's anchor, ``--forecaster.k_pre``). Default 15, the paper's (0.6 s at 25 Hz): at 5 the
             closed-loop decisions separated the outcomes better on both benchmark seeds but the seed-0 guard fell
-            below Current latent on its test split (README, "Tried on 2026-12-18").
+            below Current latent on its test split (docs/results.md, "Tried on 2026-12-18").
         variants: also train the single-view and with-state world models for those two baselines (each as
             long as the main one). Default False: without them their rows say "not run".
         closed_loop_episodes: seeded episodes of the closed-loop comparison. Default 40.

@@ -35,7 +35,7 @@ class ContactGuardWMConfig(PreTrainedConfig):
             dataset order. Default None.
         view_fusion: how the V view embeddings become one latent: ``mean`` (averaged, then projected to D:
             the paper) or ``concat`` (side by side, then projected to D: the view where the contact is
-            visible keeps its own features; the CPU config uses it, see the README's "Why the views are
+            visible keeps its own features; the CPU config uses it, see docs/results.md, "Why the views are
             concatenated"). Default ``mean``.
         use_state: feed ``observation.state`` into the predictor and predict the next state. Default False.
         state_loss_weight: weight of the next-state MSE when ``use_state`` (unitless). Default 1.0.
