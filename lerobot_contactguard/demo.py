@@ -152,7 +152,7 @@ class DemoConfig:
         forecaster: fit the world model's linear forecaster of z_{t+K} in the second stage
             (``--forecaster.fit=true``); the guard then reads its forecast instead of the rollout's last
             latent. Default True: on both benchmark seeds the rollout's z_hat_{t+K} read the outcome no better
-            than z_t, the forecast did (docs/results.md).
+            than z_t, the forecast did (docs/results.md, "Where the rollout loses the outcome").
         k_pre: frames before the gripper closure at which the guard decides (``contactguard-fit --k_pre``, and
             the forecaster's anchor, ``--forecaster.k_pre``). Default 15, the paper's (0.6 s at 25 Hz): at 5 the
             closed-loop decisions separated the outcomes better on both benchmark seeds but the seed-0 guard fell

@@ -2,12 +2,12 @@
 
 The autoregressive predictor, trained by next-latent regression, learns what dominates that loss: where the
 arm goes. On the benchmark it learns none of what decides a grasp (its rollout reads the outcome no better than
-z_t at any step k, docs/results.md "Where the rollout loses the outcome"). This forecaster is fit in closed form on the
-same unlabelled latents (no grasp labels), on windows anchored where the guard reads the world model: k_pre
-frames before each gripper closure the trigger finds. Its input summarises the chunk by two per-dimension
-statistics: ``s`` = mean |a_{k+1} - a_k| (how far and how unevenly the plan moves each joint, sign discarded)
-and ``m`` = mean a_k (where it goes). A world model that carries one (``forecast_horizon`` = K > 0) gives the
-guard this forecast as its z_hat_{t+K}; its autoregressive rollout stays for the diagnostics.
+z_t at any step k, docs/results.md "Where the rollout loses the outcome"). This forecaster is fit in closed
+form on the same unlabelled latents (no grasp labels), on windows anchored where the guard reads the world
+model: k_pre frames before each gripper closure the trigger finds. Its input summarises the chunk by two
+per-dimension statistics: ``s`` = mean |a_{k+1} - a_k| (how far and how unevenly the plan moves each joint,
+sign discarded) and ``m`` = mean a_k (where it goes). A world model that carries one (``forecast_horizon`` =
+K > 0) gives the guard this forecast as its z_hat_{t+K}; its autoregressive rollout stays for the diagnostics.
 
 ``fit_forecaster`` picks the ridge strength by the K-step error on held-out episodes (grouped folds) and
 refits on every window. Both summary blocks are divided by their root mean square over the fitting windows
