@@ -22,7 +22,8 @@ model and a fitted probe (per-tick encode of the newest frame, per-decision roll
 ``guard_horizon``), for every pair in ``guard_paths``, then ``guard_ticks`` ticks paced at ``guard_hz``
 (observe + a scored check each tick) with the fraction that fit in one period.
 Simulator: ``sim.benchmark.measure_generation_throughput`` (frames/s end to end). Threshold rows:
-``bench_threshold`` (synthetic scores with a known best tau; no timing).
+``bench_threshold`` (synthetic scores with a known best tau; no timing). Forecaster rows: ``bench_forecaster``
+(each forecaster form on finished demos' training and validation attempts; no timing).
 """
 
 import logging
@@ -75,7 +76,8 @@ class BenchConfig:
     repeats: timed calls per latency row (the median is reported). Default 20.
     threads: torch intra-op threads (None: torch's default). Default None.
     seed: torch seed. Default 0.
-    only: benchmarks to run, by name (train, rollout, guard, sim, agreement, threshold); None runs all.
+    only: benchmarks to run, by name (train, rollout, guard, sim, agreement, threshold, forecaster); None
+        runs all.
         Default None.
     rollout_config: lerobot-train JSON config whose policy the rollout and guard rows use. Default the
         paper's.
@@ -102,6 +104,11 @@ class BenchConfig:
     threshold_val_sizes: validation attempts per drawn split. Default 40 (the demo's), 80.
     threshold_failure_fraction: failures among them (fraction). Default 0.4.
     threshold_resamples: resamples of the bagged rule (``ProbeConfig.tau_resamples``). Default 300.
+    forecaster_runs: contactguard-demo output folders whose forecaster forms are compared on their training
+        and validation attempts (``evaluation/forecaster_study.py``); none skips. Default none.
+    forecaster_gamma_scales: gamma scales of the kernel forecaster's rows (1 = the median heuristic).
+        Default 0.25, 0.5, 1, 2, 4.
+    forecaster_landmarks: landmarks of the kernel forecaster's rows. Default 1024 (the fit's default).
     """
 
     output: Path = Path("outputs/bench/world_model.json")
@@ -152,6 +159,9 @@ class BenchConfig:
     threshold_val_sizes: list[int] = field(default_factory=lambda: [40, 80])
     threshold_failure_fraction: float = 0.4
     threshold_resamples: int = 300
+    forecaster_runs: list[Path] = field(default_factory=list)
+    forecaster_gamma_scales: list[float] = field(default_factory=lambda: [0.25, 0.5, 1.0, 2.0, 4.0])
+    forecaster_landmarks: int = 1024
 
     def __post_init__(self) -> None:
         for name in (
@@ -168,6 +178,7 @@ class BenchConfig:
             "sim_image_size",
             "threshold_draws",
             "threshold_resamples",
+            "forecaster_landmarks",
         ):
             if getattr(self, name) < 1:
                 raise ValueError(f"`{name}` must be >= 1, got {getattr(self, name)}.")
@@ -200,6 +211,8 @@ class BenchConfig:
                 f"`threshold_val_sizes` {self.threshold_val_sizes} must each give >= 2 attempts of both classes "
                 f"at failure fraction {self.threshold_failure_fraction}."
             )
+        if any(g <= 0 for g in self.forecaster_gamma_scales):
+            raise ValueError(f"`forecaster_gamma_scales` must be > 0, got {self.forecaster_gamma_scales}.")
         if self.guard_k_pre < 0:
             raise ValueError(f"`guard_k_pre` must be >= 0, got {self.guard_k_pre}.")
         if self.only is not None:
@@ -578,6 +591,24 @@ def bench_threshold(cfg: BenchConfig) -> list[dict]:
     return rows
 
 
+def bench_forecaster(cfg: BenchConfig) -> list[dict]:
+    """The forecaster forms of each of ``forecaster_runs`` judged on its training and validation attempts
+    (``forecaster_study.study_forecasters``, no timing); nothing without runs."""
+    if not cfg.forecaster_runs:
+        logger.info("forecaster: skipped (pass --forecaster_runs='[outputs/demo,...]')")
+        return []
+    from lerobot_contactguard.evaluation.cross_validation import CVConfig
+    from lerobot_contactguard.evaluation.forecaster_study import study_forecasters
+
+    rows = []
+    for run in cfg.forecaster_runs:
+        for row in study_forecasters(run, cfg.forecaster_gamma_scales, cfg.forecaster_landmarks, CVConfig()):
+            attempts = row.pop("attempts")
+            row = {k: _sig(v, 4) if isinstance(v, float) else v for k, v in row.items()}
+            rows.append({"benchmark": "forecaster", "run": str(run), **row, **attempts})
+    return rows
+
+
 BENCHMARKS: list[Callable[[BenchConfig], list[dict]]] = [
     bench_training,
     bench_rollout,
@@ -585,6 +616,7 @@ BENCHMARKS: list[Callable[[BenchConfig], list[dict]]] = [
     bench_sim,
     bench_agreement,
     bench_threshold,
+    bench_forecaster,
 ]
 BENCHMARK_NAMES = [bench.__name__.removeprefix("bench_") for bench in BENCHMARKS]
 BENCHMARK_NAMES[0] = "train"  # bench_training

@@ -149,7 +149,7 @@ class DemoConfig:
             and rose after it on both benchmark seeds (seed 0: 0.497 -> 0.651 at step 100; seed 4242: 0.336
             -> 0.343; 2026-12-16, in the report of that step), and the warm-up (100 steps) makes the first 50
             steps the same in both budgets; the kept weights are those of the lowest held-out error.
-        forecaster: fit the world model's linear forecaster of z_{t+K} in the second stage
+        forecaster: fit the world model's (linear) forecaster of z_{t+K} in the second stage
             (``--forecaster.fit=true``); the guard then reads its forecast instead of the rollout's last
             latent. Default True: on both benchmark seeds the rollout's z_hat_{t+K} read the outcome no better
             than z_t, the forecast did (docs/results.md, "Where the rollout loses the outcome").
@@ -270,6 +270,7 @@ def build_steps(cfg: DemoConfig) -> list[Step]:
             "--trigger.preset=aloha_sim",
         ]
     splits = {f"--{s}.root={data / f'probe_{s}'}" for s in ("train", "val")}
+    cross_fit = [f"--cross_fit={world_model}"] if cfg.forecaster else []  # its CV scores unseen episodes
     variants = []
     if cfg.variants:
         variants = [
@@ -349,6 +350,7 @@ def build_steps(cfg: DemoConfig) -> list[Step]:
                 f"--val=[{data / 'probe_val'}]",
                 "--labels.source=sim",
                 *variants,
+                *cross_fit,
                 f"--output_dir={out}",
             ],
         ),

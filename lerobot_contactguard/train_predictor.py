@@ -3,7 +3,7 @@
 ``run(cfg)`` loads a trained ``contactguard_wm``, encodes every frame of the given unlabelled LeRobot datasets
 once with its frozen encoder (cached under ``<output_dir>/latents/``), trains the action embedder and predictor
 on open-loop K-step windows (``world_model/latent_training.py``), keeps the step with the lowest held-out error
-at step K, optionally fits the linear forecaster of z_{t+K} on windows anchored before the gripper closures
+at step K, optionally fits the forecaster of z_{t+K} on windows anchored before the gripper closures
 (``--forecaster.fit=true``, ``world_model/forecaster.py``; the guard then reads it), and writes an ordinary ``contactguard_wm`` directory (config.json, model.safetensors, processors)
 that ``load_world_model``, ``contactguard-fit`` and the guard load unchanged. An interrupted run resumes from
 ``training_state.pt`` with ``resume=true``.
@@ -28,6 +28,7 @@ from pathlib import Path
 import torch
 from lerobot.datasets.lerobot_dataset import LeRobotDataset
 from safetensors.torch import load_file, save_file
+from torch import Tensor
 from tqdm.auto import tqdm
 
 from lerobot_contactguard.attempts.extract import episode_columns
@@ -88,7 +89,7 @@ class TrainPredictorConfig:
         output_dir: where the trained world model and its records go; must not exist or be empty unless
             ``resume``. Required.
         training: the schedule and objective (``--training.steps=...``).
-        forecaster: the linear forecaster of z_{t+K} (``--forecaster.fit=true`` fits it; ``--forecaster.k_pre``
+        forecaster: the forecaster of z_{t+K} (``--forecaster.fit=true`` fits it; ``--forecaster.k_pre``
             must be the guard's k_pre). Default: not fit.
         trigger: the gripper trigger that finds the closures the forecaster's windows are anchored at
             (``--trigger.preset=...``, as for contactguard-fit); used only with ``--forecaster.fit=true``.
@@ -154,8 +155,11 @@ class TrainPredictorConfig:
         }
 
 
-def cached_latents(world_model, root: Path, cache_file: Path, cfg: TrainPredictorConfig) -> EpisodeLatents:
-    """The frame latents of ``root``: read from ``cache_file`` if this world model wrote it, else encoded."""
+def cached_latents(
+    world_model, root: Path, cache_file: Path, batch_size: int = 64, num_workers: int = 2
+) -> EpisodeLatents:
+    """The frame latents of ``root``: read from ``cache_file`` if this world model wrote it, else encoded
+    (``batch_size`` frames per encoder call, ``num_workers`` decoding processes) and written there."""
     fingerprint = world_model.fingerprint()
     meta = cache_file.with_suffix(".json")
     if (
@@ -168,7 +172,7 @@ def cached_latents(world_model, root: Path, cache_file: Path, cfg: TrainPredicto
         return EpisodeLatents(tensors["latents"], tensors["actions"], tensors["episode"])
     dataset = LeRobotDataset(f"local/{root.name}", root=root)
     check_dataset_actions(dataset, world_model.config.action_feature_names or [])
-    cache = encode_episodes(world_model, dataset, cfg.encode_batch_size, cfg.num_workers)
+    cache = encode_episodes(world_model, dataset, batch_size, num_workers)
     cache_file.parent.mkdir(parents=True, exist_ok=True)
     save_file(asdict(cache), str(cache_file))
     cache_file.with_suffix(".json").write_text(json.dumps({"fingerprint": fingerprint, "root": str(root)}))
@@ -191,7 +195,13 @@ def run(cfg: TrainPredictorConfig) -> dict:
     trigger = cfg.trigger.build(world_model.config.action_feature_names or []) if cfg.forecaster.fit else None
     source_fingerprint = world_model.fingerprint()
     caches = [
-        cached_latents(world_model, root, out / LATENTS_DIR / f"{i}_{root.name}.safetensors", cfg)
+        cached_latents(
+            world_model,
+            root,
+            out / LATENTS_DIR / f"{i}_{root.name}.safetensors",
+            cfg.encode_batch_size,
+            cfg.num_workers,
+        )
         for i, root in enumerate(cfg.datasets)
     ]
     cache = EpisodeLatents.concat(caches)
@@ -219,7 +229,7 @@ def run(cfg: TrainPredictorConfig) -> dict:
         )
     forecaster = None
     if trigger is not None:
-        world_model = with_forecaster(world_model, t.horizon)
+        world_model = with_forecaster(world_model, t.horizon, cfg.forecaster.landmarks)
         forecaster = fit_and_compare(world_model, cfg, trigger, caches, val_ids)
     summary = {
         **cfg.identity(),
@@ -242,9 +252,22 @@ def run(cfg: TrainPredictorConfig) -> dict:
     return summary
 
 
-def with_forecaster(world_model, horizon: int):
-    """A copy of ``world_model`` (every weight kept) that carries an unfitted forecaster of z_{t+horizon}."""
-    config = dataclasses.replace(world_model.config, forecast_horizon=horizon)
+def read_summary(output_dir: Path, needed_by: str) -> dict:
+    """The ``train_predictor.json`` of a contactguard-train-predictor output folder; a missing one is an error
+    that names ``needed_by`` (the flag or command that needs it)."""
+    path = Path(output_dir) / SUMMARY_FILE
+    if not path.is_file():
+        raise FileNotFoundError(
+            f"{needed_by}: {output_dir} has no {SUMMARY_FILE}; pass the output folder of a finished "
+            "contactguard-train-predictor run."
+        )
+    return json.loads(path.read_text())
+
+
+def with_forecaster(world_model, horizon: int, landmarks: int = 0):
+    """A copy of ``world_model`` (every weight kept) that carries an unfitted forecaster of z_{t+horizon}:
+    the kernel forecaster on ``landmarks`` windows, or the linear one (0)."""
+    config = dataclasses.replace(world_model.config, forecast_horizon=horizon, forecast_landmarks=landmarks)
     model = type(world_model)(config, dataset_stats=world_model.normalization_stats())
     missing, unexpected = model.load_state_dict(world_model.state_dict(), strict=False)
     if unexpected or not all(k.startswith("forecaster.") for k in missing):
@@ -260,23 +283,41 @@ def closure_frames(root: Path, trigger: GripperTrigger) -> dict[int, list[int]]:
     return {ep: trigger.closures(col["action"]) for ep, col in columns.items()}
 
 
+def anchored_windows(
+    world_model,
+    roots: list[Path],
+    caches: list[EpisodeLatents],
+    trigger: GripperTrigger,
+    f: ForecasterConfig,
+    horizon: int,
+) -> tuple[EpisodeLatents, Tensor]:
+    """The datasets' caches as one, and its rows anchored k_pre +- jitter frames before every closure
+    ``trigger`` finds in the dataset at each root (``anchor_rows``): the forecaster's fitting windows."""
+    c = int(world_model.config.n_context)
+    rows, offset = [], 0
+    for root, part in zip(roots, caches, strict=True):
+        closures = closure_frames(root, trigger)
+        rows.append(anchor_rows(part.episode, closures, f.k_pre, f.jitter, c, horizon) + offset)
+        offset += len(part)
+    return EpisodeLatents.concat(caches), torch.cat(rows)
+
+
 def fit_and_compare(
     world_model, cfg: TrainPredictorConfig, trigger: GripperTrigger, caches: list[EpisodeLatents], val_ids
 ) -> dict:
     """Fit ``world_model.forecaster`` on every dataset's anchored windows; its record, with the K-step MSE of
     forecast, rollout and z_t on the held-out episodes' windows (a forecaster fit without them)."""
     f, horizon = cfg.forecaster, world_model.forecaster.horizon
-    c = int(world_model.config.n_context)
-    rows, offset = [], 0
-    for root, part in zip(cfg.datasets, caches, strict=True):
-        closures = closure_frames(root, trigger)
-        rows.append(anchor_rows(part.episode, closures, f.k_pre, f.jitter, c, horizon) + offset)
-        offset += len(part)
-    cache, rows = EpisodeLatents.concat(caches), torch.cat(rows)
+    cache, rows = anchored_windows(world_model, cfg.datasets, caches, trigger, f, horizon)
     held = torch.isin(cache.episode[rows], val_ids)
     logger.info("forecaster: %d anchored windows (%d in held-out episodes)", len(rows), int(held.sum()))
     record = fit_forecaster(world_model.forecaster, cache, rows, f)
-    check = LatentForecaster(int(world_model.config.latent_dim), world_model.action_dim, horizon)
+    check = LatentForecaster(
+        int(world_model.config.latent_dim),
+        world_model.action_dim,
+        horizon,
+        world_model.forecaster.n_landmarks,
+    )
     fit_forecaster(check, cache, rows[~held], dataclasses.replace(f, alphas=[record["alpha"]]))
     record["held_out"] = {
         "windows": int(held.sum()),
@@ -358,13 +399,19 @@ def _forecaster_lines(record: dict | None, k: int) -> list[str]:
     """The report's forecaster section (nothing when it was not fit)."""
     if record is None:
         return []
-    held = record["held_out"]
+    held, kernel = record["held_out"], record.get("kernel")
+    form = (
+        f"kernel ridge regression, RBF kernel on {kernel['landmarks']} landmark windows (gamma "
+        f"{kernel['gamma']:.4g}: {kernel['gamma_scale']:g} over the windows' median squared distance)"
+        if kernel
+        else "linear ridge regression"
+    )
     return [
-        "## Linear forecaster (the guard's z_hat_{t+K})",
+        f"## {'Kernel' if kernel else 'Linear'} forecaster (the guard's z_hat_{{t+K}})",
         "",
-        f"Fit on {record['windows']} windows of {record['episodes']} episodes anchored k_pre +- jitter frames "
-        f"before the gripper closures; ridge strength {record['alpha']:g} chosen by episode-grouped folds "
-        f"(z_t's MSE at k={k} on the same windows: {record['persistence_mse']:.4f}).",
+        f"A {form}, fit on {record['windows']} windows of {record['episodes']} episodes anchored k_pre +- "
+        f"jitter frames before the gripper closures; ridge strength {record['alpha']:g} chosen by "
+        f"episode-grouped folds (z_t's MSE at k={k} on the same windows: {record['persistence_mse']:.4f}).",
         "",
         "| ridge strength | held-out-fold MSE at k=K |",
         "|---|---|",

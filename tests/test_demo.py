@@ -77,6 +77,10 @@ def test_the_pipeline_runs_installed_commands_in_order(tmp_path):
     assert "--k_pre=5" in next(s for s in later if s.name == "fit").command(tmp_path / "fit")
     plain = build_steps(DemoConfig(output_dir=tmp_path, forecaster=False))
     assert "--forecaster.fit=true" not in plain[2].command(tmp_path / "train_predictor")
+    evaluate = next(s for s in build_steps(DemoConfig(output_dir=tmp_path)) if s.name == "evaluate")
+    assert f"--cross_fit={tmp_path / 'train_predictor'}" in evaluate.command(tmp_path / "evaluate")
+    plain_eval = next(s for s in plain if s.name == "evaluate").command(tmp_path / "evaluate")
+    assert not any(a.startswith("--cross_fit") for a in plain_eval)
     without = [s.name for s in build_steps(DemoConfig(output_dir=tmp_path))]
     assert "train_single_view" not in without and "train_with_state" not in without
 

@@ -171,10 +171,12 @@ def test_the_forecaster_is_fit_before_closures_and_the_fitted_guard_reads_it(tmp
     assert record["windows"] == 5 * 2 * 5 and record["episodes"] == 5  # 2 closures x anchors 5 +- 2 before
     held = record["held_out"]
     assert held["windows"] == 10 and held["forecast"] < held["persistence"]
+    assert record["kernel"] is None  # the default: the linear forecaster
     assert "## Linear forecaster" in (out / "report.md").read_text()
 
     world_model = load_world_model(out)  # strict: the forecaster's buffers are part of the checkpoint
     assert world_model.config.forecast_horizon == 10 and bool(world_model.forecaster.fitted)
+    assert world_model.config.forecast_landmarks == 0 and world_model.forecaster.weight.abs().sum() > 0
     guard = fit_guard(
         FitConfig(
             world_model=out,

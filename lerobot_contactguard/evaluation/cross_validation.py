@@ -69,11 +69,15 @@ def out_of_fold_scores(
     groups: np.ndarray,
     cfg: CVConfig,
     desc: str = "cv",
+    x_score: np.ndarray | None = None,
 ) -> np.ndarray:
     """Out-of-fold failure scores (S, N): row s holds each attempt's score from the fold that held it out.
 
     x: (N, F) features, y: (N,) labels (1 = failure), groups: (N,) episode ids (used if group_by_episode).
+    x_score: (N, F) the features the held-out attempts are scored on, where they differ from those the
+    scorer is fit on (the guard's cross-fitted forecasts, ``evaluation/cross_fit.py``); None: ``x``.
     """
+    x_score = x if x_score is None else x_score
     y = check_binary_labels(y, f"{desc}: cross-validation pool")
     if np.bincount(y).min() < cfg.n_folds:
         raise ValueError(
@@ -87,7 +91,7 @@ def out_of_fold_scores(
     ]
     for s, _seed, (train_idx, test_idx) in tqdm(jobs, desc=desc, leave=False):
         scorer = make_scorer().fit(x[train_idx], y[train_idx])
-        oof[s, test_idx] = scorer.predict_proba(x[test_idx])
+        oof[s, test_idx] = scorer.predict_proba(x_score[test_idx])
     return oof
 
 

@@ -25,9 +25,12 @@ def concat_features(parts: list[AttemptFeatures]) -> AttemptFeatures:
     """One AttemptFeatures over several datasets; episode indices are offset so that they stay distinct."""
     if len(parts) == 1:
         return parts[0]
-    offset, shifted = 0, []
+    offset, shifted, records = 0, [], []
     for part in parts:
         shifted.append(dataclasses.replace(part, episode_index=part.episode_index + offset))
+        records.append(
+            {"root": part.metadata.get("dataset_root"), "attempts": len(part), "episode_offset": offset}
+        )
         offset += int(part.episode_index.max()) + 1
     optional = OPTIONAL_FIELDS
     arrays = {
@@ -38,7 +41,11 @@ def concat_features(parts: list[AttemptFeatures]) -> AttemptFeatures:
     for name in optional:
         present = [getattr(p, name) is not None for p in parts]
         arrays[name] = np.concatenate([getattr(p, name) for p in parts]) if all(present) else None
-    metadata = {**parts[0].metadata, "dataset_roots": [p.metadata.get("dataset_root") for p in parts]}
+    metadata = {
+        **parts[0].metadata,
+        "dataset_roots": [p.metadata.get("dataset_root") for p in parts],
+        "dataset_parts": records,  # evaluation.cross_fit.dataset_parts reads them
+    }
     return AttemptFeatures(**arrays, metadata=metadata)
 
 

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import logging
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 import torch
@@ -28,6 +29,7 @@ from lerobot_contactguard.evaluation.baselines import (
     refit_guard_method,
     world_model_method,
 )
+from lerobot_contactguard.evaluation.cross_fit import CrossFitter
 from lerobot_contactguard.evaluation.cross_validation import (
     CVConfig,
     out_of_fold_scores,
@@ -68,6 +70,10 @@ class EvaluationConfig:
     """Corrupted-chunk ablations and the counterfactual swap."""
     cv: CVConfig = field(default_factory=CVConfig)
     """The seeds x folds protocol and the paired bootstrap."""
+    cross_fit: Path | None = None
+    """The contactguard-train-predictor output the guard's world model (with a forecaster) was written to: the
+    guard's CV row then scores each pooled attempt on the forecast of a refit that left its episode out
+    (``evaluation/cross_fit.py``); None scores the deployed forecaster's, which saw the non-test episodes."""
 
 
 @dataclass(frozen=True)
@@ -221,16 +227,22 @@ def outcome_direction_on_rollout(world_model, probe: FailureProbe, splits: Split
 
 
 def cross_validate(
-    methods: dict[str, Method], splits: Splits, cfg: CVConfig
+    methods: dict[str, Method],
+    splits: Splits,
+    cfg: CVConfig,
+    score_features: dict[str, np.ndarray] | None = None,
 ) -> tuple[list[CVRow], dict[str, object], dict[str, dict[str, dict]]]:
     """Seeds x folds over the pool of every present split; bootstrap of each method minus the reference;
-    the AUC within each cause when every split records causes."""
+    the AUC within each cause when every split records causes. ``score_features``: method -> pooled (N, F)
+    features its held-out attempts are scored on instead of those it is fit on."""
     present = splits.present()
     y, groups = splits.pooled_labels(), splits.pooled_groups()  # (N,), (N,)
-    oof = {}
+    oof, score_features = {}, score_features or {}
     for name in [n for n in cfg.methods if n in methods]:
         x = np.concatenate([methods[name].features(f, None) for f in present.values()])
-        oof[name] = out_of_fold_scores(methods[name].make_scorer, x, y, groups, cfg, desc=f"cv {name}")
+        oof[name] = out_of_fold_scores(
+            methods[name].make_scorer, x, y, groups, cfg, desc=f"cv {name}", x_score=score_features.get(name)
+        )
     rows = [CVRow(name, per_seed_auc(y, scores).tolist()) for name, scores in oof.items()]
     per_cause = {}
     if all(f.cause is not None for f in present.values()):
@@ -311,8 +323,10 @@ def cross_validate_pool(
     splits: Splits,
     cfg: CVConfig,
     probe_config: ProbeConfig,
+    cross_fit: Path | None = None,
 ) -> None:
-    """Fill res.cv and res.bootstrap, or note why the pool is too small for the folds."""
+    """Fill res.cv and res.bootstrap, or note why the pool is too small for the folds; with ``cross_fit``, the
+    guard's row scores cross-fitted forecasts (``EvaluationConfig.cross_fit``)."""
     counts = np.bincount(splits.pooled_labels(), minlength=2)
     if counts.min() < cfg.n_folds:
         res.notes.append(
@@ -321,7 +335,19 @@ def cross_validate_pool(
         )
         return
     trainable = {**ran, GUARD: refit_guard_method(world_model, probe_config)}
-    res.cv, res.bootstrap, res.cv_per_cause = cross_validate(trainable, splits, cfg)
+    score_features = None
+    if cross_fit is not None:
+        fitter = CrossFitter.from_stage2(world_model, cross_fit)
+        present = list(splits.present().values())
+        score_features = {GUARD: np.concatenate([fitter.forecasts(f) for f in present])}
+        res.cv_cross_fitted = sum(fitter.attempts_cross_fitted(f) for f in present)
+        res.notes.append(
+            f"The guard's CV row scores each of the {res.cv_cross_fitted} pooled attempts whose episodes the "
+            f"forecaster was fit on by a refit of it without its episode's fold ({fitter.folds} folds; its "
+            "probe is fit, as contactguard-fit fits it, on the deployed forecaster's): what it forecasts for an "
+            "episode it never saw."
+        )
+    res.cv, res.bootstrap, res.cv_per_cause = cross_validate(trainable, splits, cfg, score_features)
     if cfg.readout_every:
         scorer = trainable[GUARD].make_scorer
         res.readout = readout_along_horizon(world_model, scorer, splits, cfg, cfg.readout_every)
@@ -370,6 +396,6 @@ def evaluate_guard(
             " and ".join(res.memorised),
         )
     if cfg.cv.enabled:
-        cross_validate_pool(res, ran, world_model, splits, cfg.cv, probe.config)
+        cross_validate_pool(res, ran, world_model, splits, cfg.cv, probe.config, cfg.cross_fit)
     logger.info("guard test AUC %.3f", res.find(GUARD).metrics.auc)
     return res

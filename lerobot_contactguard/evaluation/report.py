@@ -61,6 +61,9 @@ class EvaluationResults:
     cv_per_cause: dict[str, dict[str, dict]] = field(default_factory=dict)
     """Method name -> cause -> {auc, attempts, failures}: the cross-validated AUC within each cause the labels
     record (``metrics.auc_within_groups`` of the out-of-fold scores); empty without causes."""
+    cv_cross_fitted: int | None = None
+    """Pooled attempts whose guard CV score is a cross-fitted forecast (``evaluation/cross_fit.py``); None:
+    the CV scored the deployed forecaster's (or rollout's) z_hat_{t+K}."""
     rollout_error: dict[str, list[float]] | None = None
     """Per rollout step on the test attempts: MSE of the rollout and of z_t to the real latents, the cosine of
     the predicted to the real change (``rollout_step_errors``); None without the future frames."""
@@ -74,7 +77,7 @@ class EvaluationResults:
     (``auc_on_rollout``) and on the real z_{t+K} (``auc_on_real_future``); None without future latents."""
     guard_feature: str = "rollout"
     """What the guard's z_hat_{t+K} is: ``rollout`` (the world model's K-step rollout, the paper) or
-    ``forecast`` (its linear forecaster, ``world_model/forecaster.py``)."""
+    ``forecast`` (its forecaster, ``world_model/forecaster.py``)."""
     readout: ReadoutCurve | None = None
     """Cross-validated AUC of the guard's probe on the real z_{t+k} and on the rollout's z_hat_{t+k} per step
     (``readout.readout_along_horizon``); None without future latents or cross-validation."""
@@ -119,6 +122,7 @@ def results_to_dict(res: EvaluationResults) -> dict:
             for name, kinds in res.per_kind.items()
         },
         "cv_auc_within_cause": res.cv_per_cause,
+        "cv_cross_fitted_attempts": res.cv_cross_fitted,
         "rollout_error": res.rollout_error,
         "guard_latent_error_by_split": res.guard_latent_by_split,
         "memorised_splits": res.memorised,
@@ -254,7 +258,7 @@ def rollout_error_section(res: EvaluationResults) -> list[str]:
         test = res.guard_latent_by_split["test"]
         lines += [
             "",
-            f"The guard does not read this rollout: its z_hat_{{t+{horizon}}} is the world model's linear forecaster's, "
+            f"The guard does not read this rollout: its z_hat_{{t+{horizon}}} is the world model's forecaster's, "
             f"whose MSE at k = {horizon} on the same attempts is **{test['guard_latent_mse_at_k']:.4f}** (rollout "
             f"{err['rollout'][-1]:.4f}, z_t {test['persistence_mse_at_k']:.4f}). The rows below are about the "
             "guard's z_hat_{t+K}.",

@@ -329,5 +329,6 @@ def _world_model_summary(world_model: ContactGuardWMPolicy) -> dict[str, Any]:
         "depth",
         "use_state",
         "forecast_horizon",
+        "forecast_landmarks",
     )
     return {name: getattr(config, name) for name in names}

@@ -62,6 +62,10 @@ class EvalConfig:
     baselines: BaselineConfig = field(default_factory=BaselineConfig)
     ablations: AblationConfig = field(default_factory=AblationConfig)
     cv: CVConfig = field(default_factory=CVConfig)
+    cross_fit: Path | None = None
+    """The contactguard-train-predictor output folder the guard's world model was written to (with
+    --forecaster.fit=true): the guard's CV row then scores every pooled attempt of an episode the forecaster
+    was fit on by a refit that left the episode out; None scores the deployed forecaster's forecasts."""
 
     def __post_init__(self) -> None:
         if not self.test:
@@ -86,7 +90,7 @@ class EvalConfig:
             if self.threshold is None
             else ThresholdConfig(self.threshold, self.target_far, self.tau_resamples)
         )
-        return EvaluationConfig(threshold, self.baselines, self.ablations, self.cv)
+        return EvaluationConfig(threshold, self.baselines, self.ablations, self.cv, self.cross_fit)
 
 
 def run(cfg: EvalConfig) -> EvaluationResults:

@@ -49,10 +49,13 @@ class ContactGuardWMConfig(PreTrainedConfig):
         open_loop_training: predict the L targets of a sample autoregressively from its C real latents, each
             prediction fed back into the window as in a rollout, instead of teacher-forced from real
             latents (the paper); trains the model on its own compounding errors. Default False.
-        forecast_horizon: K of the model's linear forecaster of z_{t+K} (``world_model/forecaster.py``), or 0
-            for none (the paper). Set by ``contactguard-train-predictor --forecaster.fit=true``, which fits it
-            on the unlabelled latents; the guard then reads the forecast as its z_hat_{t+K} instead of the
+        forecast_horizon: K of the model's forecaster of z_{t+K} (``world_model/forecaster.py``), or 0 for
+            none (the paper). Set by ``contactguard-train-predictor --forecaster.fit=true``, which fits it on
+            the unlabelled latents; the guard then reads the forecast as its z_hat_{t+K} instead of the
             rollout's last latent. ``lerobot-train`` never trains it (frames). Default 0.
+        forecast_landmarks: R, landmark windows of that forecaster's kernel ridge regression, or 0 for its
+            linear form (what every model saved before 2026-12-19 has). Set with ``forecast_horizon``
+            (``contactguard-train-predictor --forecaster.landmarks``). Default 0.
         sigreg_weight: lambda, weight of SIGReg in the loss (unitless). Default 0.09.
         sigreg_directions: M, random unit directions per SIGReg call. Default 512.
         sigreg_knots: trapezoid knots over t in [0, sigreg_t_max]. Default 17.
@@ -89,6 +92,7 @@ class ContactGuardWMConfig(PreTrainedConfig):
     residual: bool = False
     open_loop_training: bool = False
     forecast_horizon: int = 0
+    forecast_landmarks: int = 0
 
     sigreg_weight: float = 0.09
     sigreg_directions: int = 512
@@ -135,6 +139,11 @@ class ContactGuardWMConfig(PreTrainedConfig):
         if not isinstance(self.forecast_horizon, int) or self.forecast_horizon < 0:
             raise ValueError(
                 f"`forecast_horizon` must be an integer >= 0 (0: no forecaster), got {self.forecast_horizon!r}."
+            )
+        if not isinstance(self.forecast_landmarks, int) or self.forecast_landmarks < 0:
+            raise ValueError(
+                "`forecast_landmarks` must be an integer >= 0 (0: the linear forecaster), got "
+                f"{self.forecast_landmarks!r}."
             )
         if self.sigreg_knots < 2:
             raise ValueError(f"`sigreg_knots` must be >= 2 (trapezoid rule), got {self.sigreg_knots}.")

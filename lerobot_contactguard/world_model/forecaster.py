@@ -1,4 +1,4 @@
-"""A linear K-step forecaster of the latent: z_hat_{t+K} = W [z_t, s(chunk), m(chunk)] + b.
+"""A K-step forecaster of the latent: z_hat_{t+K} = f([z_t, s(chunk), m(chunk)]), fit without labels.
 
 The autoregressive predictor, trained by next-latent regression, learns what dominates that loss: where the
 arm goes. On the benchmark it learns none of what decides a grasp (its rollout reads the outcome no better than
@@ -9,12 +9,21 @@ per-dimension statistics: ``s`` = mean |a_{k+1} - a_k| (how far and how unevenly
 sign discarded) and ``m`` = mean a_k (where it goes). A world model that carries one (``forecast_horizon`` =
 K > 0) gives the guard this forecast as its z_hat_{t+K}; its autoregressive rollout stays for the diagnostics.
 
+Two forms, set by the world model's ``forecast_landmarks`` (R):
+- R = 0, the default: the linear map W x + b of the block-scaled input x.
+- R > 0: kernel ridge regression with a Gaussian (RBF) kernel on R landmark windows (Nystroem's approximation,
+  scikit-learn's), z_hat = sum_r c_r exp(-gamma |u - l_r|^2) + b on the standardised input u, with gamma =
+  ``gamma_scale`` / the median squared distance between standardised windows (the median heuristic). It can
+  represent what a linear map cannot (a miss to either side fails alike), and it reproduces the futures of the
+  episodes it was fit on far better than those of new ones: the guard's probe, fit on those, then reads new
+  episodes worse (docs/results.md, "Tried on 2026-12-19"; ``contactguard-bench --only='[forecaster]'``).
+
 ``fit_forecaster`` picks the ridge strength by the K-step error on held-out episodes (grouped folds) and
 refits on every window. Both summary blocks are divided by their root mean square over the fitting windows
-(one scale per block, kept in ``feature_scale``), so one ridge strength suits them and the latent alike. A
-linear map extrapolates without bound, so each summary value is clamped to the range it had over the fitting
-windows (``summary_low`` .. ``summary_high``): a plan unlike any it was fit on gets the forecast of the nearest
-fitted one, and ``outside_range`` counts the values clamped (the guard writes it into the decision's reason).
+(one scale per block, kept in ``feature_scale``). A linear map extrapolates without bound, so each summary value
+is clamped to the range it had over the fitting windows (``summary_low`` .. ``summary_high``): a plan unlike any
+it was fit on gets the forecast of the nearest fitted one, and ``outside_range`` counts the values clamped (the
+guard writes it into the decision's reason).
 """
 
 from __future__ import annotations
@@ -23,14 +32,18 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import torch
+from sklearn.kernel_approximation import Nystroem
 from sklearn.linear_model import Ridge
 from sklearn.model_selection import GroupKFold
+from sklearn.preprocessing import StandardScaler
 from torch import Tensor, nn
 
 from lerobot_contactguard.world_model.latent_training import EpisodeLatents, WindowSampler
 
 OUTSIDE_MARGIN = 0.05
 """A chunk summary value counts as outside the forecaster's fitted range beyond this fraction of its width."""
+MEDIAN_SAMPLE = 1000
+"""Windows (a fixed-seed subset) whose pairwise distances give the kernel's median heuristic."""
 
 
 def chunk_summary(actions: Tensor) -> Tensor:
@@ -44,15 +57,23 @@ def chunk_summary(actions: Tensor) -> Tensor:
 class LatentForecaster(nn.Module):
     """z_t (B, D) and a K-step chunk (B, K, A) -> z_hat_{t+K} (B, D); weights set by ``fit_forecaster``.
 
-    Everything is a buffer (saved in the world model's model.safetensors, never trained by gradient);
-    ``fitted`` is False until ``fit_forecaster`` ran, and an unfitted forecaster refuses to forecast.
+    ``landmarks`` R > 0 makes it the kernel forecaster on R landmark windows, 0 the linear one. Everything is
+    a buffer (saved in the world model's model.safetensors, never trained by gradient); ``fitted`` is False
+    until ``fit_forecaster`` ran, and an unfitted forecaster refuses to forecast.
     """
 
-    def __init__(self, latent_dim: int, action_dim: int, horizon: int):
+    def __init__(self, latent_dim: int, action_dim: int, horizon: int, landmarks: int = 0):
         super().__init__()
         n_in = latent_dim + 2 * action_dim
-        self.latent_dim, self.horizon = latent_dim, horizon
-        self.register_buffer("weight", torch.zeros(latent_dim, n_in))
+        self.latent_dim, self.horizon, self.n_landmarks = latent_dim, horizon, landmarks
+        if landmarks:
+            self.register_buffer("feature_mean", torch.zeros(n_in))  # standardisation of the scaled input
+            self.register_buffer("feature_std", torch.ones(n_in))
+            self.register_buffer("landmarks", torch.zeros(landmarks, n_in))  # standardised; unused rows: 0
+            self.register_buffer("coef", torch.zeros(landmarks, latent_dim))  # unused landmarks: zero rows
+            self.register_buffer("gamma", torch.tensor(0.0))
+        else:
+            self.register_buffer("weight", torch.zeros(latent_dim, n_in))
         self.register_buffer("bias", torch.zeros(latent_dim))
         self.register_buffer("feature_scale", torch.ones(n_in))
         self.register_buffer("summary_low", torch.zeros(2 * action_dim))  # scaled, set by the fit
@@ -91,35 +112,54 @@ class LatentForecaster(nn.Module):
                 "this world model's forecaster was never fit (forecast_horizon > 0 but no weights): run "
                 "contactguard-train-predictor with --forecaster.fit=true on it."
             )
-        return self.features(z, actions) @ self.weight.T + self.bias  # (B, D)
+        x = self.features(z, actions)  # (B, D + 2A)
+        if not self.n_landmarks:
+            return x @ self.weight.T + self.bias  # (B, D)
+        u = (x - self.feature_mean) / self.feature_std  # (B, D + 2A)
+        kernel = torch.exp(-self.gamma * torch.cdist(u, self.landmarks).square())  # (B, R)
+        return kernel @ self.coef + self.bias  # (B, D)
 
 
 @dataclass
 class ForecasterConfig:
-    """How ``contactguard-train-predictor`` fits the linear forecaster (``--forecaster.*``).
+    """How ``contactguard-train-predictor`` fits the forecaster (``--forecaster.*``).
 
     Attributes:
         fit: fit it after the predictor trains and keep it in the written world model, whose guard then reads
             the forecast. Default False.
+        landmarks: R, landmark windows of the kernel forecaster (drawn at random, fixed seed, from the fitting
+            windows; fewer when there are fewer windows), or 0 for the linear forecaster. Default 0: the kernel
+            forecaster reproduces the futures of the episodes it was fit on far better than those of new ones,
+            and its guard read the test split worse (docs/results.md, "Tried on 2026-12-19").
+        gamma_scale: the kernel's gamma is this over the median squared distance between standardised
+            windows (unitless). Default 1.0 (the median heuristic).
         k_pre: frames between the anchor and the gripper closure, as the guard's (``contactguard-fit``'s)
             k_pre. Default 15 (the paper's).
         jitter: windows are anchored k_pre +- jitter frames before each closure (frames), for the offsets at
             which a chunked policy's decision may come. Default 4.
-        alphas: ridge strengths tried (unitless, on the block-scaled features). Default 0.3 .. 300.
+        alphas: ridge strengths tried (unitless; on the kernel features, or on the block-scaled input of the
+            linear forecaster). Default 0.01 .. 300.
         folds: episode-grouped folds that choose the ridge strength by held-out K-step MSE. Default 5.
     """
 
     fit: bool = False
+    landmarks: int = 0
+    gamma_scale: float = 1.0
     k_pre: int = 15
     jitter: int = 4
-    alphas: list[float] = field(default_factory=lambda: [0.3, 1.0, 3.0, 10.0, 30.0, 100.0, 300.0])
+    alphas: list[float] = field(
+        default_factory=lambda: [0.01, 0.03, 0.1, 0.3, 1.0, 3.0, 10.0, 30.0, 100.0, 300.0]
+    )
     folds: int = 5
 
     def __post_init__(self) -> None:
-        for name in ("k_pre", "jitter"):
+        for name in ("k_pre", "jitter", "landmarks"):
             value = getattr(self, name)
             if not isinstance(value, int) or value < 0:
-                raise ValueError(f"forecaster.{name} must be an integer >= 0 (frames), got {value!r}.")
+                unit = "windows; 0: the linear forecaster" if name == "landmarks" else "frames"
+                raise ValueError(f"forecaster.{name} must be an integer >= 0 ({unit}), got {value!r}.")
+        if not self.gamma_scale > 0:
+            raise ValueError(f"forecaster.gamma_scale must be > 0, got {self.gamma_scale!r}.")
         if not self.alphas or any(a <= 0 for a in self.alphas):
             raise ValueError(
                 f"forecaster.alphas must be a non-empty list of positive values, got {self.alphas}."
@@ -175,16 +215,23 @@ def fit_forecaster(
     folds = list(GroupKFold(cfg.folds).split(x, target, groups))
     latent_dim = target.shape[1]
     held_out = [_clamped_summary(x[te], x[tr], latent_dim) for tr, te in folds]  # as the fitted one clamps
+    gamma = _median_gamma(x, cfg.gamma_scale) if forecaster.n_landmarks else None
+    fold_maps = [_kernel_map(x[tr], forecaster.n_landmarks, gamma) for tr, _ in folds]
+    fold_inputs = [
+        (_transform(kmap, x[tr]), _transform(kmap, x_te))
+        for kmap, (tr, _), x_te in zip(fold_maps, folds, held_out, strict=True)
+    ]
     cv_mse = {}
     for alpha in cfg.alphas:
         errors = [
-            float(((Ridge(alpha=alpha).fit(x[tr], target[tr]).predict(x_te) - target[te]) ** 2).mean())
-            for (tr, te), x_te in zip(folds, held_out, strict=True)
+            float(((Ridge(alpha=alpha).fit(u_tr, target[tr]).predict(u_te) - target[te]) ** 2).mean())
+            for (tr, te), (u_tr, u_te) in zip(folds, fold_inputs, strict=True)
         ]
         cv_mse[float(alpha)] = float(np.mean(errors))
     alpha = min(cv_mse, key=cv_mse.get)
-    ridge = Ridge(alpha=alpha).fit(x, target)
-    forecaster.weight.copy_(torch.from_numpy(ridge.coef_))
+    kmap = _kernel_map(x, forecaster.n_landmarks, gamma)
+    ridge = Ridge(alpha=alpha).fit(_transform(kmap, x), target)
+    _store(forecaster, kmap, ridge, gamma)
     forecaster.bias.copy_(torch.from_numpy(np.asarray(ridge.intercept_)))
     forecaster.feature_scale.copy_(torch.from_numpy(scale))
     low, high = _summary_range(x, latent_dim)
@@ -192,13 +239,66 @@ def fit_forecaster(
     forecaster.summary_high.copy_(torch.from_numpy(high))
     forecaster.fitted.fill_(True)
     persistence = float(np.mean([((raw[te, :latent_dim] - target[te]) ** 2).mean() for _, te in folds]))
+    kernel = (
+        None
+        if kmap is None
+        else {"landmarks": len(kmap[1].components_), "gamma": gamma, "gamma_scale": cfg.gamma_scale}
+    )
     return {
         "windows": len(rows),
         "episodes": n_episodes,
+        "kernel": kernel,
         "alpha": alpha,
         "cv_mse": cv_mse,
         "persistence_mse": persistence,
     }
+
+
+def _median_gamma(x: np.ndarray, gamma_scale: float) -> float:
+    """gamma_scale / the median squared distance between the standardised rows of ``x`` (M, n_in), over a
+    fixed-seed subset of at most ``MEDIAN_SAMPLE`` of them."""
+    u = StandardScaler().fit_transform(x)
+    if len(u) > MEDIAN_SAMPLE:
+        u = u[np.random.default_rng(0).choice(len(u), MEDIAN_SAMPLE, replace=False)]
+    squared = ((u[:, None] - u[None]) ** 2).sum(-1)[np.triu_indices(len(u), 1)]  # (M (M - 1) / 2,)
+    median = float(np.median(squared))
+    if not median > 0:
+        raise ValueError(
+            f"the forecaster's {len(x)} anchored windows are (nearly) all alike: the median squared distance "
+            f"between them is {median}; the kernel forecaster needs varied windows (or --forecaster.landmarks=0)."
+        )
+    return gamma_scale / median
+
+
+def _kernel_map(x: np.ndarray, landmarks: int, gamma: float | None) -> tuple[StandardScaler, Nystroem] | None:
+    """The kernel forecaster's input map fit on ``x`` (M, n_in): standardisation, then Nystroem's RBF features
+    on min(landmarks, M) landmark rows of ``x``; None for the linear forecaster (``landmarks`` 0)."""
+    if not landmarks:
+        return None
+    scaler = StandardScaler().fit(x)
+    n = min(landmarks, len(x))
+    nystroem = Nystroem(kernel="rbf", gamma=gamma, n_components=n, random_state=0).fit(scaler.transform(x))
+    return scaler, nystroem
+
+
+def _transform(kmap: tuple[StandardScaler, Nystroem] | None, x: np.ndarray) -> np.ndarray:
+    """``x`` (M, n_in) -> the ridge's input: (M, R) kernel features, or ``x`` itself for the linear one."""
+    return x if kmap is None else kmap[1].transform(kmap[0].transform(x))
+
+
+def _store(forecaster: LatentForecaster, kmap, ridge: Ridge, gamma: float | None) -> None:
+    """Copy the fitted map into ``forecaster``'s buffers. Nystroem's features are K(u, landmarks) @ N^T, so
+    the ridge's W (D, R) folds into one coefficient per landmark, N^T W^T (R, D); unused landmarks stay 0."""
+    if kmap is None:
+        forecaster.weight.copy_(torch.from_numpy(ridge.coef_))
+        return
+    scaler, nystroem = kmap
+    n = len(nystroem.components_)
+    forecaster.feature_mean.copy_(torch.from_numpy(scaler.mean_))
+    forecaster.feature_std.copy_(torch.from_numpy(scaler.scale_))
+    forecaster.landmarks.zero_()[:n] = torch.from_numpy(nystroem.components_)
+    forecaster.coef.zero_()[:n] = torch.from_numpy(nystroem.normalization_.T @ ridge.coef_.T)
+    forecaster.gamma.fill_(gamma)
 
 
 def _summary_range(x: np.ndarray, latent_dim: int) -> tuple[np.ndarray, np.ndarray]:

@@ -82,3 +82,17 @@ def test_too_few_attempts_of_a_class_for_the_folds(make_latents):
 def test_cv_config_names_the_bad_value(kwargs, match):
     with pytest.raises(ValueError, match=match):
         CVConfig(**kwargs)
+
+
+def test_held_out_attempts_are_scored_on_x_score_where_it_is_given():
+    """Features that separate the classes perfectly when fit, scored on noise: the out-of-fold AUC is the
+    noise's, not the fit features' (the guard's seen vs cross-fitted forecasts)."""
+    rng = np.random.default_rng(0)
+    y = np.r_[np.zeros(30), np.ones(30)].astype(int)
+    x = np.c_[y * 4.0 + rng.normal(0, 0.1, 60), rng.normal(0, 1, 60)]  # (60, 2) the first column is y
+    noise = rng.normal(0, 1, (60, 2))
+    cfg = CVConfig(seeds=[0, 1], n_folds=3, group_by_episode=False)
+    groups = np.arange(60)
+    seen = per_seed_auc(y, out_of_fold_scores(lambda: FailureProbe(), x, y, groups, cfg))
+    scored = per_seed_auc(y, out_of_fold_scores(lambda: FailureProbe(), x, y, groups, cfg, x_score=noise))
+    assert seen.min() > 0.99 and abs(scored.mean() - 0.5) < 0.2

@@ -56,6 +56,13 @@ def test_a_guard_that_reads_a_forecaster_says_so(tmp_path):
         "a linear forecaster of z_{t+30} fit by `contactguard-train-predictor --forecaster.fit=true`" in text
     )
     assert "rolls the world model forward" not in text
+    kernel = with_forecaster(tiny_world_model(), horizon=30, landmarks=64)
+    kernel.forecaster.fitted.fill_(True)
+    text = ModelCard.load(
+        tiny_guard(kernel, tiny_probe(kernel)).save_pretrained(tmp_path / "k") / "README.md"
+    ).text
+    assert "the world model's kernel ridge forecaster: the current latent" in text
+    assert "a kernel ridge (RBF, 64 landmark windows) forecaster of z_{t+30}" in text
 
 
 def test_the_repository_template_is_the_packaged_one():

@@ -42,6 +42,11 @@ def test_delta_indices_give_context_then_targets():
         ("optimizer_lr", 0.0, "`optimizer_lr` must be > 0, got 0.0"),
         ("camera_keys", [], "`camera_keys` must name at least one view"),
         ("view_fusion", "max", "`view_fusion` must be one of ('mean', 'concat'), got 'max'"),
+        (
+            "forecast_landmarks",
+            -1,
+            "`forecast_landmarks` must be an integer >= 0 (0: the linear forecaster), got -1",
+        ),
     ],
 )
 def test_bad_values_are_rejected_by_name(field, value, message):

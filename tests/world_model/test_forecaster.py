@@ -1,4 +1,5 @@
-"""The linear forecaster: its chunk summary, anchored windows, the closed-form fit, and its refusals."""
+"""The forecaster: its chunk summary, anchored windows, the closed-form fits (kernel and linear), and its
+refusals."""
 
 import pytest
 import torch
@@ -76,6 +77,72 @@ def test_the_fit_reads_what_the_chunk_step_size_decides_and_z_t_does_not():
     assert mse(blind) > 3 * mse(forecaster)
 
 
+def _offset_episodes(n: int, seed: int = 0) -> tuple[EpisodeLatents, dict[int, list[int]]]:
+    """Episodes whose z_t shows a signed offset and whose outcome after the closure is its size, |offset|: a
+    miss to either side fails alike, which no linear map of z_t reads (the sign averages it away)."""
+    g = torch.Generator().manual_seed(seed)
+    latents, actions, episode = [], [], []
+    for ep in range(n):
+        offset = 2 * torch.rand(1, generator=g).item() - 1
+        z = torch.randn(T, D, generator=g) * 0.05
+        z[:, 1] += offset
+        z[CLOSURE:, 0] += 3.0 * abs(offset)
+        latents.append(z)
+        actions.append(torch.randn(T, A, generator=g) * 0.1)
+        episode.append(torch.full((T,), ep))
+    cache = EpisodeLatents(torch.cat(latents), torch.cat(actions), torch.cat(episode))
+    return cache, {ep: [CLOSURE] for ep in range(n)}
+
+
+def test_the_kernel_forecaster_reads_an_outcome_no_linear_map_of_z_t_reads():
+    cache, closures = _offset_episodes(60)
+    cfg = ForecasterConfig(fit=True, k_pre=2, jitter=1, folds=3, landmarks=1024)
+    rows = anchor_rows(cache.episode, closures, cfg.k_pre, cfg.jitter, 1, K)
+    kernel, linear = LatentForecaster(D, A, K, landmarks=1024), LatentForecaster(D, A, K)
+    record = fit_forecaster(kernel, cache, rows, cfg)
+    fit_forecaster(linear, cache, rows, cfg)
+    # fewer windows (180) than landmarks: every window is one, the unused landmarks carry no weight
+    assert record["kernel"]["landmarks"] == 180 and record["kernel"]["gamma"] > 0
+    assert kernel.coef[180:].abs().sum() == 0 and kernel.coef[:180].abs().sum() > 0
+
+    new, new_closures = _offset_episodes(20, seed=1)
+    test_rows = anchor_rows(new.episode, new_closures, cfg.k_pre, cfg.jitter, 1, K)
+    chunks = new.actions[test_rows[:, None] + torch.arange(K)]  # (M, K, A)
+    size = new.latents[test_rows + K, 0]  # (M,) the outcome, 3 |offset|
+
+    def error(f: LatentForecaster) -> float:  # MSE of the outcome dimension
+        return float(((f(new.latents[test_rows], chunks)[:, 0] - size) ** 2).mean())
+
+    spread = float(((size - size.mean()) ** 2).mean())  # what a constant forecast of it errs by
+    assert error(linear) > 0.7 * spread  # the linear map reads none of it
+    assert error(kernel) < 0.25 * spread and error(kernel) < 0.25 * error(linear)  # here 0.20, 1.08, 0.92
+
+
+def test_a_larger_gamma_scale_gives_a_narrower_kernel():
+    cache, closures = _offset_episodes(20)
+    rows = anchor_rows(cache.episode, closures, 2, 1, 1, K)
+    gammas = [
+        fit_forecaster(
+            LatentForecaster(D, A, K, landmarks=8),
+            cache,
+            rows,
+            ForecasterConfig(fit=True, k_pre=2, jitter=1, folds=3, landmarks=8, gamma_scale=scale),
+        )["kernel"]["gamma"]
+        for scale in (1.0, 4.0)
+    ]
+    assert gammas[1] == pytest.approx(4 * gammas[0])
+
+
+def test_windows_that_are_all_alike_are_a_clear_error_for_the_kernel_forecaster():
+    cache, closures = _offset_episodes(10)
+    cache.latents.zero_()
+    cache.actions.zero_()
+    rows = anchor_rows(cache.episode, closures, 2, 1, 1, K)
+    cfg = ForecasterConfig(fit=True, k_pre=2, jitter=1, folds=3)
+    with pytest.raises(ValueError, match=r"30 anchored windows are \(nearly\) all alike.*landmarks=0"):
+        fit_forecaster(LatentForecaster(D, A, K, landmarks=16), cache, rows, cfg)
+
+
 def test_the_ridge_strength_is_chosen_on_held_out_folds_clamped_as_the_fitted_forecaster_clamps():
     cache, closures = _shaky_episodes(30)
     # one episode's plan 20x shakier than any other, its outcome like the shakiest's
@@ -140,6 +207,8 @@ def test_too_few_episodes_for_the_folds_is_a_clear_error():
         ({"alphas": []}, "forecaster.alphas must be a non-empty list"),
         ({"alphas": [1.0, 0.0]}, "forecaster.alphas must be a non-empty list of positive values"),
         ({"folds": 1}, "forecaster.folds must be an integer >= 2, got 1"),
+        ({"landmarks": -1}, r"forecaster.landmarks must be an integer >= 0 \(windows; 0: the linear"),
+        ({"gamma_scale": 0.0}, "forecaster.gamma_scale must be > 0, got 0.0"),
     ],
 )
 def test_config_names_the_bad_value(overrides, message):

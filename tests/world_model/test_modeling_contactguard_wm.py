@@ -396,3 +396,26 @@ def test_a_config_json_without_view_fusion_loads_as_mean_with_the_same_fingerpri
     assert old.config.view_fusion == "mean" and old.fingerprint() == model.fingerprint()
     old.config.view_fusion = "concat"  # a field that changes what the model computes changes the fingerprint
     assert old.fingerprint() != model.fingerprint()
+
+
+def test_a_config_json_without_forecast_landmarks_loads_its_forecaster_as_the_linear_one(tmp_path):
+    """World models saved before the kernel forecaster carry a linear one and no forecast_landmarks: they
+    load strictly as linear, with the fingerprint their guards recorded."""
+    import json
+
+    from helpers.tiny_guard import tiny_world_model
+
+    from lerobot_contactguard.train_predictor import with_forecaster
+    from lerobot_contactguard.world_model import load_world_model, save_world_model
+
+    model = with_forecaster(tiny_world_model(), horizon=5)
+    model.forecaster.weight.normal_()
+    save_world_model(model, tmp_path / "old")
+    config = json.loads((tmp_path / "old" / "config.json").read_text())
+    assert config.pop("forecast_landmarks") == 0
+    (tmp_path / "old" / "config.json").write_text(json.dumps(config))
+    old = load_world_model(tmp_path / "old")
+    assert old.forecaster.n_landmarks == 0 and torch.equal(old.forecaster.weight, model.forecaster.weight)
+    assert old.fingerprint() == model.fingerprint()
+    kernel = with_forecaster(tiny_world_model(), horizon=5, landmarks=16)
+    assert kernel.forecaster.landmarks.shape[0] == 16 and kernel.fingerprint() != model.fingerprint()

@@ -1,0 +1,136 @@
+"""Which forecaster the guard should read: each form fit on a finished demo's unlabelled windows, as its second
+stage fits one, and judged by the probe on the labelled training and validation attempts only (never the test
+split). ``contactguard-bench --only='[forecaster]' --forecaster_runs='[outputs/demo]'`` runs it.
+
+The second stage fits the forecaster on every non-test episode, so the training and validation attempts'
+futures are among its fitting windows: their forecasts are *seen* ones, which a flexible forecaster can
+reproduce from memory. Each form is therefore scored twice: on the seen forecasts (what the guard's probe is
+fit and thresholded on) and on *cross-fitted* ones (``evaluation/cross_fit.py``), each attempt forecast by the
+same form refit without the windows of its episode's fold: what a forecast of an episode it never saw reads,
+as on the test split; the probe is fit on the seen forecasts of the training attempts, as contactguard-fit fits
+it. For each form a row gives
+the ridge strength the K-step error chose and that error, and for both kinds of forecast the validation AUC of
+the probe fit on the training attempts and the cross-validated AUC over both splits pooled (seeds x folds,
+attempts of one episode in one fold). The first row is the probe on z_t itself, for reference.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+from pathlib import Path
+
+import numpy as np
+from sklearn.metrics import roc_auc_score
+
+from lerobot_contactguard.attempts.extract import DatasetSource
+from lerobot_contactguard.attempts.labels import LabelConfig
+from lerobot_contactguard.evaluation.cross_fit import CrossFitter, episode_shifts
+from lerobot_contactguard.evaluation.cross_validation import CVConfig, out_of_fold_scores, per_seed_auc
+from lerobot_contactguard.features import AttemptFeatures, encode_labelled_attempts
+from lerobot_contactguard.probe import FailureProbe, ProbeConfig
+from lerobot_contactguard.robots.trigger import TriggerConfig
+from lerobot_contactguard.train_predictor import (
+    LATENTS_DIR,
+    anchored_windows,
+    cached_latents,
+    read_summary,
+    with_forecaster,
+)
+from lerobot_contactguard.world_model import load_world_model
+from lerobot_contactguard.world_model.forecaster import ForecasterConfig, fit_forecaster
+
+logger = logging.getLogger(__name__)
+LABELLED_SPLITS = ("probe_train", "probe_val")
+"""The benchmark splits a study reads labels from (contactguard-sim's names); the test split is never read."""
+
+
+def study_forecasters(run: Path, gamma_scales: list[float], landmarks: int, cv: CVConfig) -> list[dict]:
+    """Rows for the contactguard-demo output folder ``run``: z_t, the linear forecaster, then the kernel one
+    with ``landmarks`` landmarks at each of ``gamma_scales``, all fit as ``run``'s second stage fit its own."""
+    stage2 = Path(run) / "train_predictor"
+    summary = read_summary(stage2, "the forecaster study (a contactguard-demo output folder)")
+    world_model = load_world_model(Path(run) / "train_world_model")  # the encoder that wrote the caches
+    names = world_model.config.action_feature_names or []
+    trigger = TriggerConfig(**summary["trigger"]).build(names)
+    fit_cfg = ForecasterConfig(**summary["forecaster"])
+    horizon = int(summary["training"]["horizon"])
+    roots = [Path(run) / "simulate" / Path(d).name for d in summary["datasets"]]
+    caches = [
+        cached_latents(world_model, root, stage2 / LATENTS_DIR / f"{i}_{root.name}.safetensors")
+        for i, root in enumerate(roots)
+    ]
+    cache, rows = anchored_windows(world_model, roots, caches, trigger, fit_cfg, horizon)
+    labels = LabelConfig(source="sim")
+    splits = [
+        encode_labelled_attempts(
+            world_model,
+            DatasetSource(root=Path(run) / "simulate" / s),
+            trigger,
+            labels,
+            fit_cfg.k_pre,
+            horizon,
+        )
+        for s in LABELLED_SPLITS
+    ]
+    shifts = episode_shifts(roots, caches)
+    current = [a.context[:, -1] for a in splits]
+    results = [
+        {**_scores("z_t", None, None, {}, current, splits, cv), **_scores_of(current, splits, cv, "crossfit")}
+    ]
+    for form, scale in [(0, None), *((landmarks, s) for s in gamma_scales)]:
+        cfg = ForecasterConfig(
+            **{**summary["forecaster"], "landmarks": form, "gamma_scale": scale or fit_cfg.gamma_scale}
+        )
+        model = with_forecaster(world_model, horizon, form)
+        record = fit_forecaster(model.forecaster, cache, rows, cfg)
+        seen = [a.predicted_latent(model) for a in splits]
+        fitter = CrossFitter(model, cache, rows, shifts, dataclasses.replace(cfg, alphas=[record["alpha"]]))
+        crossfit = [fitter.forecasts(a) for a in splits]
+        results.append(
+            {
+                **_scores("kernel" if form else "linear", form, scale, record, seen, splits, cv),
+                **_scores_of(crossfit, splits, cv, "crossfit"),
+            }
+        )
+        logger.info("forecaster study %s: %s", run, results[-1])
+    return results
+
+
+def _scores_of(latents: list[np.ndarray], splits: list[AttemptFeatures], cv: CVConfig, suffix: str) -> dict:
+    """The val and CV AUCs of ``_scores`` on ``latents``, their keys suffixed."""
+    row = _scores("", None, None, {}, latents, splits, cv)
+    return {f"{key}_{suffix}": row[key] for key in ("val_auc", "cv_auc", "cv_auc_std")}
+
+
+def _scores(
+    form: str,
+    landmarks: int | None,
+    gamma_scale: float | None,
+    record: dict,
+    latents: list[np.ndarray],
+    splits: list[AttemptFeatures],
+    cv: CVConfig,
+) -> dict:
+    """One row: the probe on ``latents`` (train, val) fit on train and scored on val, and cross-validated on
+    both pooled (episode ids kept apart per split)."""
+    (x_train, x_val), (train, val) = latents, splits
+    probe = FailureProbe(ProbeConfig()).fit(x_train, train.labels)
+    val_auc = float(roc_auc_score(val.labels, probe.predict_proba(x_val)))
+    x, y = np.concatenate(latents), np.concatenate([train.labels, val.labels])
+    groups = np.concatenate([train.episode_index, val.episode_index + int(train.episode_index.max()) + 1])
+    oof = out_of_fold_scores(lambda: FailureProbe(ProbeConfig()), x, y, groups, cv, desc=f"cv {form}")
+    aucs, kernel = per_seed_auc(y, oof), record.get("kernel") or {}
+    return {
+        "form": form,
+        "landmarks": kernel.get("landmarks", landmarks),
+        "gamma_scale": gamma_scale,
+        "gamma": kernel.get("gamma"),
+        "alpha": record.get("alpha"),
+        "cv_mse_at_k": min(record["cv_mse"].values()) if record else None,
+        "persistence_mse_at_k": record.get("persistence_mse"),
+        "val_auc": val_auc,
+        "cv_auc": float(aucs.mean()),
+        "cv_auc_std": float(aucs.std()),
+        "attempts": {"train": len(train), "val": len(val)},
+    }

@@ -1,0 +1,167 @@
+"""Cross-fitted forecasts, in contactguard-eval's CV and in the forecaster study (``contactguard-bench
+--only=[forecaster]``), on a small finished demo folder: a real benchmark from contactguard-sim, a tiny world
+model, its second stage fitting the forecaster, and a guard contactguard-fit fits on it."""
+
+import json
+import sys
+from pathlib import Path
+
+import pytest
+from helpers.closed_loop_guard import CAMERA
+from helpers.sim import benchmark_flags
+from helpers.tiny_guard import tiny_world_model
+
+from lerobot_contactguard.scripts import contactguard_bench
+from lerobot_contactguard.world_model import load_world_model, save_world_model
+
+pytestmark = pytest.mark.slow
+SPLITS = {
+    "world_model_episodes": 2,
+    "probe_train_episodes": 10,
+    "probe_val_episodes": 8,
+    "probe_test_episodes": 4,
+}
+
+
+@pytest.fixture(scope="module")
+def demo_folder(tmp_path_factory) -> Path:
+    """What contactguard-demo leaves after its second stage: simulate/, train_world_model/, train_predictor/."""
+    from lerobot_contactguard.scripts.contactguard_fit import main as fit
+    from lerobot_contactguard.scripts.contactguard_sim import main as simulate
+    from lerobot_contactguard.scripts.contactguard_train_predictor import main as train_predictor
+
+    run = tmp_path_factory.mktemp("study") / "demo"
+    simulate(benchmark_flags(run / "simulate", **SPLITS))
+    save_world_model(tiny_world_model(cameras=[CAMERA]), run / "train_world_model")
+    datasets = ",".join(str(run / "simulate" / s) for s in ("world_model", "probe_train", "probe_val"))
+    train_predictor(
+        [
+            f"--world_model={run / 'train_world_model'}",
+            f"--datasets=[{datasets}]",
+            f"--output_dir={run / 'train_predictor'}",
+            "--num_workers=0",
+            "--training.steps=2",
+            "--training.eval_every=1",
+            "--forecaster.fit=true",
+            "--forecaster.landmarks=64",
+            "--forecaster.folds=3",
+            "--trigger.preset=aloha_sim",
+        ]
+    )
+    fit(
+        [
+            f"--world_model={run / 'train_predictor'}",
+            f"--train.root={run / 'simulate' / 'probe_train'}",
+            f"--val.root={run / 'simulate' / 'probe_val'}",
+            "--labels.source=sim",
+            "--trigger.preset=aloha_sim",
+            f"--output_dir={run / 'fit'}",
+        ]
+    )
+    return run
+
+
+def test_the_guards_cv_row_scores_forecasts_of_episodes_the_forecaster_left_out(demo_folder, tmp_path):
+    from lerobot_contactguard.scripts.contactguard_eval import main as evaluate
+
+    data = demo_folder / "simulate"
+    common = [
+        f"--guard={demo_folder / 'fit'}",
+        f"--test=[{data / 'probe_test'}]",
+        f"--train=[{data / 'probe_train'}]",
+        f"--val=[{data / 'probe_val'}]",
+        "--labels.source=sim",
+        "--future_frames=false",
+        "--baselines.direct_mlp=false",
+        "--baselines.rnd=false",
+        "--cv.seeds=[0,1]",
+        "--cv.n_folds=3",
+        "--cv.n_bootstrap=100",
+        "--cv.readout_every=0",
+    ]
+    evaluate([*common, f"--output_dir={tmp_path / 'seen'}"])
+    evaluate(
+        [*common, f"--cross_fit={demo_folder / 'train_predictor'}", f"--output_dir={tmp_path / 'crossfit'}"]
+    )
+    seen, crossfit = (json.loads((tmp_path / d / "metrics.json").read_text()) for d in ("seen", "crossfit"))
+    counts = crossfit["counts"]
+    assert seen["cv_cross_fitted_attempts"] is None
+    assert crossfit["cv_cross_fitted_attempts"] == counts["train"]["failures"] + counts["train"][
+        "successes"
+    ] + (
+        counts["val"]["failures"] + counts["val"]["successes"]
+    )  # every train and val attempt, none of the test split's (the forecaster never saw it)
+    rows = {
+        name: {r["name"]: r["seed_aucs"] for r in m["cross_validation"]}
+        for name, m in (("seen", seen), ("crossfit", crossfit))
+    }
+    assert (
+        rows["seen"]["Current latent"] == rows["crossfit"]["Current latent"]
+    )  # only the guard's row changes
+    assert rows["seen"]["ContactGuard"] != rows["crossfit"]["ContactGuard"]
+    assert seen["held_out"] == crossfit["held_out"]  # the test split is scored as deployed either way
+    report = (tmp_path / "crossfit" / "report.md").read_text()
+    assert "by a refit of it without its episode's fold" in report
+
+
+def test_cross_fitting_a_world_model_its_folder_did_not_write_is_refused(demo_folder):
+    from lerobot_contactguard.evaluation.cross_fit import CrossFitter
+
+    other = load_world_model(demo_folder / "train_world_model")  # no forecaster
+    with pytest.raises(ValueError, match=r"the guard's world model has none"):
+        CrossFitter.from_stage2(other, demo_folder / "train_predictor")
+    world_model = load_world_model(demo_folder / "train_predictor")
+    world_model.forecaster.bias.add_(1.0)  # another fit: another fingerprint
+    with pytest.raises(ValueError, match=r"wrote another world model"):
+        CrossFitter.from_stage2(world_model, demo_folder / "train_predictor")
+    with pytest.raises(FileNotFoundError, match=r"has no train_predictor.json"):
+        CrossFitter.from_stage2(world_model, demo_folder / "simulate")
+
+
+def test_each_form_is_judged_on_the_training_and_validation_attempts(demo_folder, tmp_path, monkeypatch):
+    output = tmp_path / "forecaster.json"
+    flags = [f"--output={output}", "--only=[forecaster]", f"--forecaster_runs=[{demo_folder}]"]
+    flags += ["--forecaster_gamma_scales=[1.0,4.0]", "--forecaster_landmarks=64"]
+    monkeypatch.setattr(sys, "argv", ["contactguard-bench", *flags])
+    contactguard_bench.main()
+    rows = json.loads(output.read_text())["rows"]
+    assert [(r["form"], r["gamma_scale"]) for r in rows] == [
+        ("z_t", None),
+        ("linear", None),
+        ("kernel", 1.0),
+        ("kernel", 4.0),
+    ]
+    labels = {}
+    for split in ("probe_train", "probe_val"):
+        rows_of = (demo_folder / "simulate" / split / "meta" / "contactguard_attempts.jsonl").read_text()
+        labels[split] = len(rows_of.splitlines())
+    for row in rows:  # every attempt of both labelled splits, none of the test split
+        assert (row["train"], row["val"]) == (labels["probe_train"], labels["probe_val"])
+        for key in ("val_auc", "cv_auc", "val_auc_crossfit", "cv_auc_crossfit"):
+            assert 0.0 <= row[key] <= 1.0, (row["form"], key)
+    assert rows[0]["cv_auc_crossfit"] == rows[0]["cv_auc"]  # z_t has no forecaster to cross-fit
+    # the kernel row at the run's own settings is the forecaster its second stage fit
+    record = json.loads((demo_folder / "train_predictor" / "train_predictor.json").read_text())[
+        "forecaster_fit"
+    ]
+    own = rows[2]
+    assert own["alpha"] == record["alpha"] and own["gamma"] == pytest.approx(
+        record["kernel"]["gamma"], rel=1e-3
+    )
+    assert own["cv_mse_at_k"] == pytest.approx(min(record["cv_mse"].values()), rel=1e-3)
+    assert rows[3]["gamma"] == pytest.approx(4 * own["gamma"], rel=1e-3)
+    assert rows[1]["landmarks"] == 0 and own["landmarks"] == 64
+    stage2 = load_world_model(
+        demo_folder / "train_predictor"
+    )  # strict: the kernel forecaster's buffers saved
+    assert stage2.forecaster.n_landmarks == 64 and stage2.forecaster.landmarks.abs().sum() > 0
+
+
+def test_a_folder_without_a_finished_second_stage_is_named(tmp_path):
+    from lerobot_contactguard.evaluation.cross_validation import CVConfig
+    from lerobot_contactguard.evaluation.forecaster_study import study_forecasters
+
+    with pytest.raises(
+        FileNotFoundError, match=r"forecaster study.*train_predictor has no train_predictor.json"
+    ):
+        study_forecasters(tmp_path, [1.0], 64, CVConfig())
