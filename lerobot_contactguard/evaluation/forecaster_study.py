@@ -7,11 +7,11 @@ futures are among its fitting windows: their forecasts are *seen* ones, which a 
 reproduce from memory. Each form is therefore scored twice: on the seen forecasts (what the guard's probe is
 fit and thresholded on) and on *cross-fitted* ones (``evaluation/cross_fit.py``), each attempt forecast by the
 same form refit without the windows of its episode's fold: what a forecast of an episode it never saw reads,
-as on the test split; the probe is fit on the seen forecasts of the training attempts, as contactguard-fit fits
-it. For each form a row gives
-the ridge strength the K-step error chose and that error, and for both kinds of forecast the validation AUC of
-the probe fit on the training attempts and the cross-validated AUC over both splits pooled (seeds x folds,
-attempts of one episode in one fold). The first row is the probe on z_t itself, for reference.
+as on the test split; the probe is fit on the seen forecasts of the training attempts either way, as
+contactguard-fit fits it. For each form a row gives the ridge strength the K-step error chose and that error,
+and for both kinds of forecast the validation AUC of the probe fit on the training attempts and the
+cross-validated AUC over both splits pooled (seeds x folds, attempts of one episode in one fold). The first
+row is the probe on z_t itself, for reference.
 """
 
 from __future__ import annotations
@@ -76,7 +76,7 @@ def study_forecasters(run: Path, gamma_scales: list[float], landmarks: int, cv: 
     shifts = episode_shifts(roots, caches)
     current = [a.context[:, -1] for a in splits]
     results = [
-        {**_scores("z_t", None, None, {}, current, splits, cv), **_scores_of(current, splits, cv, "crossfit")}
+        {**_scores("z_t", None, None, {}, current, splits, cv), **_scores_of(current, current, splits, cv)}
     ]
     for form, scale in [(0, None), *((landmarks, s) for s in gamma_scales)]:
         cfg = ForecasterConfig(
@@ -90,17 +90,41 @@ def study_forecasters(run: Path, gamma_scales: list[float], landmarks: int, cv: 
         results.append(
             {
                 **_scores("kernel" if form else "linear", form, scale, record, seen, splits, cv),
-                **_scores_of(crossfit, splits, cv, "crossfit"),
+                **_scores_of(seen, crossfit, splits, cv),
             }
         )
         logger.info("forecaster study %s: %s", run, results[-1])
     return results
 
 
-def _scores_of(latents: list[np.ndarray], splits: list[AttemptFeatures], cv: CVConfig, suffix: str) -> dict:
-    """The val and CV AUCs of ``_scores`` on ``latents``, their keys suffixed."""
-    row = _scores("", None, None, {}, latents, splits, cv)
-    return {f"{key}_{suffix}": row[key] for key in ("val_auc", "cv_auc", "cv_auc_std")}
+def _aucs(
+    fit: list[np.ndarray], scored: list[np.ndarray], splits: list[AttemptFeatures], cv: CVConfig, desc: str
+) -> tuple[float, np.ndarray]:
+    """The validation AUC of the probe fit on ``fit``'s training latents and scored on ``scored``'s validation
+    ones, and the per-seed CV AUCs over both splits pooled (fit on ``fit``, held-out attempts scored on
+    ``scored``; episode ids kept apart per split)."""
+    (train, val), y = splits, np.concatenate([splits[0].labels, splits[1].labels])
+    probe = FailureProbe(ProbeConfig()).fit(fit[0], train.labels)
+    val_auc = float(roc_auc_score(val.labels, probe.predict_proba(scored[1])))
+    groups = np.concatenate([train.episode_index, val.episode_index + int(train.episode_index.max()) + 1])
+    x, x_score = np.concatenate(fit), np.concatenate(scored)
+    oof = out_of_fold_scores(
+        lambda: FailureProbe(ProbeConfig()), x, y, groups, cv, desc=desc, x_score=x_score
+    )
+    return val_auc, per_seed_auc(y, oof)
+
+
+def _scores_of(
+    seen: list[np.ndarray], crossfit: list[np.ndarray], splits: list[AttemptFeatures], cv: CVConfig
+) -> dict:
+    """The cross-fitted columns: the probe fit on the ``seen`` forecasts, as contactguard-fit fits it, and
+    scored on the ``crossfit`` ones."""
+    val_auc, aucs = _aucs(seen, crossfit, splits, cv, "cv cross-fitted")
+    return {
+        "val_auc_crossfit": val_auc,
+        "cv_auc_crossfit": float(aucs.mean()),
+        "cv_auc_std_crossfit": float(aucs.std()),
+    }
 
 
 def _scores(
@@ -113,14 +137,9 @@ def _scores(
     cv: CVConfig,
 ) -> dict:
     """One row: the probe on ``latents`` (train, val) fit on train and scored on val, and cross-validated on
-    both pooled (episode ids kept apart per split)."""
-    (x_train, x_val), (train, val) = latents, splits
-    probe = FailureProbe(ProbeConfig()).fit(x_train, train.labels)
-    val_auc = float(roc_auc_score(val.labels, probe.predict_proba(x_val)))
-    x, y = np.concatenate(latents), np.concatenate([train.labels, val.labels])
-    groups = np.concatenate([train.episode_index, val.episode_index + int(train.episode_index.max()) + 1])
-    oof = out_of_fold_scores(lambda: FailureProbe(ProbeConfig()), x, y, groups, cv, desc=f"cv {form}")
-    aucs, kernel = per_seed_auc(y, oof), record.get("kernel") or {}
+    both pooled."""
+    val_auc, aucs = _aucs(latents, latents, splits, cv, f"cv {form}")
+    kernel = record.get("kernel") or {}
     return {
         "form": form,
         "landmarks": kernel.get("landmarks", landmarks),
@@ -132,5 +151,5 @@ def _scores(
         "val_auc": val_auc,
         "cv_auc": float(aucs.mean()),
         "cv_auc_std": float(aucs.std()),
-        "attempts": {"train": len(train), "val": len(val)},
+        "attempts": {"train": len(splits[0]), "val": len(splits[1])},
     }
