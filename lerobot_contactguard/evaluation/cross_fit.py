@@ -3,10 +3,10 @@
 The second stage fits the forecaster on every non-test episode without labels, so the probe's training and
 validation attempts are among its fitting windows, and a forecast of them can reproduce their real future
 from memory. A cross-validation that scores those forecasts measures recall of seen futures, not a forecast
-(docs/results.md, "Tried on 2026-12-19"). ``CrossFitter`` refits the forecaster ``folds`` times, each time
-without the windows of one fold of the episodes (episode id modulo ``folds`` in the merged cache, over every
-dataset it was fit on), with the form, ridge strength and settings of the guard's own fit, and forecasts each
-attempt from the refit that left its episode out. Attempts of datasets the forecaster never saw keep the
+(docs/results.md, "The guard's CV scores forecasts of episodes the forecaster never saw"). ``CrossFitter``
+refits the forecaster ``folds`` times, each time without the windows of one fold of the episodes (episode id
+modulo ``folds`` in the merged cache, over every dataset it was fit on), with the form, ridge strength and
+settings of the guard's own fit, and forecasts each attempt from the refit that left its episode out. Attempts of datasets the forecaster never saw keep the
 deployed forecast. Each refit sees (folds - 1) / folds of the windows, so these forecasts are, if anything,
 slightly worse than the deployed forecaster's on a new episode.
 """
