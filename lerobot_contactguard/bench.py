@@ -108,7 +108,7 @@ class BenchConfig:
         and validation attempts (``evaluation/forecaster_study.py``); none skips. Default none.
     forecaster_gamma_scales: gamma scales of the kernel forecaster's rows (1 = the median heuristic).
         Default 0.25, 0.5, 1, 2, 4.
-    forecaster_landmarks: landmarks of the kernel forecaster's rows. Default 1024 (the fit's default).
+    forecaster_landmarks: landmarks of the kernel forecaster's rows. Default 1024.
     """
 
     output: Path = Path("outputs/bench/world_model.json")

@@ -155,11 +155,14 @@ class TrainPredictorConfig:
         }
 
 
-def cached_latents(
-    world_model, root: Path, cache_file: Path, batch_size: int = 64, num_workers: int = 2
-) -> EpisodeLatents:
-    """The frame latents of ``root``: read from ``cache_file`` if this world model wrote it, else encoded
-    (``batch_size`` frames per encoder call, ``num_workers`` decoding processes) and written there."""
+def read_latents(cache_file: Path) -> EpisodeLatents:
+    """The frame latents a second stage cached in ``cache_file`` (``<output_dir>/latents/<i>_<dataset>``)."""
+    tensors = load_file(str(cache_file))
+    return EpisodeLatents(tensors["latents"], tensors["actions"], tensors["episode"])
+
+
+def cached_latents(world_model, root: Path, cache_file: Path, cfg: TrainPredictorConfig) -> EpisodeLatents:
+    """The frame latents of ``root``: read from ``cache_file`` if this world model wrote it, else encoded."""
     fingerprint = world_model.fingerprint()
     meta = cache_file.with_suffix(".json")
     if (
@@ -168,11 +171,10 @@ def cached_latents(
         and json.loads(meta.read_text()).get("fingerprint") == fingerprint
     ):
         logger.info("latents of %s read from %s", root, cache_file)
-        tensors = load_file(str(cache_file))
-        return EpisodeLatents(tensors["latents"], tensors["actions"], tensors["episode"])
+        return read_latents(cache_file)
     dataset = LeRobotDataset(f"local/{root.name}", root=root)
     check_dataset_actions(dataset, world_model.config.action_feature_names or [])
-    cache = encode_episodes(world_model, dataset, batch_size, num_workers)
+    cache = encode_episodes(world_model, dataset, cfg.encode_batch_size, cfg.num_workers)
     cache_file.parent.mkdir(parents=True, exist_ok=True)
     save_file(asdict(cache), str(cache_file))
     cache_file.with_suffix(".json").write_text(json.dumps({"fingerprint": fingerprint, "root": str(root)}))
@@ -195,13 +197,7 @@ def run(cfg: TrainPredictorConfig) -> dict:
     trigger = cfg.trigger.build(world_model.config.action_feature_names or []) if cfg.forecaster.fit else None
     source_fingerprint = world_model.fingerprint()
     caches = [
-        cached_latents(
-            world_model,
-            root,
-            out / LATENTS_DIR / f"{i}_{root.name}.safetensors",
-            cfg.encode_batch_size,
-            cfg.num_workers,
-        )
+        cached_latents(world_model, root, out / LATENTS_DIR / f"{i}_{root.name}.safetensors", cfg)
         for i, root in enumerate(cfg.datasets)
     ]
     cache = EpisodeLatents.concat(caches)
@@ -265,11 +261,12 @@ def read_summary(output_dir: Path, needed_by: str) -> dict:
 
 
 def with_forecaster(world_model, horizon: int, landmarks: int = 0):
-    """A copy of ``world_model`` (every weight kept) that carries an unfitted forecaster of z_{t+horizon}:
-    the kernel forecaster on ``landmarks`` windows, or the linear one (0)."""
+    """A copy of ``world_model`` (every weight kept but those of a forecaster it has) that carries an unfitted
+    forecaster of z_{t+horizon}: the kernel forecaster on ``landmarks`` windows, or the linear one (0)."""
     config = dataclasses.replace(world_model.config, forecast_horizon=horizon, forecast_landmarks=landmarks)
     model = type(world_model)(config, dataset_stats=world_model.normalization_stats())
-    missing, unexpected = model.load_state_dict(world_model.state_dict(), strict=False)
+    state = {k: v for k, v in world_model.state_dict().items() if not k.startswith("forecaster.")}
+    missing, unexpected = model.load_state_dict(state, strict=False)
     if unexpected or not all(k.startswith("forecaster.") for k in missing):
         raise ValueError(
             f"with_forecaster: weights did not carry over (missing {missing}, unexpected {unexpected})."

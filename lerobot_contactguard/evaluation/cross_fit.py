@@ -6,9 +6,9 @@ from memory. A cross-validation that scores those forecasts measures recall of s
 (docs/results.md, "The guard's CV scores forecasts of episodes the forecaster never saw"). ``CrossFitter``
 refits the forecaster ``folds`` times, each time without the windows of one fold of the episodes (episode id
 modulo ``folds`` in the merged cache, over every dataset it was fit on), with the form, ridge strength and
-settings of the guard's own fit, and forecasts each attempt from the refit that left its episode out. Attempts of datasets the forecaster never saw keep the
-deployed forecast. Each refit sees (folds - 1) / folds of the windows, so these forecasts are, if anything,
-slightly worse than the deployed forecaster's on a new episode.
+settings of the guard's own fit, and forecasts each attempt from the refit that left its episode out. Attempts
+of datasets the forecaster never saw keep the deployed forecast. Each refit sees (folds - 1) / folds of the
+windows, so these forecasts are, if anything, slightly worse than the deployed forecaster's on a new episode.
 """
 
 from __future__ import annotations
@@ -16,12 +16,17 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
-from safetensors.torch import load_file
 from torch import Tensor
 
 from lerobot_contactguard.features import AttemptFeatures
 from lerobot_contactguard.robots.trigger import TriggerConfig
-from lerobot_contactguard.train_predictor import LATENTS_DIR, anchored_windows, read_summary, with_forecaster
+from lerobot_contactguard.train_predictor import (
+    LATENTS_DIR,
+    anchored_windows,
+    read_latents,
+    read_summary,
+    with_forecaster,
+)
 from lerobot_contactguard.world_model.forecaster import ForecasterConfig, fit_forecaster
 from lerobot_contactguard.world_model.latent_training import EpisodeLatents
 
@@ -53,28 +58,33 @@ class CrossFitter:
 
     @classmethod
     def from_stage2(
-        cls, world_model, stage2: Path, roots: list[Path] | None = None, folds: int = CROSS_FIT_FOLDS
+        cls,
+        world_model,
+        stage2: Path,
+        roots: list[Path] | None = None,
+        folds: int = CROSS_FIT_FOLDS,
+        needed_by: str = "--cross_fit",
     ) -> CrossFitter:
         """For the guard's world model, from the contactguard-train-predictor output ``stage2`` that wrote it
         (``train_predictor.json`` and ``latents/``; its fingerprint must be the world model's); ``roots``: the
-        datasets it was fit on, in the command's order (None: those it recorded)."""
+        datasets it was fit on, in the command's order (None: those it recorded); ``needed_by`` (the flag or
+        command) opens the errors."""
         stage2 = Path(stage2)
-        summary = read_summary(stage2, "--cross_fit")
+        summary = read_summary(stage2, needed_by)
         if world_model.forecaster is None or not summary.get("forecaster_fit"):
             raise ValueError(
-                f"--cross_fit: {stage2} fit no forecaster, or the guard's world model has none; cross-fitting "
-                "is for a world model whose guard reads the forecaster."
+                f"{needed_by}: {stage2} fit no forecaster, or the guard's world model has none; "
+                "cross-fitting is for a world model whose guard reads the forecaster."
             )
         if summary["fingerprint"] != world_model.fingerprint():
             raise ValueError(
-                f"--cross_fit: {stage2} wrote another world model (fingerprint {summary['fingerprint'][:12]}, "
-                f"the guard's is {world_model.fingerprint()[:12]})."
+                f"{needed_by}: {stage2} wrote another world model (fingerprint "
+                f"{summary['fingerprint'][:12]}, the guard's is {world_model.fingerprint()[:12]})."
             )
         roots = [Path(d) for d in summary["datasets"]] if roots is None else [Path(r) for r in roots]
-        caches = []
-        for i, root in enumerate(roots):
-            tensors = load_file(str(stage2 / LATENTS_DIR / f"{i}_{root.name}.safetensors"))
-            caches.append(EpisodeLatents(tensors["latents"], tensors["actions"], tensors["episode"]))
+        caches = [
+            read_latents(stage2 / LATENTS_DIR / f"{i}_{r.name}.safetensors") for i, r in enumerate(roots)
+        ]
         trigger = TriggerConfig(**summary["trigger"]).build(world_model.config.action_feature_names or [])
         cfg = ForecasterConfig(
             **{

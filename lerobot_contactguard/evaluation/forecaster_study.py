@@ -1,6 +1,6 @@
-"""Which forecaster the guard should read: each form fit on a finished demo's unlabelled windows, as its second
-stage fits one, and judged by the probe on the labelled training and validation attempts only (never the test
-split). ``contactguard-bench --only='[forecaster]' --forecaster_runs='[outputs/demo]'`` runs it.
+"""Which forecaster the guard should read: each form fit on a finished demo's unlabelled windows, as its
+second stage fits one, and judged by the probe on the labelled training and validation attempts only (never
+the test split). ``contactguard-bench --only='[forecaster]' --forecaster_runs='[outputs/demo]'`` runs it.
 
 The second stage fits the forecaster on every non-test episode, so the training and validation attempts'
 futures are among its fitting windows: their forecasts are *seen* ones, which a flexible forecaster can
@@ -25,18 +25,12 @@ from sklearn.metrics import roc_auc_score
 
 from lerobot_contactguard.attempts.extract import DatasetSource
 from lerobot_contactguard.attempts.labels import LabelConfig
-from lerobot_contactguard.evaluation.cross_fit import CrossFitter, episode_shifts
+from lerobot_contactguard.evaluation.cross_fit import CrossFitter
 from lerobot_contactguard.evaluation.cross_validation import CVConfig, out_of_fold_scores, per_seed_auc
 from lerobot_contactguard.features import AttemptFeatures, encode_labelled_attempts
 from lerobot_contactguard.probe import FailureProbe, ProbeConfig
 from lerobot_contactguard.robots.trigger import TriggerConfig
-from lerobot_contactguard.train_predictor import (
-    LATENTS_DIR,
-    anchored_windows,
-    cached_latents,
-    read_summary,
-    with_forecaster,
-)
+from lerobot_contactguard.train_predictor import read_summary, with_forecaster
 from lerobot_contactguard.world_model import load_world_model
 from lerobot_contactguard.world_model.forecaster import ForecasterConfig, fit_forecaster
 
@@ -47,33 +41,28 @@ LABELLED_SPLITS = ("probe_train", "probe_val")
 
 def study_forecasters(run: Path, gamma_scales: list[float], landmarks: int, cv: CVConfig) -> list[dict]:
     """Rows for the contactguard-demo output folder ``run``: z_t, the linear forecaster, then the kernel one
-    with ``landmarks`` landmarks at each of ``gamma_scales``, all fit as ``run``'s second stage fit its own."""
+    with ``landmarks`` landmarks at each of ``gamma_scales``, each fit as ``run``'s second stage fit its
+    own."""
     stage2 = Path(run) / "train_predictor"
-    summary = read_summary(stage2, "the forecaster study (a contactguard-demo output folder)")
-    world_model = load_world_model(Path(run) / "train_world_model")  # the encoder that wrote the caches
-    names = world_model.config.action_feature_names or []
-    trigger = TriggerConfig(**summary["trigger"]).build(names)
-    fit_cfg = ForecasterConfig(**summary["forecaster"])
-    horizon = int(summary["training"]["horizon"])
+    needed_by = "the forecaster study (a contactguard-demo output folder)"
+    summary = read_summary(stage2, needed_by)
+    world_model = load_world_model(stage2)  # its frozen encoder wrote the caches
     roots = [Path(run) / "simulate" / Path(d).name for d in summary["datasets"]]
-    caches = [
-        cached_latents(world_model, root, stage2 / LATENTS_DIR / f"{i}_{root.name}.safetensors")
-        for i, root in enumerate(roots)
-    ]
-    cache, rows = anchored_windows(world_model, roots, caches, trigger, fit_cfg, horizon)
-    labels = LabelConfig(source="sim")
+    deployed = CrossFitter.from_stage2(world_model, stage2, roots, needed_by=needed_by)  # its fitting windows
+    trigger = TriggerConfig(**summary["trigger"]).build(world_model.config.action_feature_names or [])
+    fit_cfg = ForecasterConfig(**summary["forecaster"])
+    horizon = deployed.horizon
     splits = [
         encode_labelled_attempts(
             world_model,
             DatasetSource(root=Path(run) / "simulate" / s),
             trigger,
-            labels,
+            LabelConfig(source="sim"),
             fit_cfg.k_pre,
             horizon,
         )
         for s in LABELLED_SPLITS
     ]
-    shifts = episode_shifts(roots, caches)
     current = [a.context[:, -1] for a in splits]
     results = [
         {**_scores("z_t", None, None, {}, current, splits, cv), **_scores_of(current, current, splits, cv)}
@@ -83,9 +72,10 @@ def study_forecasters(run: Path, gamma_scales: list[float], landmarks: int, cv: 
             **{**summary["forecaster"], "landmarks": form, "gamma_scale": scale or fit_cfg.gamma_scale}
         )
         model = with_forecaster(world_model, horizon, form)
-        record = fit_forecaster(model.forecaster, cache, rows, cfg)
+        record = fit_forecaster(model.forecaster, deployed.cache, deployed.rows, cfg)
         seen = [a.predicted_latent(model) for a in splits]
-        fitter = CrossFitter(model, cache, rows, shifts, dataclasses.replace(cfg, alphas=[record["alpha"]]))
+        refit_cfg = dataclasses.replace(cfg, alphas=[record["alpha"]])
+        fitter = CrossFitter(model, deployed.cache, deployed.rows, deployed.shift, refit_cfg)
         crossfit = [fitter.forecasts(a) for a in splits]
         results.append(
             {

@@ -20,10 +20,10 @@ Two forms, set by the world model's ``forecast_landmarks`` (R):
 
 ``fit_forecaster`` picks the ridge strength by the K-step error on held-out episodes (grouped folds) and
 refits on every window. Both summary blocks are divided by their root mean square over the fitting windows
-(one scale per block, kept in ``feature_scale``). A linear map extrapolates without bound, so each summary value
-is clamped to the range it had over the fitting windows (``summary_low`` .. ``summary_high``): a plan unlike any
-it was fit on gets the forecast of the nearest fitted one, and ``outside_range`` counts the values clamped (the
-guard writes it into the decision's reason).
+(one scale per block, kept in ``feature_scale``). A linear map extrapolates without bound, so each summary
+value is clamped to the range it had over the fitting windows (``summary_low`` .. ``summary_high``): a plan
+unlike any it was fit on gets the forecast of the nearest fitted one, and ``outside_range`` counts the values
+clamped (the guard writes it into the decision's reason).
 """
 
 from __future__ import annotations
@@ -128,9 +128,9 @@ class ForecasterConfig:
         fit: fit it after the predictor trains and keep it in the written world model, whose guard then reads
             the forecast. Default False.
         landmarks: R, landmark windows of the kernel forecaster (drawn at random, fixed seed, from the fitting
-            windows; fewer when there are fewer windows), or 0 for the linear forecaster. Default 0: the kernel
-            forecaster reproduces the futures of the episodes it was fit on far better than those of new ones,
-            and its guard read the test split worse (docs/results.md, "Tried on 2026-12-19").
+            windows; fewer when there are fewer windows), or 0 for the linear forecaster. Default 0: the
+            kernel forecaster reproduces the futures of the episodes it was fit on far better than those of
+            new ones, and its guard read the test split worse (docs/results.md, "Tried on 2026-12-19").
         gamma_scale: the kernel's gamma is this over the median squared distance between standardised
             windows (unitless). Default 1.0 (the median heuristic).
         k_pre: frames between the anchor and the gripper closure, as the guard's (``contactguard-fit``'s)
@@ -265,7 +265,8 @@ def _median_gamma(x: np.ndarray, gamma_scale: float) -> float:
     if not median > 0:
         raise ValueError(
             f"the forecaster's {len(x)} anchored windows are (nearly) all alike: the median squared distance "
-            f"between them is {median}; the kernel forecaster needs varied windows (or --forecaster.landmarks=0)."
+            f"between them is {median}; the kernel forecaster needs varied windows (or "
+            "--forecaster.landmarks=0)."
         )
     return gamma_scale / median
 
