@@ -26,6 +26,7 @@ from lerobot_contactguard.evaluation.held_out import ThresholdConfig
 from lerobot_contactguard.evaluation.report import EvaluationResults, write_outputs
 from lerobot_contactguard.guard import ContactGuard
 from lerobot_contactguard.scripts.cli import cli_main
+from lerobot_contactguard.train_predictor import read_summary
 from lerobot_contactguard.version import __version__
 
 logger = logging.getLogger("contactguard-eval")
@@ -77,6 +78,8 @@ class EvalConfig:
         for root in [*self.test, *self.train, *self.val]:
             if not (Path(root) / "meta" / "info.json").is_file():
                 raise FileNotFoundError(f"{root} is not a LeRobot dataset (no meta/info.json)")
+        if self.cross_fit is not None:
+            read_summary(self.cross_fit, "--cross_fit")  # before any attempt is encoded
         out = Path(self.output_dir)
         if out.is_dir() and any(out.iterdir()):
             raise FileExistsError(

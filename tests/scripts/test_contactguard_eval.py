@@ -187,6 +187,12 @@ def test_train_without_val_is_refused(guard_and_data, tmp_path):
         contactguard_eval.EvalConfig(guard=guard, test=[roots["test"]], train=[roots["train"]])
 
 
+def test_a_cross_fit_folder_without_a_second_stage_is_refused_before_encoding(guard_and_data, tmp_path):
+    guard, roots, _ = guard_and_data
+    with pytest.raises(FileNotFoundError, match=r"--cross_fit: .*train has no train_predictor\.json"):
+        contactguard_eval.EvalConfig(guard=guard, test=[roots["test"]], cross_fit=roots["train"])
+
+
 def test_a_dataset_with_other_actions_is_refused(guard_and_data, tmp_path):
     guard, _, _ = guard_and_data
     other = make_dataset(tmp_path / "other", action_dim=5)
