@@ -21,6 +21,9 @@ from pathlib import Path
 from lerobot_contactguard.configs import config_path
 
 DONE_MARKER = ".done"
+FIT_ON = ("forecast", "future")
+"""contactguard-fit's ``--fit_on`` values (``fit.FIT_ON``; not imported: it would double this module's import
+time), checked before the first step runs."""
 
 
 @dataclass(frozen=True)
@@ -157,6 +160,11 @@ class DemoConfig:
             the forecaster's anchor, ``--forecaster.k_pre``). Default 15, the paper's (0.6 s at 25 Hz): at 5 the
             closed-loop decisions separated the outcomes better on both benchmark seeds but the seed-0 guard fell
             below Current latent on its test split (docs/results.md, "Tried on 2026-12-18").
+        fit_on: what contactguard-fit fits the probe on (``--fit_on``): ``forecast``, the training attempts'
+            forecasts (the paper's), or ``future``, their real z_{t+K}. Default ``forecast``: ``future`` read
+            the training and validation attempts better in the forecaster study (cross-fitted CV 0.743 / 0.802
+            / 0.764 against 0.727 / 0.794 / 0.750 on seeds 0 / 4242 / 7) but not the whole evaluation's pool
+            (docs/results.md, "Tried on 2026-12-20 and not adopted: the probe fit on the real future latent").
         variants: also train the single-view and with-state world models for those two baselines (each as
             long as the main one). Default False: without them their rows say "not run".
         closed_loop_episodes: seeded episodes of the closed-loop comparison. Default 40.
@@ -176,6 +184,7 @@ class DemoConfig:
     predictor_steps: int | None = 50
     forecaster: bool = True
     k_pre: int = 15
+    fit_on: str = "forecast"
     variants: bool = False
     closed_loop_episodes: int = 40
     closed_loop_modes: list[str] = field(default_factory=lambda: ["hold"])
@@ -198,6 +207,10 @@ class DemoConfig:
                 raise ValueError(f"{name}={getattr(self, name)} must be >= 1.")
         if not 0 <= self.k_pre < 30:
             raise ValueError(f"k_pre={self.k_pre} frames must be in 0..29 (the guard's horizon K is 30).")
+        if self.fit_on not in FIT_ON:
+            raise ValueError(
+                f"fit_on={self.fit_on!r} must be one of {list(FIT_ON)} (contactguard-fit --fit_on)."
+            )
         if self.closed_loop_episodes < 1:
             raise ValueError(f"closed_loop_episodes={self.closed_loop_episodes} must be >= 1.")
         if not self.closed_loop_max_episode_s > 0:
@@ -336,6 +349,7 @@ def build_steps(cfg: DemoConfig) -> list[Step]:
                 "--trigger.preset=aloha_sim",
                 "--task=pick up the cube (simulated ALOHA)",
                 f"--k_pre={cfg.k_pre}",
+                f"--fit_on={cfg.fit_on}",
                 f"--output_dir={out}",
             ],
         ),

@@ -19,6 +19,8 @@ from lerobot_contactguard.probe import FailureProbe, ProbeConfig
 from lerobot_contactguard.robots.trigger import TriggerConfig
 
 logger = logging.getLogger(__name__)
+FIT_ON = ("forecast", "future")
+"""What contactguard-fit can fit the probe on (``FitConfig.fit_on``)."""
 
 
 @dataclass
@@ -33,6 +35,13 @@ class FitConfig:
         trigger: gripper trigger (preset and overrides), resolved against the world model's action names.
         labels: label source, applied to both splits.
         probe: probe hyper-parameters and the threshold rule.
+        fit_on: what the probe is fit on: ``forecast``, the world model's z_hat_{t+K} of the training attempts
+            (the paper), or ``future``, their real z_{t+K} (the latent of the recorded frame K steps after the
+            anchor; attempts whose episode ends before it are left out of the fit). The guard reads the
+            forecast either way, and tau is chosen on the validation attempts' forecasts. ``future`` is for a
+            forecaster fit on the training episodes too, whose forecasts of them partly recall their futures;
+            on the simulated benchmark it changed little (docs/results.md, "Tried on 2026-12-20 and not
+            adopted: the probe fit on the real future latent"). Default ``forecast``.
         k_pre: frames between the anchor and the closure. Default 15.
         horizon: K, rollout length (actions). Default 30.
         output_dir: the guard directory to write; must not exist or be empty.
@@ -47,6 +56,7 @@ class FitConfig:
     trigger: TriggerConfig = field(default_factory=TriggerConfig)
     labels: LabelConfig = field(default_factory=LabelConfig)
     probe: ProbeConfig = field(default_factory=ProbeConfig)
+    fit_on: str = "forecast"
     k_pre: int = 15
     horizon: int = 30
     output_dir: Path | None = None
@@ -60,6 +70,8 @@ class FitConfig:
         out = Path(self.output_dir)
         if out.exists() and (not out.is_dir() or any(out.iterdir())):
             raise ValueError(f"--output_dir={out} exists and is not empty; choose a new directory.")
+        if self.fit_on not in FIT_ON:
+            raise ValueError(f"--fit_on must be one of {list(FIT_ON)}, got {self.fit_on!r}.")
         check_window(self.k_pre, 1, self.horizon)  # C is the world model's: checked again once it is loaded
         if self.batch_size < 1:
             raise ValueError(f"--batch_size must be >= 1, got {self.batch_size}.")
@@ -89,6 +101,26 @@ def split_counts(train: AttemptFeatures, val: AttemptFeatures) -> dict[str, int]
     }
 
 
+def training_latents(train: AttemptFeatures, world_model, fit_on: str) -> tuple[np.ndarray, np.ndarray]:
+    """The probe's training features (N', D) and labels (N',): the training attempts' z_hat_{t+K}
+    (``fit_on`` = ``forecast``) or their real z_{t+K} (``future``; attempts whose episode ends before frame
+    t+K are left out, and the log says how many)."""
+    if fit_on == "forecast":
+        return train.predicted_latent(world_model), train.labels
+    future = train.future_latent()  # (N, D), NaN past an episode's end
+    keep = ~np.isnan(future).any(axis=1)
+    if not keep.all():
+        logger.warning(
+            "--fit_on=future: %d of %d training attempts end before frame t+K (K=%d); the probe is fit on "
+            "the other %d",
+            int((~keep).sum()),
+            len(keep),
+            train.future.shape[1],
+            int(keep.sum()),
+        )
+    return future[keep], train.labels[keep]
+
+
 def fit_guard(cfg: FitConfig) -> ContactGuard:
     """Fits the probe on train, tau on val, and writes the guard directory (with its model card) to
     ``cfg.output_dir``; returns the guard."""
@@ -96,24 +128,34 @@ def fit_guard(cfg: FitConfig) -> ContactGuard:
     trigger = cfg.trigger.build(world_model.config.action_feature_names)
     train, val = (
         encode_labelled_attempts(
-            world_model, source, trigger, cfg.labels, cfg.k_pre, cfg.horizon, cfg.batch_size, cfg.device
+            world_model,
+            source,
+            trigger,
+            cfg.labels,
+            cfg.k_pre,
+            cfg.horizon,
+            cfg.batch_size,
+            cfg.device,
+            future=future,
         )
-        for source in (cfg.train, cfg.val)
+        for source, future in ((cfg.train, cfg.fit_on == "future"), (cfg.val, False))
     )
     metadata = {
         "world_model_fingerprint": world_model.fingerprint(),
         "feature": "predicted_latent",
+        "fit_on": cfg.fit_on,
         "k_pre": cfg.k_pre,
         "horizon": cfg.horizon,
     }
     action_range, frame_shapes = training_ranges(train, val)
-    probe = FailureProbe(cfg.probe, metadata=metadata).fit(train.predicted_latent(world_model), train.labels)
+    probe = FailureProbe(cfg.probe, metadata=metadata).fit(*training_latents(train, world_model, cfg.fit_on))
     probe.choose_threshold(val.predicted_latent(world_model), val.labels, interval=True)
     guard_meta = GuardMetadata(
         task=cfg.task,
         dataset_repo_id=cfg.train.repo_id,
         probe_training={
             **split_counts(train, val),
+            "fit_on": cfg.fit_on,
             "threshold": probe.threshold_method,
             "tau_resamples": probe.val_metrics["tau_resamples"],
             "C": probe.C,

@@ -7,7 +7,9 @@ from pathlib import Path
 
 import pytest
 
+from lerobot_contactguard import demo
 from lerobot_contactguard.demo import DONE_MARKER, DemoConfig, Step, build_steps, demo_environment, run_step
+from lerobot_contactguard.fit import FIT_ON
 
 
 def _writer(text: str) -> Step:
@@ -69,12 +71,16 @@ def test_the_pipeline_runs_installed_commands_in_order(tmp_path):
     stage2 = next(s for s in steps if s.name == "train_predictor").command(tmp_path / "train_predictor")
     assert "--forecaster.fit=true" in stage2 and "--trigger.preset=aloha_sim" in stage2
     assert "--forecaster.k_pre=15" in stage2
-    assert "--k_pre=15" in next(s for s in steps if s.name == "fit").command(tmp_path / "fit")
+    fit = next(s for s in steps if s.name == "fit").command(tmp_path / "fit")
+    assert "--k_pre=15" in fit and "--fit_on=forecast" in fit  # the paper's: the probe reads forecasts
+    assert demo.FIT_ON == FIT_ON  # the values the demo accepts are contactguard-fit's
     later = build_steps(
         DemoConfig(output_dir=tmp_path, k_pre=5)
     )  # the guard's anchor and the forecaster's move together
     assert "--forecaster.k_pre=5" in later[2].command(tmp_path / "train_predictor")
     assert "--k_pre=5" in next(s for s in later if s.name == "fit").command(tmp_path / "fit")
+    future = build_steps(DemoConfig(output_dir=tmp_path, fit_on="future"))
+    assert "--fit_on=future" in next(s for s in future if s.name == "fit").command(tmp_path / "fit")
     plain = build_steps(DemoConfig(output_dir=tmp_path, forecaster=False))
     assert "--forecaster.fit=true" not in plain[2].command(tmp_path / "train_predictor")
     evaluate = next(s for s in build_steps(DemoConfig(output_dir=tmp_path)) if s.name == "evaluate")
@@ -90,6 +96,8 @@ def test_bad_options_are_named(tmp_path):
         DemoConfig(output_dir=tmp_path, redo=["nope"])
     with pytest.raises(FileNotFoundError, match=r"missing\.json"):
         DemoConfig(output_dir=tmp_path, world_model_config=tmp_path / "missing.json")
+    with pytest.raises(ValueError, match=r"fit_on='real' must be one of \['forecast', 'future'\]"):
+        DemoConfig(output_dir=tmp_path, fit_on="real")
     with pytest.raises(ValueError, match=r"k_pre=30 frames must be in 0\.\.29"):
         DemoConfig(output_dir=tmp_path, k_pre=30)
     with pytest.raises(ValueError, match="train_steps=0"):

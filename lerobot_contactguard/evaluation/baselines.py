@@ -18,6 +18,7 @@ from lerobot_contactguard.evaluation.detectors import RNDConfig, RNDDetector
 from lerobot_contactguard.evaluation.methods import (
     FrozenScorer,
     Method,
+    RecordedRowsScorer,
     current_latent_features,
     direct_features,
     future_latent_features,
@@ -100,8 +101,17 @@ def probe_family(config: ProbeConfig) -> Callable[[], FailureProbe]:
     return partial(FailureProbe, config)
 
 
-def refit_guard_method(world_model, config: ProbeConfig) -> Method:
-    """The guard's recipe with a fresh probe (for cross-validation and refit ablations)."""
+def refit_guard_method(world_model, config: ProbeConfig, fit_on: str = "forecast") -> Method:
+    """The guard's recipe with a fresh probe (for cross-validation): fit, as ``contactguard-fit --fit_on``
+    fit the guard's, on z_hat_{t+K} (``forecast``) or on the real z_{t+K} (``future``; its held-out attempts
+    must then be scored on their forecasts, ``cross_validate``'s ``score_features``)."""
+    if fit_on == "future":
+        return Method(
+            GUARD,
+            future_latent_features,
+            lambda: RecordedRowsScorer(FailureProbe(config)),
+            description="probe fit on the real z_{t+K}, scoring z_hat_{t+K}",
+        )
     return Method(
         GUARD,
         predicted_latent_features(world_model),

@@ -316,17 +316,25 @@ def ablate(
         res.swap = counterfactual_swap(fitted, splits.test, seed=cfg.ablations.seed)
 
 
+FIT_ON_TEXT = {
+    "forecast": "the deployed forecaster's forecasts",
+    "future": "the training attempts' real z_{t+K}",
+}
+"""What the guard's probe was fit on (``contactguard-fit --fit_on``), in the report's words."""
+
+
 def cross_validate_pool(
     res: EvaluationResults,
     ran: dict[str, Method],
     world_model,
     splits: Splits,
     cfg: CVConfig,
-    probe_config: ProbeConfig,
+    probe: FailureProbe,
     cross_fit: Path | None = None,
 ) -> None:
-    """Fill res.cv and res.bootstrap, or note why the pool is too small for the folds; with ``cross_fit``, the
-    guard's row scores cross-fitted forecasts (``EvaluationConfig.cross_fit``)."""
+    """Fill res.cv and res.bootstrap, or note why the pool is too small for the folds. The guard's row refits
+    ``probe``'s recipe (its settings, on what contactguard-fit fit it on: ``fit_on`` in its metadata); with
+    ``cross_fit`` it scores cross-fitted forecasts (``EvaluationConfig.cross_fit``)."""
     counts = np.bincount(splits.pooled_labels(), minlength=2)
     if counts.min() < cfg.n_folds:
         res.notes.append(
@@ -334,18 +342,31 @@ def cross_validate_pool(
             f"the pool has {counts[0]} successes and {counts[1]} failures"
         )
         return
-    trainable = {**ran, GUARD: refit_guard_method(world_model, probe_config)}
+    fit_on = probe.metadata.get("fit_on", "forecast")  # guards fit before the option: on the forecast
+    if fit_on == "future" and any(f.future is None for f in splits.present().values()):
+        raise ValueError(
+            "the guard's probe was fit on the real z_{t+K} (contactguard-fit --fit_on=future): its CV refits "
+            "need the attempts' future frames; run contactguard-eval with --future_frames=true."
+        )
+    trainable = {**ran, GUARD: refit_guard_method(world_model, probe.config, fit_on)}
+    present = list(splits.present().values())
     score_features = None
+    if fit_on == "future":  # fit on the real futures, scored on the forecasts
+        score_features = {GUARD: np.concatenate([ran[GUARD].features(f, None) for f in present])}
     if cross_fit is not None:
         fitter = CrossFitter.from_stage2(world_model, cross_fit)
-        present = list(splits.present().values())
         score_features = {GUARD: np.concatenate([fitter.forecasts(f) for f in present])}
         res.cv_cross_fitted = sum(fitter.attempts_cross_fitted(f) for f in present)
         res.notes.append(
             f"The guard's CV row scores each of the {res.cv_cross_fitted} pooled attempts whose episodes the "
             f"forecaster was fit on by a refit of it without its episode's fold ({fitter.folds} folds; its "
-            "probe is fit, as contactguard-fit fits it, on the deployed forecaster's): what it forecasts for an "
-            "episode it never saw."
+            f"probe is fit, as contactguard-fit fit the guard's, on {FIT_ON_TEXT[fit_on]}): what it forecasts "
+            "for an episode it never saw."
+        )
+    elif fit_on == "future":
+        res.notes.append(
+            f"The guard's CV row fits each fold's probe on {FIT_ON_TEXT[fit_on]}, as contactguard-fit fit the "
+            "guard's, and scores the held-out attempts' forecasts."
         )
     res.cv, res.bootstrap, res.cv_per_cause = cross_validate(trainable, splits, cfg, score_features)
     if cfg.readout_every:
@@ -396,6 +417,6 @@ def evaluate_guard(
             " and ".join(res.memorised),
         )
     if cfg.cv.enabled:
-        cross_validate_pool(res, ran, world_model, splits, cfg.cv, probe.config, cfg.cross_fit)
+        cross_validate_pool(res, ran, world_model, splits, cfg.cv, probe, cfg.cross_fit)
     logger.info("guard test AUC %.3f", res.find(GUARD).metrics.auc)
     return res

@@ -10,8 +10,10 @@ same form refit without the windows of its episode's fold: what a forecast of an
 as on the test split; the probe is fit on the seen forecasts of the training attempts either way, as
 contactguard-fit fits it. For each form a row gives the ridge strength the K-step error chose and that error,
 and for both kinds of forecast the validation AUC of the probe fit on the training attempts and the
-cross-validated AUC over both splits pooled (seeds x folds, attempts of one episode in one fold). The first
-row is the probe on z_t itself, for reference.
+cross-validated AUC over both splits pooled (seeds x folds, attempts of one episode in one fold). The
+``*_future_fit`` columns fit the probe on the training attempts' real z_{t+K} instead (``contactguard-fit
+--fit_on=future``) and score the same cross-fitted forecasts. The first row is the probe on z_t itself, for
+reference.
 """
 
 from __future__ import annotations
@@ -60,10 +62,12 @@ def study_forecasters(run: Path, gamma_scales: list[float], landmarks: int, cv: 
             LabelConfig(source="sim"),
             fit_cfg.k_pre,
             horizon,
+            future=True,
         )
         for s in LABELLED_SPLITS
     ]
     current = [a.context[:, -1] for a in splits]
+    future = [a.future_latent() for a in splits]  # real z_{t+K}, for the future-fit columns
     results = [
         {**_scores("z_t", None, None, {}, current, splits, cv), **_scores_of(current, current, splits, cv)}
     ]
@@ -81,6 +85,7 @@ def study_forecasters(run: Path, gamma_scales: list[float], landmarks: int, cv: 
             {
                 **_scores("kernel" if form else "linear", form, scale, record, seen, splits, cv),
                 **_scores_of(seen, crossfit, splits, cv),
+                **_scores_of(future, crossfit, splits, cv, "_future_fit"),
             }
         )
         logger.info("forecaster study %s: %s", run, results[-1])
@@ -105,15 +110,19 @@ def _aucs(
 
 
 def _scores_of(
-    seen: list[np.ndarray], crossfit: list[np.ndarray], splits: list[AttemptFeatures], cv: CVConfig
+    fit: list[np.ndarray],
+    crossfit: list[np.ndarray],
+    splits: list[AttemptFeatures],
+    cv: CVConfig,
+    suffix: str = "",
 ) -> dict:
-    """The cross-fitted columns: the probe fit on the ``seen`` forecasts, as contactguard-fit fits it, and
-    scored on the ``crossfit`` ones."""
-    val_auc, aucs = _aucs(seen, crossfit, splits, cv, "cv cross-fitted")
+    """Cross-fitted columns (named ``*_crossfit`` + ``suffix``): the probe fit on ``fit`` (the seen forecasts,
+    as contactguard-fit fits it by default, or the real futures) and scored on the ``crossfit`` forecasts."""
+    val_auc, aucs = _aucs(fit, crossfit, splits, cv, f"cv cross-fitted{suffix}")
     return {
-        "val_auc_crossfit": val_auc,
-        "cv_auc_crossfit": float(aucs.mean()),
-        "cv_auc_std_crossfit": float(aucs.std()),
+        f"val_auc_crossfit{suffix}": val_auc,
+        f"cv_auc_crossfit{suffix}": float(aucs.mean()),
+        f"cv_auc_std_crossfit{suffix}": float(aucs.std()),
     }
 
 

@@ -66,6 +66,23 @@ class FrozenScorer:
         return self._scorer.predict_proba(x)
 
 
+class RecordedRowsScorer:
+    """A scorer fit only on the rows of X without NaN (attempts whose real z_{t+K} lies past their episode's
+    end: ``future_latent_features`` reads NaN there); it scores every row it is given."""
+
+    def __init__(self, scorer: Scorer) -> None:
+        self._scorer = scorer
+        self.tau = None
+
+    def fit(self, x: np.ndarray, y: np.ndarray) -> RecordedRowsScorer:
+        keep = ~np.isnan(x).any(axis=1)
+        self._scorer.fit(x[keep], y[keep])
+        return self
+
+    def predict_proba(self, x: np.ndarray) -> np.ndarray:
+        return self._scorer.predict_proba(x)
+
+
 def current_latent_features(attempts: AttemptFeatures, actions: np.ndarray | None = None) -> np.ndarray:
     """z_t (N, D); the actions are ignored by construction."""
     return np.asarray(attempts.current_latent(), dtype=np.float64)

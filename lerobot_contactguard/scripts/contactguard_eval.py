@@ -99,6 +99,12 @@ class EvalConfig:
 def run(cfg: EvalConfig) -> EvaluationResults:
     guard = ContactGuard.from_pretrained(cfg.guard, device=cfg.device)
     check_held_out(guard, cfg.test)
+    if guard.probe.metadata.get("fit_on") == "future" and not cfg.future_frames and cfg.cv.enabled:
+        raise ValueError(
+            f"{cfg.guard}: its probe was fit on the real z_{{t+K}} (contactguard-fit --fit_on=future), and "
+            "the CV refits it so: --future_frames=false leaves those latents out; drop it or pass "
+            "--cv.enabled=false."
+        )
     logger.info(
         "guard %s: tau=%.3f, k_pre=%d, K=%d", cfg.guard, guard.tau, guard.config.k_pre, guard.config.horizon
     )

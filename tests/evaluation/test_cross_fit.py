@@ -7,6 +7,7 @@ import sys
 from pathlib import Path
 
 import pytest
+from helpers.cli import main_error
 from helpers.closed_loop_guard import CAMERA
 from helpers.sim import benchmark_flags
 from helpers.tiny_guard import tiny_world_model
@@ -102,6 +103,55 @@ def test_the_guards_cv_row_scores_forecasts_of_episodes_the_forecaster_left_out(
     assert seen["held_out"] == crossfit["held_out"]  # the test split is scored as deployed either way
     report = (tmp_path / "crossfit" / "report.md").read_text()
     assert "by a refit of it without its episode's fold" in report
+    assert "on the deployed forecaster's forecasts" in report  # a guard fit by default: on the forecasts
+
+
+def test_a_guard_fit_on_the_real_futures_is_cross_validated_as_it_was_fit(demo_folder, tmp_path, capsys):
+    from lerobot_contactguard.scripts.contactguard_eval import main as evaluate
+    from lerobot_contactguard.scripts.contactguard_fit import main as fit
+
+    data = demo_folder / "simulate"
+    guards = {"forecast": demo_folder / "fit", "future": tmp_path / "fit_future"}
+    fit(
+        [
+            f"--world_model={demo_folder / 'train_predictor'}",
+            f"--train.root={data / 'probe_train'}",
+            f"--val.root={data / 'probe_val'}",
+            "--labels.source=sim",
+            "--trigger.preset=aloha_sim",
+            "--fit_on=future",
+            f"--output_dir={guards['future']}",
+        ]
+    )
+    common = [
+        f"--test=[{data / 'probe_test'}]",
+        f"--train=[{data / 'probe_train'}]",
+        f"--val=[{data / 'probe_val'}]",
+        "--labels.source=sim",
+        "--baselines.direct_mlp=false",
+        "--baselines.rnd=false",
+        "--ablations.enabled=false",
+        "--cv.seeds=[0,1]",
+        "--cv.n_folds=3",
+        "--cv.n_bootstrap=100",
+        "--cv.readout_every=0",
+        f"--cross_fit={demo_folder / 'train_predictor'}",
+    ]
+    refused = [*common, f"--guard={guards['future']}", "--future_frames=false", f"--output_dir={tmp_path}/x"]
+    message = main_error(evaluate, refused, capsys, "contactguard-eval")
+    assert "fit_on=future" in message and "--future_frames=false leaves those latents out" in message
+    assert not (tmp_path / "x").exists()
+    for name, guard in guards.items():
+        evaluate([*common, f"--guard={guard}", f"--output_dir={tmp_path / name}"])
+    metrics = {name: json.loads((tmp_path / name / "metrics.json").read_text()) for name in guards}
+    rows = {name: {r["name"]: r["seed_aucs"] for r in m["cross_validation"]} for name, m in metrics.items()}
+    assert rows["future"]["Current latent"] == rows["forecast"]["Current latent"]
+    assert rows["future"]["ContactGuard"] != rows["forecast"]["ContactGuard"]  # its probe is refit on z_{t+K}
+    report = (tmp_path / "future" / "report.md").read_text()
+    assert (
+        "its probe is fit, as contactguard-fit fit the guard's, on the training attempts' real z_{t+K}"
+        in report
+    )
 
 
 def test_cross_fitting_a_world_model_its_folder_did_not_write_is_refused(demo_folder):
@@ -137,7 +187,11 @@ def test_each_form_is_judged_on_the_training_and_validation_attempts(demo_folder
         labels[split] = len(rows_of.splitlines())
     for row in rows:  # every attempt of both labelled splits, none of the test split
         assert (row["train"], row["val"]) == (labels["probe_train"], labels["probe_val"])
-        for key in ("val_auc", "cv_auc", "val_auc_crossfit", "cv_auc_crossfit"):
+        keys = ["val_auc", "cv_auc", "val_auc_crossfit", "cv_auc_crossfit"]
+        if row["form"] != "z_t":  # the probe fit on the real z_{t+K}, scoring the same cross-fitted forecasts
+            keys += ["val_auc_crossfit_future_fit", "cv_auc_crossfit_future_fit"]
+            assert row["cv_auc_crossfit_future_fit"] != row["cv_auc_crossfit"]
+        for key in keys:
             assert 0.0 <= row[key] <= 1.0, (row["form"], key)
     assert rows[0]["cv_auc_crossfit"] == rows[0]["cv_auc"]  # z_t has no forecaster to cross-fit
     # the kernel row at the run's own settings is the forecaster its second stage fit

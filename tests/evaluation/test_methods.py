@@ -4,6 +4,7 @@ from sklearn.metrics import roc_auc_score
 
 from lerobot_contactguard.evaluation.methods import (
     FrozenScorer,
+    RecordedRowsScorer,
     check_same_world_model,
     chunk_step_size,
     current_latent_features,
@@ -97,3 +98,17 @@ def test_frozen_scorer_keeps_the_fitted_probe_and_tau():
     frozen.fit(rng.normal(size=(40, 3)), 1 - y)
     assert frozen.tau == 0.37
     np.testing.assert_array_equal(frozen.predict_proba(x), before)
+
+
+def test_recorded_rows_scorer_fits_on_the_attempts_with_a_recorded_future_and_scores_every_one():
+    rng = np.random.default_rng(1)
+    x, y = rng.normal(size=(40, 5)), np.array([0, 1] * 20)
+    x[y == 1, 0] += 2.0
+    future = x.copy()
+    future[[3, 8, 17], :] = np.nan  # their episodes end before t+K
+    scorer = RecordedRowsScorer(FailureProbe()).fit(future, y)
+    keep = ~np.isnan(future).any(axis=1)
+    reference = FailureProbe().fit(x[keep], y[keep])
+    np.testing.assert_allclose(scorer.predict_proba(x), reference.predict_proba(x))  # all 40 scored
+    with pytest.raises(ValueError, match=r"NaN|nan|finite"):
+        FailureProbe().fit(future, y)  # what the scorer spares the CV
