@@ -160,11 +160,12 @@ class DemoConfig:
             the forecaster's anchor, ``--forecaster.k_pre``). Default 15, the paper's (0.6 s at 25 Hz): at 5 the
             closed-loop decisions separated the outcomes better on both benchmark seeds but the seed-0 guard fell
             below Current latent on its test split (docs/results.md, "Tried on 2026-12-18").
-        fit_on: what contactguard-fit fits the probe on (``--fit_on``): ``forecast``, the training attempts'
-            forecasts (the paper's), or ``future``, their real z_{t+K}. Default ``forecast``: ``future`` read
-            the training and validation attempts better in the forecaster study (cross-fitted CV 0.743 / 0.802
-            / 0.764 against 0.727 / 0.794 / 0.750 on seeds 0 / 4242 / 7) but not the whole evaluation's pool
-            (docs/results.md, "Tried on 2026-12-20 and not adopted: the probe fit on the real future latent").
+        fit_on: what contactguard-fit fits the probe on (``--fit_on``): ``future``, the training attempts' real
+            z_{t+K}, or ``forecast``, their forecasts (the paper's). Default ``future``: the second stage fits
+            the forecaster on the training episodes too, so their forecasts partly recall their futures; in
+            the forecaster study (training and validation attempts only) the probe fit on the real futures
+            read cross-fitted forecasts better on all three benchmark seeds (CV 0.743 / 0.802 / 0.764 against
+            0.727 / 0.794 / 0.750; docs/results.md, "The probe fit on the real future latent").
         variants: also train the single-view and with-state world models for those two baselines (each as
             long as the main one). Default False: without them their rows say "not run".
         closed_loop_episodes: seeded episodes of the closed-loop comparison. Default 40.
@@ -184,7 +185,7 @@ class DemoConfig:
     predictor_steps: int | None = 50
     forecaster: bool = True
     k_pre: int = 15
-    fit_on: str = "forecast"
+    fit_on: str = "future"
     variants: bool = False
     closed_loop_episodes: int = 40
     closed_loop_modes: list[str] = field(default_factory=lambda: ["hold"])

@@ -39,9 +39,9 @@ class FitConfig:
             (the paper), or ``future``, their real z_{t+K} (the latent of the recorded frame K steps after the
             anchor; attempts whose episode ends before it are left out of the fit). The guard reads the
             forecast either way, and tau is chosen on the validation attempts' forecasts. ``future`` is for a
-            forecaster fit on the training episodes too, whose forecasts of them partly recall their futures;
-            on the simulated benchmark it changed little (docs/results.md, "Tried on 2026-12-20 and not
-            adopted: the probe fit on the real future latent"). Default ``forecast``.
+            forecaster fit on the training episodes too, whose forecasts of them partly recall their futures
+            (docs/results.md, "The probe fit on the real future latent"; ``contactguard-demo`` uses it).
+            Default ``forecast``.
         k_pre: frames between the anchor and the closure. Default 15.
         horizon: K, rollout length (actions). Default 30.
         output_dir: the guard directory to write; must not exist or be empty.

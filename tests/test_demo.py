@@ -72,15 +72,15 @@ def test_the_pipeline_runs_installed_commands_in_order(tmp_path):
     assert "--forecaster.fit=true" in stage2 and "--trigger.preset=aloha_sim" in stage2
     assert "--forecaster.k_pre=15" in stage2
     fit = next(s for s in steps if s.name == "fit").command(tmp_path / "fit")
-    assert "--k_pre=15" in fit and "--fit_on=forecast" in fit  # the paper's: the probe reads forecasts
+    assert "--k_pre=15" in fit and "--fit_on=future" in fit  # the probe learns from the real futures
     assert demo.FIT_ON == FIT_ON  # the values the demo accepts are contactguard-fit's
     later = build_steps(
         DemoConfig(output_dir=tmp_path, k_pre=5)
     )  # the guard's anchor and the forecaster's move together
     assert "--forecaster.k_pre=5" in later[2].command(tmp_path / "train_predictor")
     assert "--k_pre=5" in next(s for s in later if s.name == "fit").command(tmp_path / "fit")
-    future = build_steps(DemoConfig(output_dir=tmp_path, fit_on="future"))
-    assert "--fit_on=future" in next(s for s in future if s.name == "fit").command(tmp_path / "fit")
+    paper = build_steps(DemoConfig(output_dir=tmp_path, fit_on="forecast"))
+    assert "--fit_on=forecast" in next(s for s in paper if s.name == "fit").command(tmp_path / "fit")
     plain = build_steps(DemoConfig(output_dir=tmp_path, forecaster=False))
     assert "--forecaster.fit=true" not in plain[2].command(tmp_path / "train_predictor")
     evaluate = next(s for s in build_steps(DemoConfig(output_dir=tmp_path)) if s.name == "evaluate")
