@@ -65,6 +65,21 @@ def test_a_guard_that_reads_a_forecaster_says_so(tmp_path):
     assert "a kernel ridge (RBF, 64 landmark windows) forecaster of z_{t+30}" in text
 
 
+def test_a_probe_fit_on_the_real_futures_is_described_so(tmp_path):
+    from lerobot_contactguard.guard import GuardMetadata
+
+    world_model = tiny_world_model()
+    cards = {}
+    for fit_on in ("forecast", "future"):
+        metadata = GuardMetadata(probe_training={"fit_on": fit_on})
+        guard = tiny_guard(world_model, tiny_probe(world_model), metadata=metadata)
+        cards[fit_on] = ModelCard.load(guard.save_pretrained(tmp_path / fit_on) / "README.md").text
+    assert "fit on the real latent z(t+K) of\n  labelled grasp attempts" in cards["future"]
+    assert "read at run time on the predicted z_hat(t+K)" in cards["future"]
+    assert "on the predicted latent z_hat(t+K) of\n  labelled grasp attempts" in cards["forecast"]
+    assert "real latent z(t+K)" not in cards["forecast"]
+
+
 def test_the_repository_template_is_the_packaged_one():
     assert (REPO_ROOT / "model_cards" / "guard_card.md").read_text(encoding="utf-8") == template_text()
 
