@@ -342,17 +342,15 @@ def cross_validate_pool(
             f"the pool has {counts[0]} successes and {counts[1]} failures"
         )
         return
+    present = list(splits.present().values())
     fit_on = probe.metadata.get("fit_on", "forecast")  # guards fit before the option: on the forecast
-    if fit_on == "future" and any(f.future is None for f in splits.present().values()):
+    if fit_on == "future" and any(f.future is None for f in present):
         raise ValueError(
             "the guard's probe was fit on the real z_{t+K} (contactguard-fit --fit_on=future): its CV refits "
             "need the attempts' future frames; run contactguard-eval with --future_frames=true."
         )
     trainable = {**ran, GUARD: refit_guard_method(world_model, probe.config, fit_on)}
-    present = list(splits.present().values())
     score_features = None
-    if fit_on == "future":  # fit on the real futures, scored on the forecasts
-        score_features = {GUARD: np.concatenate([ran[GUARD].features(f, None) for f in present])}
     if cross_fit is not None:
         fitter = CrossFitter.from_stage2(world_model, cross_fit)
         score_features = {GUARD: np.concatenate([fitter.forecasts(f) for f in present])}
@@ -363,7 +361,8 @@ def cross_validate_pool(
             f"probe is fit, as contactguard-fit fit the guard's, on {FIT_ON_TEXT[fit_on]}): what it forecasts "
             "for an episode it never saw."
         )
-    elif fit_on == "future":
+    elif fit_on == "future":  # fit on the real futures, scored on the deployed forecasts
+        score_features = {GUARD: np.concatenate([ran[GUARD].features(f, None) for f in present])}
         res.notes.append(
             f"The guard's CV row fits each fold's probe on {FIT_ON_TEXT[fit_on]}, as contactguard-fit fit the "
             "guard's, and scores the held-out attempts' forecasts."

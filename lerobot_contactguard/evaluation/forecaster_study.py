@@ -29,6 +29,7 @@ from lerobot_contactguard.attempts.extract import DatasetSource
 from lerobot_contactguard.attempts.labels import LabelConfig
 from lerobot_contactguard.evaluation.cross_fit import CrossFitter
 from lerobot_contactguard.evaluation.cross_validation import CVConfig, out_of_fold_scores, per_seed_auc
+from lerobot_contactguard.evaluation.methods import RecordedRowsScorer
 from lerobot_contactguard.features import AttemptFeatures, encode_labelled_attempts
 from lerobot_contactguard.probe import FailureProbe, ProbeConfig
 from lerobot_contactguard.robots.trigger import TriggerConfig
@@ -99,14 +100,18 @@ def _aucs(
     ones, and the per-seed CV AUCs over both splits pooled (fit on ``fit``, held-out attempts scored on
     ``scored``; episode ids kept apart per split)."""
     (train, val), y = splits, np.concatenate([splits[0].labels, splits[1].labels])
-    probe = FailureProbe(ProbeConfig()).fit(fit[0], train.labels)
+    probe = _probe().fit(fit[0], train.labels)
     val_auc = float(roc_auc_score(val.labels, probe.predict_proba(scored[1])))
     groups = np.concatenate([train.episode_index, val.episode_index + int(train.episode_index.max()) + 1])
     x, x_score = np.concatenate(fit), np.concatenate(scored)
-    oof = out_of_fold_scores(
-        lambda: FailureProbe(ProbeConfig()), x, y, groups, cv, desc=desc, x_score=x_score
-    )
+    oof = out_of_fold_scores(_probe, x, y, groups, cv, desc=desc, x_score=x_score)
     return val_auc, per_seed_auc(y, oof)
+
+
+def _probe() -> RecordedRowsScorer:
+    """A fresh probe at the paper's settings, fit on the attempts whose features are recorded (a real z_{t+K}
+    past its episode's end reads NaN and is left out, as contactguard-fit leaves it out)."""
+    return RecordedRowsScorer(FailureProbe(ProbeConfig()))
 
 
 def _scores_of(

@@ -152,6 +152,13 @@ def test_a_guard_fit_on_the_real_futures_is_cross_validated_as_it_was_fit(demo_f
         "its probe is fit, as contactguard-fit fit the guard's, on the training attempts' real z_{t+K}"
         in report
     )
+    deployed = [a for a in common if not a.startswith("--cross_fit=")]  # scored on the deployed forecasts
+    evaluate([*deployed, f"--guard={guards['future']}", f"--output_dir={tmp_path / 'deployed'}"])
+    report = (tmp_path / "deployed" / "report.md").read_text()
+    assert "fits each fold's probe on the training attempts' real z_{t+K}" in report
+    metrics = json.loads((tmp_path / "deployed" / "metrics.json").read_text())
+    cv = {r["name"]: r["seed_aucs"] for r in metrics["cross_validation"]}
+    assert cv["ContactGuard"] != rows["future"]["ContactGuard"]  # the cross-fitted forecasts are others
 
 
 def test_cross_fitting_a_world_model_its_folder_did_not_write_is_refused(demo_folder):
