@@ -109,6 +109,9 @@ class BenchConfig:
     forecaster_gamma_scales: gamma scales of the kernel forecaster's rows (1 = the median heuristic).
         Default 0.25, 0.5, 1, 2, 4.
     forecaster_landmarks: landmarks of the kernel forecaster's rows. Default 1024.
+    forecaster_world_model_episodes: for each n, a row of the linear forecaster fit with only the first n
+        episodes of the unlabelled world-model split (episodes; each labelled episode's windows kept).
+        Default none.
     """
 
     output: Path = Path("outputs/bench/world_model.json")
@@ -162,6 +165,7 @@ class BenchConfig:
     forecaster_runs: list[Path] = field(default_factory=list)
     forecaster_gamma_scales: list[float] = field(default_factory=lambda: [0.25, 0.5, 1.0, 2.0, 4.0])
     forecaster_landmarks: int = 1024
+    forecaster_world_model_episodes: list[int] = field(default_factory=list)
 
     def __post_init__(self) -> None:
         for name in (
@@ -213,6 +217,11 @@ class BenchConfig:
             )
         if any(g <= 0 for g in self.forecaster_gamma_scales):
             raise ValueError(f"`forecaster_gamma_scales` must be > 0, got {self.forecaster_gamma_scales}.")
+        if any(not isinstance(n, int) or n < 0 for n in self.forecaster_world_model_episodes):
+            raise ValueError(
+                "`forecaster_world_model_episodes` must be integers >= 0 (episodes), got "
+                f"{self.forecaster_world_model_episodes}."
+            )
         if self.guard_k_pre < 0:
             raise ValueError(f"`guard_k_pre` must be >= 0, got {self.guard_k_pre}.")
         if self.only is not None:
@@ -602,7 +611,14 @@ def bench_forecaster(cfg: BenchConfig) -> list[dict]:
 
     rows = []
     for run in cfg.forecaster_runs:
-        for row in study_forecasters(run, cfg.forecaster_gamma_scales, cfg.forecaster_landmarks, CVConfig()):
+        rows_of_run = study_forecasters(
+            run,
+            cfg.forecaster_gamma_scales,
+            cfg.forecaster_landmarks,
+            CVConfig(),
+            cfg.forecaster_world_model_episodes,
+        )
+        for row in rows_of_run:
             attempts = row.pop("attempts")
             row = {k: _sig(v, 4) if isinstance(v, float) else v for k, v in row.items()}
             rows.append({"benchmark": "forecaster", "run": str(run), **row, **attempts})

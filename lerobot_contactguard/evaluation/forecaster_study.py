@@ -13,7 +13,9 @@ and for both kinds of forecast the validation AUC of the probe fit on the traini
 cross-validated AUC over both splits pooled (seeds x folds, attempts of one episode in one fold). The
 ``*_future_fit`` columns fit the probe on the training attempts' real z_{t+K} instead (``contactguard-fit
 --fit_on=future``) and score the same cross-fitted forecasts. The first row is the probe on z_t itself, for
-reference.
+reference. With ``world_model_episodes`` (n, ...) the linear forecaster is also fit on the windows of only the
+first n episodes of the unlabelled world-model split (and every labelled episode's, as the second stage fits
+it): how the guard's reading grows with the unlabelled episodes, judged as every other row.
 """
 
 from __future__ import annotations
@@ -24,6 +26,7 @@ from pathlib import Path
 
 import numpy as np
 from sklearn.metrics import roc_auc_score
+from torch import Tensor
 
 from lerobot_contactguard.attempts.extract import DatasetSource
 from lerobot_contactguard.attempts.labels import LabelConfig
@@ -33,6 +36,7 @@ from lerobot_contactguard.evaluation.methods import RecordedRowsScorer
 from lerobot_contactguard.features import AttemptFeatures, encode_labelled_attempts
 from lerobot_contactguard.probe import FailureProbe, ProbeConfig
 from lerobot_contactguard.robots.trigger import TriggerConfig
+from lerobot_contactguard.sim.constants import SPLITS
 from lerobot_contactguard.train_predictor import read_summary, with_forecaster
 from lerobot_contactguard.world_model import load_world_model
 from lerobot_contactguard.world_model.forecaster import ForecasterConfig, fit_forecaster
@@ -40,12 +44,21 @@ from lerobot_contactguard.world_model.forecaster import ForecasterConfig, fit_fo
 logger = logging.getLogger(__name__)
 LABELLED_SPLITS = ("probe_train", "probe_val")
 """The benchmark splits a study reads labels from (contactguard-sim's names); the test split is never read."""
+WORLD_MODEL_SPLIT = SPLITS[0]
+"""The unlabelled split whose episodes ``world_model_episodes`` counts."""
 
 
-def study_forecasters(run: Path, gamma_scales: list[float], landmarks: int, cv: CVConfig) -> list[dict]:
-    """Rows for the contactguard-demo output folder ``run``: z_t, the linear forecaster, then the kernel one
-    with ``landmarks`` landmarks at each of ``gamma_scales``, each fit as ``run``'s second stage fit its
-    own."""
+def study_forecasters(
+    run: Path,
+    gamma_scales: list[float],
+    landmarks: int,
+    cv: CVConfig,
+    world_model_episodes: list[int] = (),
+) -> list[dict]:
+    """Rows for the contactguard-demo output folder ``run``: z_t, the linear forecaster, the kernel one with
+    ``landmarks`` landmarks at each of ``gamma_scales``, each fit as ``run``'s second stage fit its own, then
+    the linear one fit with only the first n world-model episodes for each n of ``world_model_episodes``
+    (``world_model_episodes`` of a row: None = all)."""
     stage2 = Path(run) / "train_predictor"
     needed_by = "the forecaster study (a contactguard-demo output folder)"
     summary = read_summary(stage2, needed_by)
@@ -72,25 +85,51 @@ def study_forecasters(run: Path, gamma_scales: list[float], landmarks: int, cv: 
     results = [
         {**_scores("z_t", None, None, {}, current, splits, cv), **_scores_of(current, current, splits, cv)}
     ]
-    for form, scale in [(0, None), *((landmarks, s) for s in gamma_scales)]:
+    forms = [(0, None, None), *((landmarks, s, None) for s in gamma_scales)]
+    forms += [(0, None, n) for n in world_model_episodes]
+    for form, scale, n_world in forms:
         cfg = ForecasterConfig(
             **{**summary["forecaster"], "landmarks": form, "gamma_scale": scale or fit_cfg.gamma_scale}
         )
+        rows = deployed.rows if n_world is None else _first_world_model_episodes(deployed, roots, n_world)
         model = with_forecaster(world_model, horizon, form)
-        record = fit_forecaster(model.forecaster, deployed.cache, deployed.rows, cfg)
+        record = fit_forecaster(model.forecaster, deployed.cache, rows, cfg)
         seen = [a.predicted_latent(model) for a in splits]
         refit_cfg = dataclasses.replace(cfg, alphas=[record["alpha"]])
-        fitter = CrossFitter(model, deployed.cache, deployed.rows, deployed.shift, refit_cfg)
+        fitter = CrossFitter(model, deployed.cache, rows, deployed.shift, refit_cfg)
         crossfit = [fitter.forecasts(a) for a in splits]
         results.append(
             {
                 **_scores("kernel" if form else "linear", form, scale, record, seen, splits, cv),
+                "world_model_episodes": n_world,
                 **_scores_of(seen, crossfit, splits, cv),
                 **_scores_of(future, crossfit, splits, cv, "_future_fit"),
             }
         )
         logger.info("forecaster study %s: %s", run, results[-1])
     return results
+
+
+def _first_world_model_episodes(deployed: CrossFitter, roots: list[Path], n: int) -> Tensor:
+    """The fitting windows (rows) of ``deployed`` less those of the world-model split's episodes from its n-th
+    on; the split's cache episode ids run from its offset to the next dataset's. Names a split that is
+    missing or has fewer than n episodes with windows."""
+    world = [r for r in roots if r.name == WORLD_MODEL_SPLIT]
+    if not world:
+        raise ValueError(
+            "forecaster_world_model_episodes: the second stage was fit on no "
+            f"{WORLD_MODEL_SPLIT!r} split (its datasets: {[str(r) for r in roots]})."
+        )
+    start = deployed.shift[world[0].resolve()]
+    episode = deployed.cache.episode[deployed.rows]  # (M,) cache episode ids of the windows
+    stop = min((s for s in deployed.shift.values() if s > start), default=int(episode.max()) + 1)
+    mine = (episode >= start) & (episode < stop)
+    have = int(episode[mine].unique().numel())
+    if n > have:
+        raise ValueError(
+            f"forecaster_world_model_episodes={n}: {world[0]} has windows in only {have} episodes."
+        )
+    return deployed.rows[~mine | (episode < start + n)]
 
 
 def _aucs(

@@ -3,7 +3,6 @@
 model, its second stage fitting the forecaster, and a guard contactguard-fit fits on it."""
 
 import json
-import sys
 from pathlib import Path
 
 import pytest
@@ -175,13 +174,8 @@ def test_cross_fitting_a_world_model_its_folder_did_not_write_is_refused(demo_fo
         CrossFitter.from_stage2(world_model, demo_folder / "simulate")
 
 
-def test_each_form_is_judged_on_the_training_and_validation_attempts(demo_folder, tmp_path, monkeypatch):
-    output = tmp_path / "forecaster.json"
-    flags = [f"--output={output}", "--only=[forecaster]", f"--forecaster_runs=[{demo_folder}]"]
-    flags += ["--forecaster_gamma_scales=[1.0,4.0]", "--forecaster_landmarks=64"]
-    monkeypatch.setattr(sys, "argv", ["contactguard-bench", *flags])
-    contactguard_bench.main()
-    rows = json.loads(output.read_text())["rows"]
+def test_each_form_is_judged_on_the_training_and_validation_attempts(demo_folder, tmp_path):
+    rows = _study(demo_folder, tmp_path, "--forecaster_gamma_scales=[1.0,4.0]", "--forecaster_landmarks=64")
     assert [(r["form"], r["gamma_scale"]) for r in rows] == [
         ("z_t", None),
         ("linear", None),
@@ -226,3 +220,38 @@ def test_a_folder_without_a_finished_second_stage_is_named(tmp_path):
         FileNotFoundError, match=r"forecaster study.*train_predictor has no train_predictor.json"
     ):
         study_forecasters(tmp_path, [1.0], 64, CVConfig())
+
+
+def test_the_linear_forecaster_is_judged_on_fewer_unlabelled_episodes(demo_folder, tmp_path, capsys):
+    rows = _study(
+        demo_folder,
+        tmp_path,
+        "--forecaster_gamma_scales=[]",
+        "--forecaster_world_model_episodes=[0,2]",
+    )
+    assert [(r["form"], r.get("world_model_episodes")) for r in rows] == [
+        ("z_t", None),
+        ("linear", None),
+        ("linear", 0),
+        ("linear", 2),
+    ]
+    every, none, both = rows[1:]
+    scores = ["cv_mse_at_k", "val_auc_crossfit_future_fit", "cv_auc_crossfit_future_fit"]
+    assert [both[k] for k in scores] == [every[k] for k in scores]  # both episodes of the split: all windows
+    assert none["cv_mse_at_k"] != every["cv_mse_at_k"]  # fit without the world-model split's windows
+    flags = _study_flags(demo_folder, tmp_path, "--forecaster_world_model_episodes=[3]")
+    message = main_error(contactguard_bench.main, flags, capsys, "contactguard-bench")
+    assert message.startswith("forecaster_world_model_episodes=3: ")
+    assert message.endswith("world_model has windows in only 2 episodes.")
+
+
+def _study_flags(demo_folder: Path, tmp_path: Path, *flags: str) -> list[str]:
+    """``contactguard-bench --only=[forecaster]`` flags for ``demo_folder``, writing tmp_path/forecaster.json."""
+    output = tmp_path / "forecaster.json"
+    return [f"--output={output}", "--only=[forecaster]", f"--forecaster_runs=[{demo_folder}]", *flags]
+
+
+def _study(demo_folder: Path, tmp_path: Path, *flags: str) -> list[dict]:
+    """The rows ``contactguard-bench --only=[forecaster]`` writes for ``demo_folder`` with ``flags``."""
+    contactguard_bench.main(_study_flags(demo_folder, tmp_path, *flags))
+    return json.loads((tmp_path / "forecaster.json").read_text())["rows"]
