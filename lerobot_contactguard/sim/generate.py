@@ -53,7 +53,9 @@ class GenerationConfig:
     Attributes:
         output_dir: root folder of all splits; must not exist unless ``resume`` or ``overwrite``.
         repo_prefix: LeRobot repo id prefix; split datasets are ``<repo_prefix>_<split>``.
-        world_model_episodes: episodes in the unlabelled world-model split (mixed outcomes). Default 120.
+        world_model_episodes: episodes in the unlabelled world-model split (mixed outcomes). Default 360 (120
+            until 2026-12-20: the forecaster, fit on every non-test episode's windows, read the grasp better
+            with each 40 more, ``contactguard-bench --forecaster_world_model_episodes``).
         probe_train_episodes: labelled probe training episodes (one attempt each). Default 160 (60 until
             2026-12-18: a probe of 192 dimensions on 60 attempts read the test split 0.04-0.05 AUC lower).
         probe_val_episodes: labelled probe validation episodes. Default 40.
@@ -69,7 +71,7 @@ class GenerationConfig:
 
     output_dir: Path = Path("outputs/contactguard_sim")
     repo_prefix: str = "local/contactguard_sim"
-    world_model_episodes: int = 120
+    world_model_episodes: int = 360
     probe_train_episodes: int = 160
     probe_val_episodes: int = 40
     probe_test_episodes: int = 60
