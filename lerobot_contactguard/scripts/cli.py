@@ -11,11 +11,16 @@ with code 2; Ctrl-C or SIGTERM (a KeyboardInterrupt, or an error raised ``from``
 GenerationInterrupted) prints ``<command>: interrupted: <message>`` and exits with code 130 (a command that
 catches the interrupt to say what it left behind raises a KeyboardInterrupt with that message). Anything else is
 a bug and keeps its traceback. The decorated entry point carries its command's name as ``cli_prog``.
+
+Each call also sends INFO logging to the stderr the command runs with (``log_format``), replacing the handlers an
+import or an earlier command in the same process left: ``logging.basicConfig`` alone keeps the first one, whose
+stream may be gone (a second command's log lines then end as "--- Logging error ---" tracebacks).
 """
 
 from __future__ import annotations
 
 import functools
+import logging
 import signal
 import sys
 import threading
@@ -35,6 +40,10 @@ BAD_INPUT_ERRORS: tuple[type[BaseException], ...] = (
     NotADirectoryError,
 )
 """What a user's wrong flag, file or folder raises in this package."""
+LOG_FORMAT = "%(name)s: %(message)s"
+"""The log line of most commands; long-running ones add the time and level."""
+TIMED_LOG_FORMAT = "%(asctime)s %(levelname)s %(name)s: %(message)s"
+"""The log line of commands that run for many minutes (contactguard-sim, contactguard-demo)."""
 USER_INTERRUPT = "stopped by the user (Ctrl-C)"
 """The message of an interrupt that has none of its own (Ctrl-C)."""
 
@@ -59,9 +68,17 @@ def _sigterm_to_interrupt(signum, frame) -> None:
     raise KeyboardInterrupt(f"signal {signal.Signals(signum).name}")
 
 
-def cli_main(prog: str, errors: tuple[type[BaseException], ...] = ()) -> Callable[[F], F]:
+def configure_logging(log_format: str = LOG_FORMAT) -> None:
+    """INFO logging of every logger to the current ``sys.stderr`` in ``log_format``, replacing the root
+    logger's handlers (imports such as lerobot's set their own, at WARNING)."""
+    logging.basicConfig(level=logging.INFO, format=log_format, stream=sys.stderr, force=True)
+
+
+def cli_main(
+    prog: str, errors: tuple[type[BaseException], ...] = (), log_format: str = LOG_FORMAT
+) -> Callable[[F], F]:
     """Decorates a console entry point: bad input -> one stderr line and exit 2, Ctrl-C -> exit 130; the
-    entry point's ``cli_prog`` is ``prog``.
+    entry point's ``cli_prog`` is ``prog``; logging configured by ``configure_logging(log_format)`` first.
 
     ``errors``: more exception types that mean bad input for this command (e.g. a failed pipeline step).
     SIGTERM is turned into KeyboardInterrupt while the command runs (as Ctrl-C), unless the command installed
@@ -77,6 +94,7 @@ def cli_main(prog: str, errors: tuple[type[BaseException], ...] = ()) -> Callabl
             )
             if own_handler:
                 signal.signal(signal.SIGTERM, _sigterm_to_interrupt)
+            configure_logging(log_format)
             try:
                 return main(*args, **kwargs)
             except BaseException as err:

@@ -167,7 +167,6 @@ def run(cfg: AttemptsConfig) -> list:
 
 @cli_main("contactguard-attempts")
 def main(argv: list[str] | None = None) -> None:
-    logging.basicConfig(level=logging.INFO, format="%(name)s: %(message)s")
     run(draccus.parse(config_class=AttemptsConfig, args=argv))
 
 

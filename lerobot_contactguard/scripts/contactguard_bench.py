@@ -45,7 +45,6 @@ def run(cfg: BenchConfig) -> dict:
 @cli_main("contactguard-bench")
 def main(argv: list[str] | None = None) -> None:
     """Console entry point: parse the flags, run the benchmarks, print the table, write the JSON."""
-    logging.basicConfig(level=logging.INFO, format="%(name)s: %(message)s")
     cfg = draccus.parse(config_class=BenchConfig, args=argv)
     result = run(cfg)
     print(format_table(result["rows"]))

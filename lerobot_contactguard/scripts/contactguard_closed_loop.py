@@ -26,7 +26,6 @@ logger = logging.getLogger("contactguard-closed-loop")
 def main(argv: list[str] | None = None) -> None:
     """Console entry point: parse the flags, run the closed loop, print the report; an interrupt says that
     ``output_dir`` was left as it was."""
-    logging.basicConfig(level=logging.INFO, format="%(name)s: %(message)s", force=True)  # imports set WARNING
     cfg = draccus.parse(config_class=ClosedLoopConfig, args=argv)
     try:
         report = run_closed_loop(cfg)

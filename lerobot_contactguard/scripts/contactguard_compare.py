@@ -41,7 +41,6 @@ class CompareConfig:
 @cli_main("contactguard-compare")
 def main(argv: list[str] | None = None) -> None:
     """Console entry point: parse the flags, compare, write; bad input exits with its reason."""
-    logging.basicConfig(level=logging.INFO, format="%(name)s: %(message)s", force=True)
     cfg = draccus.parse(config_class=CompareConfig, args=argv)
     write_comparison(cfg.runs, cfg.output_dir, cfg.targets)
     logger.info("wrote %s", Path(cfg.output_dir) / "compare.md")

@@ -90,9 +90,8 @@ def check_base_policy(path: Path) -> None:
         )
 
 
-@cli_main("contactguard-compose")
+@cli_main("contactguard-compose", log_format="%(levelname)s %(name)s: %(message)s")
 def main(argv: list[str] | None = None) -> None:
-    logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
     cfg = draccus.parse(ComposeConfig, args=argv)
     policy = compose_guarded(
         cfg.base_policy.path, cfg.guard.path, cfg.output_dir, action_feature_names=cfg.action_names,

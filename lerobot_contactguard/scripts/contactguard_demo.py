@@ -7,19 +7,16 @@ probe, evaluates offline, runs the closed-loop comparison, packages the guard fo
 report, whose path it prints. Finished steps are skipped on a rerun; ``--redo='[fit,evaluate]'`` reruns some.
 """
 
-import logging
-
 import draccus
 
 from lerobot_contactguard.demo import DemoConfig, run_demo
-from lerobot_contactguard.scripts.cli import cli_main
+from lerobot_contactguard.scripts.cli import TIMED_LOG_FORMAT, cli_main
 
 
 @cli_main(
-    "contactguard-demo", errors=(RuntimeError,)
+    "contactguard-demo", errors=(RuntimeError,), log_format=TIMED_LOG_FORMAT
 )  # RuntimeError: a pipeline step failed (its log is named)
 def main(argv: list[str] | None = None) -> None:
-    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
     report = run_demo(draccus.parse(DemoConfig, args=argv))
     print(f"\nReport: {report.resolve()}")
 

@@ -138,7 +138,6 @@ def run(cfg: EvalConfig) -> EvaluationResults:
 @cli_main("contactguard-eval")
 def main(argv: list[str] | None = None) -> None:
     """Console entry point: parse the flags, evaluate, write the outputs; bad input exits with its reason."""
-    logging.basicConfig(level=logging.INFO, format="%(name)s: %(message)s", force=True)  # imports set WARNING
     run(draccus.parse(config_class=EvalConfig, args=argv))
 
 

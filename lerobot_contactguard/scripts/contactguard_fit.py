@@ -5,8 +5,6 @@
         --trigger.preset=aloha_sim --output_dir=outputs/guard
 """
 
-import logging
-
 import draccus
 
 from lerobot_contactguard.fit import FitConfig, fit_guard
@@ -40,7 +38,6 @@ def tau_rule(probe: FailureProbe) -> str:
 
 @cli_main("contactguard-fit")
 def main(argv: list[str] | None = None) -> None:
-    logging.basicConfig(level=logging.INFO, format="%(name)s: %(message)s")
     guard = fit_guard(draccus.parse(config_class=FitConfig, args=argv))
     print(format_summary(guard.probe, guard.metadata.probe_training))
 

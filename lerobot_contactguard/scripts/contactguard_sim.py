@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import datasets
 import draccus
 
-from lerobot_contactguard.scripts.cli import cli_main
+from lerobot_contactguard.scripts.cli import TIMED_LOG_FORMAT, cli_main
 from lerobot_contactguard.sim.generate import SPLITS, GenerationConfig, generate
 from lerobot_contactguard.sim.report import write_report
 
@@ -64,12 +64,9 @@ def run(cfg: SimCommandConfig) -> dict:
     return report
 
 
-@cli_main("contactguard-sim")
+@cli_main("contactguard-sim", log_format=TIMED_LOG_FORMAT)
 def main(argv: list[str] | None = None) -> None:
     """Console entry point; bad input and interruptions end with a one-line error and exit code 2 / 130."""
-    logging.basicConfig(
-        level=logging.INFO, format="%(asctime)s %(levelname)s %(name)s: %(message)s", force=True
-    )
     datasets.disable_progress_bars()  # one tqdm bar (episodes) instead of one per saved episode
     run(draccus.parse(SimCommandConfig, args=argv))
 

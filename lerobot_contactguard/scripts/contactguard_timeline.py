@@ -71,7 +71,6 @@ def run(cfg: TimelineConfig) -> list[Path]:
 @cli_main("contactguard-timeline")
 def main(argv: list[str] | None = None) -> None:
     """Console entry point: parse the flags, draw the episodes, print the picture paths."""
-    logging.basicConfig(level=logging.INFO, format="%(name)s: %(message)s", force=True)  # imports set WARNING
     paths = run(draccus.parse(config_class=TimelineConfig, args=argv))
     for path in paths:
         print(path)

@@ -21,7 +21,6 @@ logger = logging.getLogger("contactguard-train-predictor")
 
 @cli_main("contactguard-train-predictor")
 def main(argv: list[str] | None = None) -> None:
-    logging.basicConfig(level=logging.INFO, format="%(name)s: %(message)s", force=True)  # imports set WARNING
     cfg = draccus.parse(config_class=TrainPredictorConfig, args=argv)
     summary = run(cfg)
     before = summary["open_loop_error_before"]["rollout"][-1]

@@ -11,6 +11,12 @@ import numpy as np
 from lerobot_contactguard.sim.constants import ATTEMPTS_FILE, FAILURE_KINDS
 from lerobot_contactguard.sim.output import record_entry
 
+PREVENTION_TARGET = 0.6
+"""Fraction of the failures a monitor worth deploying vetoes: the closed loop's default target
+(``evaluation.closed_loop.OperatingTargets``, which the simulator does not import)."""
+FALSE_ABORT_TARGET = 0.1
+"""Fraction of the successes it may abort at most: the closed loop's other default target."""
+
 PICTURE_OFFSETS = (-8, 0, 8, 16)
 """Frames relative to closure shown in the pictures."""
 
@@ -45,10 +51,13 @@ def plan_predictability(rows: list[dict], folds: int = 5, repeats: int = 5) -> d
     failure rate, and the cross-validated ROC AUC of a logistic regression on the perturbation's absolute
     field values (``folds``-fold stratified, ``repeats`` shuffles; overall and within each mode that has
     both outcomes). A reference for what a monitor that knew the plan's deviation exactly could reach; a
-    mode near 0.5 fails for reasons the plan does not fix (e.g. shaking after the read-out). None with
-    fewer than ``folds`` attempts of either outcome."""
+    mode near 0.5 fails for reasons the plan does not fix (e.g. shaking after the read-out). Its
+    ``operating_point``: what one threshold on those scores reaches against the closed loop's targets
+    (``PREVENTION_TARGET``, ``FALSE_ABORT_TARGET``: the most failures vetoed with at most 10 % of the successes aborted, the fewest
+    successes aborted to veto 60 %, whether one threshold does both), i.e. whether a monitor that knew the
+    plan's deviation could meet them on this benchmark. None with fewer than ``folds`` attempts of either outcome."""
     from sklearn.linear_model import LogisticRegression
-    from sklearn.metrics import roc_auc_score
+    from sklearn.metrics import roc_auc_score, roc_curve
     from sklearn.model_selection import StratifiedKFold, cross_val_predict
     from sklearn.pipeline import make_pipeline
     from sklearn.preprocessing import StandardScaler
@@ -69,9 +78,19 @@ def plan_predictability(rows: list[dict], folds: int = 5, repeats: int = 5) -> d
         both = len(set(labels[mask])) == 2
         return round(float(roc_auc_score(labels[mask], scores[mask])), 3) if both else None
 
+    false_aborts, prevented, _ = roc_curve(labels, scores)  # one point per threshold, none to all vetoed
+    most = float(prevented[false_aborts <= FALSE_ABORT_TARGET].max())
     return {
         "features": names,
         "auc": auc(np.ones(len(rows), dtype=bool)),
+        "operating_point": {
+            "targets": {"prevention": PREVENTION_TARGET, "false_abort_rate": FALSE_ABORT_TARGET},
+            "most_prevented_within_false_aborts": round(most, 3),
+            "fewest_false_aborts_preventing": round(
+                float(false_aborts[prevented >= PREVENTION_TARGET].min()), 3
+            ),
+            "one_threshold_meets_both": most >= PREVENTION_TARGET,
+        },
         "modes": {
             mode: {
                 "attempts": int((modes == mode).sum()),
@@ -195,7 +214,7 @@ def _plan_markdown(plan: dict | None) -> list[str]:
         f"absolute perturbation values ({', '.join(plan['features'])}), i.e. what a monitor that knew the "
         "plan's deviation exactly could reach. A mode near 0.5 fails for reasons the plan does not fix.",
         "",
-        f"All attempts: AUC {plan['auc']}",
+        f"All attempts: AUC {plan['auc']}. {_operating_sentence(plan['operating_point'])}",
         "",
         "| mode | attempts | failure rate | AUC within the mode |",
         "|---|---|---|---|",
@@ -204,3 +223,15 @@ def _plan_markdown(plan: dict | None) -> list[str]:
         auc = "-" if entry["auc"] is None else entry["auc"]
         lines.append(f"| {mode} | {entry['attempts']} | {entry['failure_rate']} | {auc} |")
     return lines
+
+
+def _operating_sentence(point: dict) -> str:
+    """The operating point of the plan's scores against the closed loop's targets, as one sentence."""
+    t = point["targets"]
+    both = "one threshold meets both" if point["one_threshold_meets_both"] else "no threshold meets both"
+    return (
+        f"Against the closed loop's targets, a threshold on these scores vetoes at most "
+        f"{point['most_prevented_within_false_aborts']:.0%} of the failures while aborting <= "
+        f"{t['false_abort_rate']:.0%} of the successes, and vetoing >= {t['prevention']:.0%} aborts at least "
+        f"{point['fewest_false_aborts_preventing']:.0%}: {both}."
+    )

@@ -42,9 +42,7 @@ class SimCamera(Camera):
         """(H, W, 3) uint8 RGB image of the current simulation state."""
         if not self.is_connected:
             raise ConnectionError(f"Camera {self.name!r}: its robot is not connected.")
-        scene = self._robot.scene
-        cfg = scene.config
-        return scene.physics.render(height=cfg.image_height, width=cfg.image_width, camera_id=self.name)
+        return self._robot.scene.render((self.name,))[self.name]
 
     def async_read(self, timeout_ms: float = 200) -> np.ndarray:
         return self.read()

@@ -2,7 +2,9 @@
 
 Reuses gym-aloha's MJCF scene and task (``AlohaEnv``: physics, joint-position control, gripper
 normalisation); adds the two wrist cameras, shadows off, a configurable image size and an action repeat.
-Stepping bypasses dm_control's ``Environment.step`` because that renders three 640x480 images per step.
+Stepping bypasses dm_control's ``Environment.step`` because that renders three 640x480 images per step, and
+rendering keeps one dm_control ``Camera`` per view, where ``physics.render`` builds (and frees) a new one, its
+scene buffers included, on every call; the pixels are the same.
 """
 
 from __future__ import annotations
@@ -104,6 +106,7 @@ class AlohaScene:
             name: self.physics.model.name2id(name, "geom")
             for name in (CUBE_GEOM, TABLE_GEOM, *RIGHT_FINGER_GEOMS)
         }
+        self._cameras: dict = {}  # camera name -> dm_control Camera, made on its first render
 
     def reset(self, cube_position: np.ndarray) -> None:
         """Arms to gym-aloha's start pose, cube (upright) at ``cube_position`` (3,) in metres."""
@@ -127,11 +130,20 @@ class AlohaScene:
 
     def render(self, cameras: tuple[str, ...] | None = None) -> dict[str, np.ndarray]:
         """Camera name -> (H, W, 3) uint8 image, for ``cameras`` (None: every configured camera)."""
-        cfg = self.config
-        return {
-            cam: self.physics.render(height=cfg.image_height, width=cfg.image_width, camera_id=cam)
-            for cam in (cameras or cfg.cameras)
-        }
+        # the camera returns a view of its pixel buffer, which its next render overwrites
+        return {cam: self._camera(cam).render().copy() for cam in (cameras or self.config.cameras)}
+
+    def _camera(self, name: str):
+        """The dm_control ``Camera`` of view ``name`` at the configured size (the physics persists across
+        resets, so one per scene)."""
+        if name not in self._cameras:
+            from dm_control.mujoco import Camera
+
+            cfg = self.config
+            self._cameras[name] = Camera(
+                self.physics, height=cfg.image_height, width=cfg.image_width, camera_id=name
+            )
+        return self._cameras[name]
 
     def cube_position(self) -> np.ndarray:
         """(3,) cube centre in world coordinates (m)."""

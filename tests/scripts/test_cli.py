@@ -2,6 +2,8 @@
 exit code 2, never draccus's 40-line "Couldn't instantiate class" traceback; Ctrl-C is exit code 130."""
 
 import importlib
+import io
+import logging
 import signal
 import subprocess
 import sys
@@ -55,6 +57,22 @@ def test_every_console_script_is_wrapped_by_cli_main(prog, entry_point, capsys):
     assert getattr(main, "cli_prog", None) == prog
     missing = "/nonexistent/flags.json"
     assert missing in main_error(main, [f"--config_path={missing}"], capsys, prog)
+
+
+@pytest.mark.parametrize(("prog", "entry_point"), sorted(CONSOLE_SCRIPTS.items()))
+def test_every_console_script_logs_to_the_stderr_it_runs_with(prog, entry_point, capsys):
+    """A command run after another in one process (a notebook, a test session) logs to its own stderr: the
+    handler an earlier command left on a stream that is gone is replaced, not kept (logging.basicConfig's
+    default), so its lines neither vanish nor end as "--- Logging error ---" tracebacks."""
+    gone = io.StringIO()
+    gone.close()
+    logging.basicConfig(stream=gone, level=logging.WARNING, force=True)  # an earlier command's handler
+    module, _, name = entry_point.partition(":")
+    main = getattr(importlib.import_module(module), name)
+    main_error(main, ["--config_path=/nonexistent/flags.json"], capsys, prog)
+    logging.getLogger("lerobot_contactguard.anything").info("a line logged after %s", prog)
+    err = capsys.readouterr().err
+    assert f"a line logged after {prog}" in err and "Logging error" not in err, err[-2000:]
 
 
 def test_user_errors_exit_2_interrupts_130_and_bugs_keep_their_traceback(capsys):

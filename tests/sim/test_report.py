@@ -3,12 +3,14 @@
 from __future__ import annotations
 
 import json
+from dataclasses import asdict
 from pathlib import Path
 
 import numpy as np
 import pytest
 from PIL import Image
 
+from lerobot_contactguard.evaluation.closed_loop import OperatingTargets
 from lerobot_contactguard.sim.constants import FAILURE_KINDS
 from lerobot_contactguard.sim.generate import SPLITS
 from lerobot_contactguard.sim.report import plan_predictability, read_attempts, split_summary
@@ -79,3 +81,23 @@ def test_plan_predictability_separates_decided_from_undecided_failures():
     )
     assert 0.6 < plan["auc"] < plan["modes"]["lateral"]["auc"]
     assert plan_predictability(rows[:4]) is None  # fewer attempts of an outcome than folds
+
+
+def test_plan_operating_point_says_whether_a_threshold_meets_the_closed_loop_targets():
+    """Failures the plan decides can be vetoed without aborting successes; coin-flip failures cannot."""
+    rng = np.random.default_rng(1)
+    decided = []
+    for _ in range(60):
+        lateral = rng.uniform(0.0, 0.06) * rng.choice([-1, 1])
+        decided.append(_row("lateral", int(abs(lateral) > 0.03), lateral, rng.uniform(0, 0.01)))
+    point = plan_predictability(decided)["operating_point"]
+    assert point["targets"] == asdict(OperatingTargets())  # the closed loop's own defaults
+    assert point["most_prevented_within_false_aborts"] > 0.9 and point["fewest_false_aborts_preventing"] < 0.1
+    assert point["one_threshold_meets_both"]
+    coins = [
+        _row("shake", int(rng.random() < 0.5), rng.normal(0, 0.004), rng.uniform(0.04, 0.1))
+        for _ in range(60)
+    ]
+    point = plan_predictability(coins)["operating_point"]
+    assert point["most_prevented_within_false_aborts"] < 0.6 and point["fewest_false_aborts_preventing"] > 0.1
+    assert not point["one_threshold_meets_both"]
