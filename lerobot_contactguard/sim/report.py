@@ -53,9 +53,10 @@ def plan_predictability(rows: list[dict], folds: int = 5, repeats: int = 5) -> d
     both outcomes). A reference for what a monitor that knew the plan's deviation exactly could reach; a
     mode near 0.5 fails for reasons the plan does not fix (e.g. shaking after the read-out). Its
     ``operating_point``: what one threshold on those scores reaches against the closed loop's targets
-    (``PREVENTION_TARGET``, ``FALSE_ABORT_TARGET``: the most failures vetoed with at most 10 % of the successes aborted, the fewest
-    successes aborted to veto 60 %, whether one threshold does both), i.e. whether a monitor that knew the
-    plan's deviation could meet them on this benchmark. None with fewer than ``folds`` attempts of either outcome."""
+    (``PREVENTION_TARGET``, ``FALSE_ABORT_TARGET``): the most failures vetoed with at most 10 % of the
+    successes aborted, the fewest successes aborted to veto 60 %, and whether one threshold does both, i.e.
+    whether a monitor that knew the plan's deviation could meet them on this benchmark. None with fewer than
+    ``folds`` attempts of either outcome."""
     from sklearn.linear_model import LogisticRegression
     from sklearn.metrics import roc_auc_score, roc_curve
     from sklearn.model_selection import StratifiedKFold, cross_val_predict
