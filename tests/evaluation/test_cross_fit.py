@@ -222,7 +222,7 @@ def test_a_folder_without_a_finished_second_stage_is_named(tmp_path):
         study_forecasters(tmp_path, [1.0], 64, CVConfig())
 
 
-def test_the_linear_forecaster_is_judged_on_fewer_unlabelled_episodes(demo_folder, tmp_path):
+def test_the_linear_forecaster_is_judged_on_fewer_unlabelled_episodes(demo_folder, tmp_path, capsys):
     rows = _study(
         demo_folder,
         tmp_path,
@@ -239,19 +239,19 @@ def test_the_linear_forecaster_is_judged_on_fewer_unlabelled_episodes(demo_folde
     scores = ["cv_mse_at_k", "val_auc_crossfit_future_fit", "cv_auc_crossfit_future_fit"]
     assert [both[k] for k in scores] == [every[k] for k in scores]  # both episodes of the split: all windows
     assert none["cv_mse_at_k"] != every["cv_mse_at_k"]  # fit without the world-model split's windows
-    from lerobot_contactguard.evaluation.cross_validation import CVConfig
-    from lerobot_contactguard.evaluation.forecaster_study import study_forecasters
+    flags = _study_flags(demo_folder, tmp_path, "--forecaster_world_model_episodes=[3]")
+    message = main_error(contactguard_bench.main, flags, capsys, "contactguard-bench")
+    assert message.startswith("forecaster_world_model_episodes=3: ")
+    assert message.endswith("world_model has windows in only 2 episodes.")
 
-    with pytest.raises(
-        ValueError, match=r"world_model_episodes=3: .*world_model has windows in only 2 episodes"
-    ):
-        study_forecasters(demo_folder, [], 64, CVConfig(), world_model_episodes=[3])
+
+def _study_flags(demo_folder: Path, tmp_path: Path, *flags: str) -> list[str]:
+    """``contactguard-bench --only=[forecaster]`` flags for ``demo_folder``, writing tmp_path/forecaster.json."""
+    output = tmp_path / "forecaster.json"
+    return [f"--output={output}", "--only=[forecaster]", f"--forecaster_runs=[{demo_folder}]", *flags]
 
 
 def _study(demo_folder: Path, tmp_path: Path, *flags: str) -> list[dict]:
     """The rows ``contactguard-bench --only=[forecaster]`` writes for ``demo_folder`` with ``flags``."""
-    output = tmp_path / "forecaster.json"
-    contactguard_bench.main(
-        [f"--output={output}", "--only=[forecaster]", f"--forecaster_runs=[{demo_folder}]", *flags]
-    )
-    return json.loads(output.read_text())["rows"]
+    contactguard_bench.main(_study_flags(demo_folder, tmp_path, *flags))
+    return json.loads((tmp_path / "forecaster.json").read_text())["rows"]
