@@ -24,6 +24,8 @@ DONE_MARKER = ".done"
 FIT_ON = ("forecast", "future")
 """contactguard-fit's ``--fit_on`` values (``fit.FIT_ON``; not imported: it would double this module's import
 time), checked before the first step runs."""
+TAU_FROM = ("val", "out_of_fold")
+"""contactguard-fit's ``--tau_from`` values (``fit.TAU_FROM``), likewise."""
 
 
 @dataclass(frozen=True)
@@ -166,6 +168,13 @@ class DemoConfig:
             the forecaster study (training and validation attempts only) the probe fit on the real futures
             read cross-fitted forecasts better on all three benchmark seeds (CV 0.743 / 0.802 / 0.764 against
             0.727 / 0.794 / 0.750; docs/results.md, "The probe fit on the real future latent").
+        tau_from: where contactguard-fit chooses tau (``--tau_from``): ``val``, the 40 validation attempts
+            (the paper's), or ``out_of_fold``, out-of-fold scores of the 200 training and validation attempts,
+            cross-fitted (``--cross_fit``, passed with it when the forecaster is fit). Default ``out_of_fold``:
+            the forecaster was fit on the validation episodes too, so their forecasts read the outcome better
+            than a new episode's do (validation AUC 0.843 / 0.866 / 0.891 on benchmark seeds 0 / 4242 / 7, the
+            cross-fitted out-of-fold scores 0.828 / 0.793 / 0.792; docs/results.md, "Tau from out-of-fold
+            scores").
         variants: also train the single-view and with-state world models for those two baselines (each as
             long as the main one). Default False: without them their rows say "not run".
         closed_loop_episodes: seeded episodes of the closed-loop comparison. Default 40.
@@ -186,6 +195,7 @@ class DemoConfig:
     forecaster: bool = True
     k_pre: int = 15
     fit_on: str = "future"
+    tau_from: str = "out_of_fold"
     variants: bool = False
     closed_loop_episodes: int = 40
     closed_loop_modes: list[str] = field(default_factory=lambda: ["hold"])
@@ -211,6 +221,10 @@ class DemoConfig:
         if self.fit_on not in FIT_ON:
             raise ValueError(
                 f"fit_on={self.fit_on!r} must be one of {list(FIT_ON)} (contactguard-fit --fit_on)."
+            )
+        if self.tau_from not in TAU_FROM:
+            raise ValueError(
+                f"tau_from={self.tau_from!r} must be one of {list(TAU_FROM)} (contactguard-fit --tau_from)."
             )
         if self.closed_loop_episodes < 1:
             raise ValueError(f"closed_loop_episodes={self.closed_loop_episodes} must be >= 1.")
@@ -351,6 +365,8 @@ def build_steps(cfg: DemoConfig) -> list[Step]:
                 "--task=pick up the cube (simulated ALOHA)",
                 f"--k_pre={cfg.k_pre}",
                 f"--fit_on={cfg.fit_on}",
+                f"--tau_from={cfg.tau_from}",
+                *(cross_fit if cfg.tau_from == "out_of_fold" else []),
                 f"--output_dir={out}",
             ],
         ),

@@ -1,4 +1,5 @@
-"""Fitting a guard: the failure probe on one split's attempts, tau on another's, the guard directory written.
+"""Fitting a guard: the failure probe on one split's attempts, tau on another's (or on out-of-fold scores of
+both), the guard directory written.
 
     guard = fit_guard(FitConfig(world_model=wm_dir, train=DatasetSource(root=...), val=..., output_dir=out))
 
@@ -12,15 +13,21 @@ from pathlib import Path
 import numpy as np
 
 from lerobot_contactguard.attempts import DatasetSource, LabelConfig, check_window
+from lerobot_contactguard.evaluation.cross_fit import CrossFitter
+from lerobot_contactguard.evaluation.cross_validation import CVConfig, out_of_fold_scores
+from lerobot_contactguard.evaluation.methods import RecordedRowsScorer
 from lerobot_contactguard.features import AttemptFeatures, encode_labelled_attempts
 from lerobot_contactguard.guard import ContactGuard, GuardMetadata
 from lerobot_contactguard.guard.directory import load_checked_world_model
 from lerobot_contactguard.probe import FailureProbe, ProbeConfig
 from lerobot_contactguard.robots.trigger import TriggerConfig
+from lerobot_contactguard.train_predictor import read_summary
 
 logger = logging.getLogger(__name__)
 FIT_ON = ("forecast", "future")
 """What contactguard-fit can fit the probe on (``FitConfig.fit_on``)."""
+TAU_FROM = ("val", "out_of_fold")
+"""Where contactguard-fit chooses tau (``FitConfig.tau_from``)."""
 
 
 @dataclass
@@ -31,7 +38,8 @@ class FitConfig:
         world_model: the contactguard_wm checkpoint (lerobot-train's checkpoints/last/pretrained_model, or the
             training output directory).
         train: dataset whose attempts fit the standardisation and the logistic regression.
-        val: dataset whose attempts choose tau (never used for fitting).
+        val: dataset whose attempts choose tau (never used to fit the probe); optional with
+            ``tau_from=out_of_fold``.
         trigger: gripper trigger (preset and overrides), resolved against the world model's action names.
         labels: label source, applied to both splits.
         probe: probe hyper-parameters and the threshold rule.
@@ -42,6 +50,22 @@ class FitConfig:
             forecaster fit on the training episodes too, whose forecasts of them partly recall their futures
             (docs/results.md, "The probe fit on the real future latent"; ``contactguard-demo`` uses it).
             Default ``forecast``.
+        tau_from: where tau is chosen: ``val``, by ``probe.threshold`` on the validation attempts' forecasts
+            scored by the probe (the paper), or ``out_of_fold``, by the same rule on out-of-fold P(fail) of the
+            training and validation attempts pooled: ``tau_folds`` folds (the attempts of one episode in one
+            fold, stratified by outcome) under each of ``tau_fold_seeds``; each fold's probe is fit as the
+            guard's (same settings, same ``fit_on``) on the other folds, and scores the held-out attempts'
+            forecasts, cross-fitted with ``cross_fit``. Each fold's probe sees as many attempts as the guard's
+            when val has a quarter of train's, and far more attempts choose tau than val alone holds. The
+            guard's probe is fit on the training attempts either way. Default ``val``.
+        cross_fit: with ``tau_from=out_of_fold``, the contactguard-train-predictor output folder whose
+            second stage fit the world model's forecaster: attempts of the datasets it was fit on are scored
+            on forecasts by a refit of it without their episode's fold (``evaluation/cross_fit.py``), as a
+            new episode is forecast, not on forecasts that saw their future. None: the deployed forecasts.
+            Default None.
+        tau_folds: folds of ``tau_from=out_of_fold`` (>= 2). Default 5.
+        tau_fold_seeds: one fold assignment per seed; the rule's resampled taus of every assignment are
+            pooled. Default [0, 1, 2, 3, 4].
         k_pre: frames between the anchor and the closure. Default 15.
         horizon: K, rollout length (actions). Default 30.
         output_dir: the guard directory to write; must not exist or be empty.
@@ -57,6 +81,10 @@ class FitConfig:
     labels: LabelConfig = field(default_factory=LabelConfig)
     probe: ProbeConfig = field(default_factory=ProbeConfig)
     fit_on: str = "forecast"
+    tau_from: str = "val"
+    cross_fit: Path | None = None
+    tau_folds: int = 5
+    tau_fold_seeds: list[int] = field(default_factory=lambda: [0, 1, 2, 3, 4])
     k_pre: int = 15
     horizon: int = 30
     output_dir: Path | None = None
@@ -75,6 +103,18 @@ class FitConfig:
         check_window(self.k_pre, 1, self.horizon)  # C is the world model's: checked again once it is loaded
         if self.batch_size < 1:
             raise ValueError(f"--batch_size must be >= 1, got {self.batch_size}.")
+        if self.tau_from not in TAU_FROM:
+            raise ValueError(f"--tau_from must be one of {list(TAU_FROM)}, got {self.tau_from!r}.")
+        if self.tau_from == "val" and self.val.root is None:
+            raise ValueError("--tau_from=val chooses tau on the validation attempts: pass --val.root=DIR.")
+        if self.cross_fit is not None:
+            if self.tau_from != "out_of_fold":
+                raise ValueError("--cross_fit is read only by --tau_from=out_of_fold; pass both or neither.")
+            read_summary(self.cross_fit, "--cross_fit")  # before any attempt is encoded
+        if self.tau_folds < 2:
+            raise ValueError(f"--tau_folds must be >= 2, got {self.tau_folds}.")
+        if not self.tau_fold_seeds:
+            raise ValueError("--tau_fold_seeds must name at least one seed.")
 
 
 def training_ranges(*splits: AttemptFeatures) -> tuple[dict, dict]:
@@ -91,13 +131,17 @@ def training_ranges(*splits: AttemptFeatures) -> tuple[dict, dict]:
     return action_range, shapes[0]
 
 
-def split_counts(train: AttemptFeatures, val: AttemptFeatures) -> dict[str, int]:
+def split_counts(train: AttemptFeatures, val: AttemptFeatures | None) -> dict[str, int]:
     """``train_attempts``, ``train_failures``, ``train_weak`` and the same for val (guard.json's
-    ``probe_training``)."""
+    ``probe_training``; 0 without a validation split)."""
     return {
         f"{name}_{k}": int(v)
         for name, f in (("train", train), ("val", val))
-        for k, v in (("attempts", len(f)), ("failures", f.labels.sum()), ("weak", f.weak.sum()))
+        for k, v in (
+            ("attempts", 0 if f is None else len(f)),
+            ("failures", 0 if f is None else f.labels.sum()),
+            ("weak", 0 if f is None else f.weak.sum()),
+        )
     }
 
 
@@ -121,13 +165,65 @@ def training_latents(train: AttemptFeatures, world_model, fit_on: str) -> tuple[
     return future[keep], train.labels[keep]
 
 
+def out_of_fold_p_fail(
+    splits: list[AttemptFeatures], world_model, cfg: FitConfig
+) -> tuple[np.ndarray, np.ndarray]:
+    """Labels (N,) and out-of-fold P(fail) (S, N) of the attempts of ``splits`` pooled, one row per seed of
+    ``cfg.tau_fold_seeds`` (``FitConfig.tau_from``): each fold's probe fit with ``cfg.probe`` on the other
+    folds' ``cfg.fit_on`` features, scoring the held-out attempts' forecasts (cross-fitted with
+    ``cfg.cross_fit``)."""
+    fitter = None
+    if cfg.cross_fit is not None:
+        fitter = CrossFitter.from_stage2(world_model, cfg.cross_fit, needed_by="--cross_fit")
+        crossed = sum(fitter.attempts_cross_fitted(a) for a in splits)
+        if crossed == 0:
+            raise ValueError(
+                f"--cross_fit={cfg.cross_fit}: its forecaster was fit on none of the datasets of these attempts "
+                f"({sorted(str(a.metadata['dataset_root']) for a in splits)}; it was fit on "
+                f"{sorted(str(r) for r in fitter.shift)}): pass the datasets at the paths it was fit on, or "
+                "leave --cross_fit out."
+            )
+        logger.info(
+            "--tau_from=out_of_fold: %d of %d attempts scored on cross-fitted forecasts",
+            crossed,
+            sum(map(len, splits)),
+        )
+    elif world_model.forecaster is not None:
+        logger.warning(
+            "--tau_from=out_of_fold scores the deployed forecaster's forecasts; if its second stage was fit on "
+            "these episodes, pass --cross_fit=<its contactguard-train-predictor folder> so that tau is chosen "
+            "on forecasts of episodes it did not see"
+        )
+    fit_x = [
+        a.future_latent() if cfg.fit_on == "future" else a.predicted_latent(world_model) for a in splits
+    ]  # (N_i, D) each; a future past the episode's end reads NaN and is left out of each fold's fit
+    score_x = [a.predicted_latent(world_model) if fitter is None else fitter.forecasts(a) for a in splits]
+    offsets = np.cumsum([0, *(int(a.episode_index.max()) + 1 for a in splits[:-1])])
+    groups = np.concatenate([a.episode_index + o for a, o in zip(splits, offsets, strict=True)])  # (N,)
+    y = np.concatenate([a.labels for a in splits])
+    folds = CVConfig(seeds=list(cfg.tau_fold_seeds), n_folds=cfg.tau_folds)
+    oof = out_of_fold_scores(
+        lambda: RecordedRowsScorer(FailureProbe(cfg.probe)),
+        np.concatenate(fit_x),
+        y,
+        groups,
+        folds,
+        desc="--tau_from=out_of_fold",
+        x_score=np.concatenate(score_x),
+    )
+    return y, oof
+
+
 def fit_guard(cfg: FitConfig) -> ContactGuard:
-    """Fits the probe on train, tau on val, and writes the guard directory (with its model card) to
-    ``cfg.output_dir``; returns the guard."""
+    """Fits the probe on train, tau on val (or on out-of-fold scores, ``cfg.tau_from``), and writes the guard
+    directory (with its model card) to ``cfg.output_dir``; returns the guard."""
     world_model = load_checked_world_model(cfg.world_model, cfg.device)
     trigger = cfg.trigger.build(world_model.config.action_feature_names)
+    out_of_fold_future = cfg.tau_from == "out_of_fold" and cfg.fit_on == "future"
     train, val = (
-        encode_labelled_attempts(
+        None
+        if source.root is None
+        else encode_labelled_attempts(
             world_model,
             source,
             trigger,
@@ -138,31 +234,38 @@ def fit_guard(cfg: FitConfig) -> ContactGuard:
             cfg.device,
             future=future,
         )
-        for source, future in ((cfg.train, cfg.fit_on == "future"), (cfg.val, False))
+        for source, future in ((cfg.train, cfg.fit_on == "future"), (cfg.val, out_of_fold_future))
     )
+    labelled = [train] if val is None else [train, val]
     metadata = {
         "world_model_fingerprint": world_model.fingerprint(),
         "feature": "predicted_latent",
         "fit_on": cfg.fit_on,
+        "tau_from": cfg.tau_from,
         "k_pre": cfg.k_pre,
         "horizon": cfg.horizon,
     }
-    action_range, frame_shapes = training_ranges(train, val)
+    action_range, frame_shapes = training_ranges(*labelled)
     probe = FailureProbe(cfg.probe, metadata=metadata).fit(*training_latents(train, world_model, cfg.fit_on))
-    probe.choose_threshold(val.predicted_latent(world_model), val.labels, interval=True)
+    if cfg.tau_from == "val":
+        probe.choose_threshold(val.predicted_latent(world_model), val.labels, interval=True)
+    else:
+        probe.threshold_on_scores(*out_of_fold_p_fail(labelled, world_model, cfg), interval=True)
     guard_meta = GuardMetadata(
         task=cfg.task,
         dataset_repo_id=cfg.train.repo_id,
         probe_training={
             **split_counts(train, val),
             "fit_on": cfg.fit_on,
+            "tau_from": cfg.tau_from,
+            **({"cross_fit": str(cfg.cross_fit)} if cfg.cross_fit is not None else {}),
             "threshold": probe.threshold_method,
             "tau_resamples": probe.val_metrics["tau_resamples"],
             "C": probe.C,
             "train_root": str(cfg.train.root),
-            "val_root": str(cfg.val.root),
+            "val_root": None if cfg.val.root is None else str(cfg.val.root),
         },
-        offline_metrics={f"val_{k}": float(v) for k, v in probe.val_metrics.items()},
+        offline_metrics={f"{cfg.tau_from}_{k}": float(v) for k, v in probe.val_metrics.items()},
     )
     guard = ContactGuard(
         world_model,

@@ -147,17 +147,43 @@ class FailureProbe:
         ``interval``: also records how firmly the split fixes tau, ``tau_low`` and ``tau_high``: the central
         ``TAU_COVERAGE`` of those resampled taus (of ``TAU_BOOTSTRAP`` of them under the point rule).
         """
+        X_val, y_val = _check_xy(X_val, y_val, "validation")
+        p_fail = self.predict_proba(X_val)[None]  # (1, N)
+        return self.threshold_on_scores(y_val, p_fail, method, target_far, resamples, interval)
+
+    def threshold_on_scores(
+        self,
+        y: np.ndarray,
+        p_fail: np.ndarray,
+        method: str | None = None,
+        target_far: float | None = None,
+        resamples: int | None = None,
+        interval: bool = False,
+    ) -> float:
+        """``choose_threshold`` on given P(fail) (S, N) of N labelled attempts (y (N,)): S = 1, a validation
+        split scored by this probe; S > 1, the out-of-fold scores of the same attempts under S fold
+        assignments (``fit.out_of_fold_p_fail``), whose resamples are drawn for each row and pooled, and whose
+        metrics at tau pool the S rows (``n`` = S x N scores; ``attempts`` = N, ``fold_assignments`` = S)."""
         method = method or self.config.threshold
         target_far = self.config.target_far if target_far is None else target_far
         resamples = self.config.tau_resamples if resamples is None else resamples
         check_threshold_method(method)
-        X_val, y_val = _check_xy(X_val, y_val, "validation")
-        p_fail = self.predict_proba(X_val)  # (N,)
+        p_fail = np.asarray(p_fail, dtype=np.float64)
+        y = np.asarray(y)
+        if p_fail.ndim != 2 or p_fail.shape[1] != len(y):
+            raise ValueError(f"P(fail) must be (S, N) for labels (N,) = {y.shape}, got {p_fail.shape}.")
         draws = resamples or (TAU_BOOTSTRAP if interval else 0)
-        taus = resampled_taus(y_val, p_fail, method, target_far, draws) if draws else None  # (draws,)
-        self.tau = _threshold(y_val, p_fail, method, target_far, taus if resamples else None)
+        taus = (
+            np.concatenate([resampled_taus(y, p, method, target_far, draws) for p in p_fail])
+            if draws
+            else None
+        )  # (S * draws,)
+        pooled_y, pooled_p = np.tile(y, len(p_fail)), p_fail.ravel()  # (S * N,)
+        self.tau = _threshold(pooled_y, pooled_p, method, target_far, taus if resamples else None)
         self.threshold_method = method
-        self.val_metrics = {**metrics_at(y_val, p_fail, self.tau), "tau_resamples": resamples}
+        self.val_metrics = {**metrics_at(pooled_y, pooled_p, self.tau), "tau_resamples": resamples}
+        if len(p_fail) > 1:
+            self.val_metrics.update(attempts=len(y), fold_assignments=len(p_fail))
         if method == "far":
             self.val_metrics["target_far"] = float(target_far)
         if interval:

@@ -9,7 +9,7 @@ import pytest
 
 from lerobot_contactguard import demo
 from lerobot_contactguard.demo import DONE_MARKER, DemoConfig, Step, build_steps, demo_environment, run_step
-from lerobot_contactguard.fit import FIT_ON
+from lerobot_contactguard.fit import FIT_ON, TAU_FROM
 
 
 def _writer(text: str) -> Step:
@@ -79,6 +79,14 @@ def test_the_pipeline_runs_installed_commands_in_order(tmp_path):
     )  # the guard's anchor and the forecaster's move together
     assert "--forecaster.k_pre=5" in later[2].command(tmp_path / "train_predictor")
     assert "--k_pre=5" in next(s for s in later if s.name == "fit").command(tmp_path / "fit")
+    assert demo.TAU_FROM == TAU_FROM and f"--tau_from={DemoConfig.tau_from}" in fit
+    pooled = build_steps(DemoConfig(output_dir=tmp_path, tau_from="out_of_fold"))
+    pooled_fit = next(s for s in pooled if s.name == "fit").command(tmp_path / "fit")
+    assert "--tau_from=out_of_fold" in pooled_fit  # scored on forecasts of episodes the forecaster left out
+    assert f"--cross_fit={tmp_path / 'train_predictor'}" in pooled_fit
+    paper_tau = build_steps(DemoConfig(output_dir=tmp_path, tau_from="val"))
+    paper_fit = next(s for s in paper_tau if s.name == "fit").command(tmp_path / "fit")
+    assert "--tau_from=val" in paper_fit and not any(a.startswith("--cross_fit") for a in paper_fit)
     paper = build_steps(DemoConfig(output_dir=tmp_path, fit_on="forecast"))
     assert "--fit_on=forecast" in next(s for s in paper if s.name == "fit").command(tmp_path / "fit")
     plain = build_steps(DemoConfig(output_dir=tmp_path, forecaster=False))
@@ -98,6 +106,8 @@ def test_bad_options_are_named(tmp_path):
         DemoConfig(output_dir=tmp_path, world_model_config=tmp_path / "missing.json")
     with pytest.raises(ValueError, match=r"fit_on='real' must be one of \['forecast', 'future'\]"):
         DemoConfig(output_dir=tmp_path, fit_on="real")
+    with pytest.raises(ValueError, match=r"tau_from='test' must be one of \['val', 'out_of_fold'\]"):
+        DemoConfig(output_dir=tmp_path, tau_from="test")
     with pytest.raises(ValueError, match=r"k_pre=30 frames must be in 0\.\.29"):
         DemoConfig(output_dir=tmp_path, k_pre=30)
     with pytest.raises(ValueError, match="train_steps=0"):

@@ -3,11 +3,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 from helpers.fit_data import make_fit_data
+from sklearn.model_selection import StratifiedGroupKFold
 
 from lerobot_contactguard.attempts import DatasetSource, LabelConfig
 from lerobot_contactguard.features import encode_labelled_attempts
 from lerobot_contactguard.fit import FitConfig, fit_guard
 from lerobot_contactguard.guard import ContactGuard
+from lerobot_contactguard.probe import FailureProbe, ProbeConfig
 from lerobot_contactguard.robots.trigger import TriggerConfig
 from lerobot_contactguard.world_model import load_world_model
 
@@ -17,17 +19,18 @@ def setup(tmp_path_factory):
     return make_fit_data(tmp_path_factory.mktemp("fit"))
 
 
-def _config(base: Path, out: Path, val: str = "val", fit_on: str = "forecast") -> FitConfig:
+def _config(base: Path, out: Path, val: str | None = "val", fit_on: str = "forecast", **kw) -> FitConfig:
     return FitConfig(
         fit_on=fit_on,
         world_model=base / "wm",
         train=DatasetSource(root=base / "train"),
-        val=DatasetSource(root=base / val),
+        val=DatasetSource(root=None if val is None else base / val),
         trigger=TriggerConfig(preset="piper"),
         labels=LabelConfig(source="weak"),
         k_pre=5,
         horizon=10,
         output_dir=out,
+        **kw,
     )
 
 
@@ -42,6 +45,7 @@ def test_fit_guard_records_what_it_was_fit_on_and_never_refits_into_its_director
         "val_failures": 2,
         "val_weak": 4,
         "fit_on": "forecast",  # the paper's: the probe reads z_hat_{t+K} of the training attempts
+        "tau_from": "val",  # the paper's: tau on the validation attempts
         "threshold": "youden",
         "tau_resamples": 300,  # the median of Youden's tau on 300 resamples of the validation split
         "C": 1.0,  # the paper's, fixed
@@ -81,3 +85,83 @@ def test_fit_on_future_fits_the_probe_on_the_training_attempts_real_future_laten
 def test_an_unknown_fit_on_is_named(setup):
     with pytest.raises(ValueError, match=r"--fit_on must be one of \['forecast', 'future'\], got 'real'"):
         _config(setup, setup / "guard_bad", fit_on="real")
+
+
+def _encoded(base: Path, split: str):
+    wm = load_world_model(base / "wm")
+    trigger = TriggerConfig(preset="piper").build(wm.config.action_feature_names)
+    return wm, encode_labelled_attempts(
+        wm, DatasetSource(root=base / split), trigger, LabelConfig(source="weak"), 5, 10
+    )
+
+
+def test_tau_from_out_of_fold_keeps_the_probe_and_chooses_tau_on_held_out_folds(setup):
+    by_val = fit_guard(_config(setup, setup / "guard_tau_val"))
+    pooled = fit_guard(_config(setup, setup / "guard_tau_oof", tau_from="out_of_fold", tau_fold_seeds=[0, 1]))
+    np.testing.assert_array_equal(pooled.probe.coef, by_val.probe.coef)  # the probe is fit on train alone
+    # tau by hand: 5 folds of the 5 episodes (train's 3, val's 2), each fold's probe fit on the other
+    # four episodes' forecasts and scoring the held-out one's
+    wm, train = _encoded(setup, "train")
+    _, val = _encoded(setup, "val")
+    x = np.concatenate([train.predicted_latent(wm), val.predicted_latent(wm)])
+    y = np.concatenate([train.labels, val.labels])
+    groups = np.concatenate([train.episode_index, val.episode_index + train.episode_index.max() + 1])
+    oof = np.full((2, len(y)), np.nan)
+    for s in (0, 1):
+        for fit_rows, held_out in StratifiedGroupKFold(5, shuffle=True, random_state=s).split(x, y, groups):
+            oof[s, held_out] = (
+                FailureProbe(ProbeConfig()).fit(x[fit_rows], y[fit_rows]).predict_proba(x[held_out])
+            )
+    expected = FailureProbe(ProbeConfig())
+    assert pooled.tau == pytest.approx(expected.threshold_on_scores(y, oof, interval=True))
+    m = pooled.probe.val_metrics
+    assert (m["attempts"], m["fold_assignments"], m["n"]) == (10, 2, 20)
+    assert (m["tau_low"], m["tau_high"]) == pytest.approx(
+        (expected.val_metrics["tau_low"], expected.val_metrics["tau_high"])
+    )
+    loaded = ContactGuard.from_pretrained(setup / "guard_tau_oof")
+    assert loaded.tau == pytest.approx(pooled.tau)
+    assert loaded.probe.metadata["tau_from"] == "out_of_fold"
+    assert loaded.metadata.probe_training["tau_from"] == "out_of_fold"
+    assert (
+        "out_of_fold_auc" in loaded.metadata.offline_metrics
+        and "val_auc" not in loaded.metadata.offline_metrics
+    )
+    card = (setup / "guard_tau_oof" / "README.md").read_text()
+    assert (
+        "On the out-of-fold scores that chose tau (10 attempts under 2 fold assignments, 20 scores pooled)"
+        in card
+    )
+
+
+def test_tau_from_out_of_fold_needs_no_validation_split(setup):
+    guard = fit_guard(_config(setup, setup / "guard_no_val", val=None, tau_from="out_of_fold", tau_folds=3))
+    counts = guard.metadata.probe_training
+    assert (counts["train_attempts"], counts["val_attempts"], counts["val_root"]) == (6, 0, None)
+    assert guard.probe.val_metrics["attempts"] == 6 and guard.probe.val_metrics["fold_assignments"] == 5
+
+
+@pytest.mark.parametrize(
+    ("kw", "message"),
+    [
+        ({"tau_from": "test"}, r"--tau_from must be one of \['val', 'out_of_fold'\], got 'test'"),
+        ({"val": None}, r"--tau_from=val chooses tau on the validation attempts: pass --val.root=DIR"),
+        ({"cross_fit": Path("stage2")}, r"--cross_fit is read only by --tau_from=out_of_fold"),
+        ({"tau_from": "out_of_fold", "tau_folds": 1}, r"--tau_folds must be >= 2, got 1"),
+        ({"tau_from": "out_of_fold", "tau_fold_seeds": []}, r"--tau_fold_seeds must name at least one seed"),
+    ],
+)
+def test_bad_tau_options_are_named(setup, kw, message):
+    with pytest.raises(ValueError, match=message):
+        _config(setup, setup / "guard_bad_tau", **kw)
+
+
+def test_a_cross_fit_folder_without_a_second_stage_is_named_before_encoding(setup):
+    with pytest.raises(FileNotFoundError, match=r"--cross_fit: .*wm has no train_predictor.json"):
+        _config(setup, setup / "guard_bad_cf", tau_from="out_of_fold", cross_fit=setup / "wm")
+
+
+def test_too_few_attempts_for_the_tau_folds_are_named(setup):
+    with pytest.raises(ValueError, match=r"6-fold CV needs >= 6 attempts of each class, got \[5, 5\]"):
+        fit_guard(_config(setup, setup / "guard_few", tau_from="out_of_fold", tau_folds=6))
+    assert not (setup / "guard_few").exists()

@@ -257,6 +257,14 @@ def cross_validate(
     return rows, boot, per_cause
 
 
+OUT_OF_FOLD_TAU_NOTE = (
+    "The guard's tau was chosen on out-of-fold scores of its {n} training and validation attempts "
+    "(contactguard-fit --tau_from=out_of_fold), the fitted baselines' on the validation split: their recall and "
+    "false-abort rates follow different threshold rules; every AUC is independent of tau."
+)
+"""The report's note for a guard whose tau came from ``contactguard-fit --tau_from=out_of_fold``."""
+
+
 def protocol_notes(cfg: EvaluationConfig, threshold: ThresholdConfig) -> list[str]:
     """How the numbers were made, for the report."""
     scoring = (
@@ -390,6 +398,9 @@ def evaluate_guard(
         ]
     rows, ran = held_out(world_model, probe, splits, cfg, variants)
     threshold = cfg.threshold or guard_threshold(probe)
+    notes = protocol_notes(cfg, threshold)
+    if probe.metadata.get("tau_from") == "out_of_fold":
+        notes.insert(0, OUT_OF_FOLD_TAU_NOTE.format(n=probe.val_metrics.get("attempts")))
     res = EvaluationResults(
         guard=GUARD,
         provenance=provenance or {},
@@ -401,7 +412,7 @@ def evaluate_guard(
         guard_feature="rollout" if world_model.forecaster is None else "forecast",
         cv_reference=cfg.cv.reference,
         descriptions={m.name: m.description for m in ran.values()},
-        notes=protocol_notes(cfg, threshold),
+        notes=notes,
     )
     ablate(res, ran, world_model, splits, cfg, threshold, probe.config)
     res.per_kind = {r.name: auc_by_kind(r.labels, r.scores, splits.test.failure_kind) for r in res.run()}

@@ -3,6 +3,9 @@
     contactguard-fit --world_model=outputs/wm/checkpoints/last/pretrained_model \
         --train.root=data/sim_train --val.root=data/sim_val --labels.source=sim \
         --trigger.preset=aloha_sim --output_dir=outputs/guard
+
+``--tau_from=out_of_fold`` chooses tau on out-of-fold scores of the training and validation attempts instead
+(``--val.root`` then optional; ``--cross_fit=<train_predictor dir>`` when the forecaster saw those episodes).
 """
 
 import draccus
@@ -13,19 +16,24 @@ from lerobot_contactguard.scripts.cli import cli_main
 
 
 def format_summary(probe: FailureProbe, counts: dict) -> str:
-    """The split sizes, tau and the validation metrics, one aligned row each."""
+    """The split sizes, tau and the metrics of the scores that chose it, one aligned row each."""
     m = probe.val_metrics
+    chose = "val" if counts.get("tau_from", "val") == "val" else "out-of-fold"
     rows = [
         ("train attempts (failures)", f"{counts['train_attempts']} ({counts['train_failures']})"),
         ("val attempts (failures)", f"{counts['val_attempts']} ({counts['val_failures']})"),
         ("probe C", f"{probe.C:g}" + (" (chosen by CV on train)" if probe.cv_auc else " (fixed)")),
         (f"tau ({tau_rule(probe)})", f"{probe.tau:.4f}"),
-        ("tau on resampled val (90 %)", f"{m['tau_low']:.4f} .. {m['tau_high']:.4f}"),
-        ("val AUC", f"{m['auc']:.3f}"),
-        ("val recall (TPR)", f"{m['tpr']:.3f}"),
-        ("val false-abort rate", f"{m['far']:.3f}"),
-        ("val TP / FP / TN / FN", f"{m['tp']} / {m['fp']} / {m['tn']} / {m['fn']}"),
+        (f"tau on resampled {chose} (90 %)", f"{m['tau_low']:.4f} .. {m['tau_high']:.4f}"),
+        (f"{chose} AUC", f"{m['auc']:.3f}"),
+        (f"{chose} recall (TPR)", f"{m['tpr']:.3f}"),
+        (f"{chose} false-abort rate", f"{m['far']:.3f}"),
+        (f"{chose} TP / FP / TN / FN", f"{m['tp']} / {m['fp']} / {m['tn']} / {m['fn']}"),
     ]
+    if "fold_assignments" in m:
+        rows.append(
+            ("out-of-fold scores", f"{m['attempts']} attempts x {m['fold_assignments']} fold assignments")
+        )
     width = max(len(k) for k, _ in rows)
     return "\n".join(f"{k:<{width}}  {v}" for k, v in rows)
 

@@ -3,6 +3,7 @@
 model, its second stage fitting the forecaster, and a guard contactguard-fit fits on it."""
 
 import json
+import shutil
 from pathlib import Path
 
 import pytest
@@ -61,12 +62,9 @@ def demo_folder(tmp_path_factory) -> Path:
     return run
 
 
-def test_the_guards_cv_row_scores_forecasts_of_episodes_the_forecaster_left_out(demo_folder, tmp_path):
-    from lerobot_contactguard.scripts.contactguard_eval import main as evaluate
-
-    data = demo_folder / "simulate"
-    common = [
-        f"--guard={demo_folder / 'fit'}",
+def _light_eval(data: Path) -> list[str]:
+    """contactguard-eval's splits of the benchmark in ``data`` and the flags that keep its run short."""
+    return [
         f"--test=[{data / 'probe_test'}]",
         f"--train=[{data / 'probe_train'}]",
         f"--val=[{data / 'probe_val'}]",
@@ -74,6 +72,15 @@ def test_the_guards_cv_row_scores_forecasts_of_episodes_the_forecaster_left_out(
         "--future_frames=false",
         "--baselines.direct_mlp=false",
         "--baselines.rnd=false",
+    ]
+
+
+def test_the_guards_cv_row_scores_forecasts_of_episodes_the_forecaster_left_out(demo_folder, tmp_path):
+    from lerobot_contactguard.scripts.contactguard_eval import main as evaluate
+
+    common = [
+        f"--guard={demo_folder / 'fit'}",
+        *_light_eval(demo_folder / "simulate"),
         "--cv.seeds=[0,1]",
         "--cv.n_folds=3",
         "--cv.n_bootstrap=100",
@@ -158,6 +165,65 @@ def test_a_guard_fit_on_the_real_futures_is_cross_validated_as_it_was_fit(demo_f
     metrics = json.loads((tmp_path / "deployed" / "metrics.json").read_text())
     cv = {r["name"]: r["seed_aucs"] for r in metrics["cross_validation"]}
     assert cv["ContactGuard"] != rows["future"]["ContactGuard"]  # the cross-fitted forecasts are others
+
+
+def test_tau_from_out_of_fold_scores_forecasts_of_episodes_the_forecaster_left_out(
+    demo_folder, tmp_path, capsys
+):
+    from lerobot_contactguard.scripts.contactguard_fit import main as fit
+
+    data = demo_folder / "simulate"
+    common = [
+        f"--world_model={demo_folder / 'train_predictor'}",
+        f"--train.root={data / 'probe_train'}",
+        f"--val.root={data / 'probe_val'}",
+        "--labels.source=sim",
+        "--trigger.preset=aloha_sim",
+        "--tau_from=out_of_fold",
+        "--tau_folds=3",
+        "--tau_fold_seeds=[0,1]",
+    ]
+    fit([*common, f"--cross_fit={demo_folder / 'train_predictor'}", f"--output_dir={tmp_path / 'crossfit'}"])
+    assert "out-of-fold AUC" in capsys.readouterr().out
+    fit([*common, f"--output_dir={tmp_path / 'seen'}"])
+    assert "pass --cross_fit=<its contactguard-train-predictor folder>" in capsys.readouterr().err
+    guards = {name: json.loads((tmp_path / name / "guard.json").read_text()) for name in ("crossfit", "seen")}
+    probes = {name: json.loads((tmp_path / name / "probe.json").read_text()) for name in ("crossfit", "seen")}
+    assert guards["crossfit"]["metadata"]["probe_training"]["cross_fit"] == str(
+        demo_folder / "train_predictor"
+    )
+    assert "cross_fit" not in guards["seen"]["metadata"]["probe_training"]
+    counts = guards["crossfit"]["metadata"]["probe_training"]
+    assert probes["crossfit"]["val_metrics"]["attempts"] == counts["train_attempts"] + counts["val_attempts"]
+    # the same folds and probes; only the held-out attempts' forecasts differ
+    assert probes["crossfit"]["val_metrics"]["auc"] != probes["seen"]["val_metrics"]["auc"]
+    default = json.loads((demo_folder / "fit" / "probe.json").read_text())  # tau from val, the same probe
+    assert default["tau_from"] == "val" and probes["crossfit"]["tau_from"] == "out_of_fold"
+    from lerobot_contactguard.scripts.contactguard_eval import main as evaluate
+
+    evaluate(
+        [
+            f"--guard={tmp_path / 'crossfit'}",
+            *_light_eval(data),
+            "--ablations.enabled=false",
+            "--cv.enabled=false",
+            f"--output_dir={tmp_path / 'eval'}",
+        ]
+    )
+    n = probes["crossfit"]["val_metrics"]["attempts"]
+    note = f"The guard's tau was chosen on out-of-fold scores of its {n} training and validation attempts"
+    assert note in (tmp_path / "eval" / "report.md").read_text()
+    moved = tmp_path / "moved"  # the same datasets at paths the forecaster was not fit on
+    for split in ("probe_train", "probe_val"):
+        shutil.copytree(data / split, moved / split)
+    elsewhere = [
+        a.replace(str(data), str(moved)) if a.startswith(("--train.root", "--val.root")) else a
+        for a in common
+    ]
+    argv = [*elsewhere, f"--cross_fit={demo_folder / 'train_predictor'}", f"--output_dir={tmp_path / 'x'}"]
+    message = main_error(fit, argv, capsys, "contactguard-fit")
+    assert "its forecaster was fit on none of the datasets of these attempts" in message
+    assert str(moved / "probe_train") in message and not (tmp_path / "x").exists()
 
 
 def test_cross_fitting_a_world_model_its_folder_did_not_write_is_refused(demo_folder):
