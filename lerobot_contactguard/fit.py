@@ -250,7 +250,9 @@ def fit_guard(cfg: FitConfig) -> ContactGuard:
     if cfg.tau_from == "val":
         probe.choose_threshold(val.predicted_latent(world_model), val.labels, interval=True)
     else:
-        probe.threshold_on_scores(*out_of_fold_p_fail(labelled, world_model, cfg), interval=True)
+        probe.threshold_on_scores(
+            *out_of_fold_p_fail(labelled, world_model, cfg), interval=True, out_of_fold=True
+        )
     guard_meta = GuardMetadata(
         task=cfg.task,
         dataset_repo_id=cfg.train.repo_id,

@@ -159,11 +159,13 @@ class FailureProbe:
         target_far: float | None = None,
         resamples: int | None = None,
         interval: bool = False,
+        out_of_fold: bool = False,
     ) -> float:
-        """``choose_threshold`` on given P(fail) (S, N) of N labelled attempts (y (N,)): S = 1, a validation
-        split scored by this probe; S > 1, the out-of-fold scores of the same attempts under S fold
-        assignments (``fit.out_of_fold_p_fail``), whose resamples are drawn for each row and pooled, and whose
-        metrics at tau pool the S rows (``n`` = S x N scores; ``attempts`` = N, ``fold_assignments`` = S)."""
+        """``choose_threshold`` on given P(fail) (S, N) of N labelled attempts (y (N,)): a validation split
+        scored by this probe (S = 1), or with ``out_of_fold`` the out-of-fold scores of the same attempts under
+        S fold assignments (``fit.out_of_fold_p_fail``), whose resamples are drawn for each row and pooled, and
+        whose metrics at tau pool the S rows (``n`` = S x N scores; recorded with ``attempts`` = N and
+        ``fold_assignments`` = S)."""
         method = method or self.config.threshold
         target_far = self.config.target_far if target_far is None else target_far
         resamples = self.config.tau_resamples if resamples is None else resamples
@@ -182,7 +184,7 @@ class FailureProbe:
         self.tau = _threshold(pooled_y, pooled_p, method, target_far, taus if resamples else None)
         self.threshold_method = method
         self.val_metrics = {**metrics_at(pooled_y, pooled_p, self.tau), "tau_resamples": resamples}
-        if len(p_fail) > 1:
+        if out_of_fold:
             self.val_metrics.update(attempts=len(y), fold_assignments=len(p_fail))
         if method == "far":
             self.val_metrics["target_far"] = float(target_far)

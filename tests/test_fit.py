@@ -113,7 +113,7 @@ def test_tau_from_out_of_fold_keeps_the_probe_and_chooses_tau_on_held_out_folds(
                 FailureProbe(ProbeConfig()).fit(x[fit_rows], y[fit_rows]).predict_proba(x[held_out])
             )
     expected = FailureProbe(ProbeConfig())
-    assert pooled.tau == pytest.approx(expected.threshold_on_scores(y, oof, interval=True))
+    assert pooled.tau == pytest.approx(expected.threshold_on_scores(y, oof, interval=True, out_of_fold=True))
     m = pooled.probe.val_metrics
     assert (m["attempts"], m["fold_assignments"], m["n"]) == (10, 2, 20)
     assert (m["tau_low"], m["tau_high"]) == pytest.approx(
@@ -139,6 +139,14 @@ def test_tau_from_out_of_fold_needs_no_validation_split(setup):
     counts = guard.metadata.probe_training
     assert (counts["train_attempts"], counts["val_attempts"], counts["val_root"]) == (6, 0, None)
     assert guard.probe.val_metrics["attempts"] == 6 and guard.probe.val_metrics["fold_assignments"] == 5
+    one = fit_guard(
+        _config(setup, setup / "guard_one_seed", tau_from="out_of_fold", tau_folds=3, tau_fold_seeds=[3])
+    )  # one fold assignment is still out of fold, and the card says so
+    assert one.probe.val_metrics["fold_assignments"] == 1
+    assert (
+        "On the out-of-fold scores that chose tau (10 attempts under 1 fold assignment, 10 scores pooled)"
+        in (setup / "guard_one_seed" / "README.md").read_text()
+    )
 
 
 @pytest.mark.parametrize(
