@@ -15,6 +15,7 @@ import numpy as np
 from lerobot_contactguard.attempts import DatasetSource, LabelConfig, check_window
 from lerobot_contactguard.evaluation.cross_fit import CrossFitter
 from lerobot_contactguard.evaluation.cross_validation import CVConfig, out_of_fold_scores
+from lerobot_contactguard.evaluation.held_out import pooled_episode_groups
 from lerobot_contactguard.evaluation.methods import RecordedRowsScorer
 from lerobot_contactguard.features import AttemptFeatures, encode_labelled_attempts
 from lerobot_contactguard.guard import ContactGuard, GuardMetadata
@@ -198,8 +199,7 @@ def out_of_fold_p_fail(
         a.future_latent() if cfg.fit_on == "future" else a.predicted_latent(world_model) for a in splits
     ]  # (N_i, D) each; a future past the episode's end reads NaN and is left out of each fold's fit
     score_x = [a.predicted_latent(world_model) if fitter is None else fitter.forecasts(a) for a in splits]
-    offsets = np.cumsum([0, *(int(a.episode_index.max()) + 1 for a in splits[:-1])])
-    groups = np.concatenate([a.episode_index + o for a, o in zip(splits, offsets, strict=True)])  # (N,)
+    groups = pooled_episode_groups(splits)  # (N,)
     y = np.concatenate([a.labels for a in splits])
     folds = CVConfig(seeds=list(cfg.tau_fold_seeds), n_folds=cfg.tau_folds)
     oof = out_of_fold_scores(

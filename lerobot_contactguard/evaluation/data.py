@@ -12,7 +12,7 @@ import numpy as np
 
 from lerobot_contactguard.attempts.extract import DatasetSource
 from lerobot_contactguard.attempts.labels import LabelConfig
-from lerobot_contactguard.evaluation.held_out import SPLIT_NAMES, Splits
+from lerobot_contactguard.evaluation.held_out import SPLIT_NAMES, Splits, episode_offsets
 from lerobot_contactguard.features import OPTIONAL_FIELDS, AttemptFeatures, encode_labelled_attempts
 from lerobot_contactguard.robots.trigger import GripperTrigger
 
@@ -25,13 +25,12 @@ def concat_features(parts: list[AttemptFeatures]) -> AttemptFeatures:
     """One AttemptFeatures over several datasets; episode indices are offset so that they stay distinct."""
     if len(parts) == 1:
         return parts[0]
-    offset, shifted, records = 0, [], []
-    for part in parts:
+    shifted, records = [], []
+    for part, offset in zip(parts, episode_offsets(parts).tolist(), strict=True):
         shifted.append(dataclasses.replace(part, episode_index=part.episode_index + offset))
         records.append(
             {"root": part.metadata.get("dataset_root"), "attempts": len(part), "episode_offset": offset}
         )
-        offset += int(part.episode_index.max()) + 1
     optional = OPTIONAL_FIELDS
     arrays = {
         f.name: np.concatenate([getattr(p, f.name) for p in shifted])

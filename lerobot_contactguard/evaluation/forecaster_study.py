@@ -32,6 +32,7 @@ from lerobot_contactguard.attempts.extract import DatasetSource
 from lerobot_contactguard.attempts.labels import LabelConfig
 from lerobot_contactguard.evaluation.cross_fit import CrossFitter
 from lerobot_contactguard.evaluation.cross_validation import CVConfig, out_of_fold_scores, per_seed_auc
+from lerobot_contactguard.evaluation.held_out import pooled_episode_groups
 from lerobot_contactguard.evaluation.methods import RecordedRowsScorer
 from lerobot_contactguard.features import AttemptFeatures, encode_labelled_attempts
 from lerobot_contactguard.probe import FailureProbe, ProbeConfig
@@ -141,7 +142,7 @@ def _aucs(
     (train, val), y = splits, np.concatenate([splits[0].labels, splits[1].labels])
     probe = _probe().fit(fit[0], train.labels)
     val_auc = float(roc_auc_score(val.labels, probe.predict_proba(scored[1])))
-    groups = np.concatenate([train.episode_index, val.episode_index + int(train.episode_index.max()) + 1])
+    groups = pooled_episode_groups(splits)  # (N,)
     x, x_score = np.concatenate(fit), np.concatenate(scored)
     oof = out_of_fold_scores(_probe, x, y, groups, cv, desc=desc, x_score=x_score)
     return val_auc, per_seed_auc(y, oof)

@@ -57,10 +57,21 @@ class Splits:
         return np.concatenate([self.labels(s) for s in self.present()])
 
     def pooled_groups(self) -> np.ndarray:
-        """(N,) episode ids of the pool, offset per split so that episodes of different splits never share one."""
-        return np.concatenate(
-            [i * 1_000_000 + np.asarray(f.episode_index) for i, f in enumerate(self.present().values())]
-        )
+        """(N,) episode ids of the pool (``pooled_episode_groups`` of the present splits)."""
+        return pooled_episode_groups(list(self.present().values()))
+
+
+def episode_offsets(parts: list[AttemptFeatures]) -> np.ndarray:
+    """(P,) int64: what each of ``parts`` (splits, datasets) adds to its episode indices when they are pooled,
+    past the previous parts' largest, so that episodes of different parts never share an id and the ids keep
+    the parts' order (the folds of a grouped cross-validation do not depend on the offsets)."""
+    return np.cumsum([0, *(int(np.max(p.episode_index)) + 1 for p in parts[:-1])]).astype(np.int64)
+
+
+def pooled_episode_groups(parts: list[AttemptFeatures]) -> np.ndarray:
+    """(N,) episode ids of ``parts``' attempts pooled in order, offset by ``episode_offsets``."""
+    offsets = episode_offsets(parts)
+    return np.concatenate([np.asarray(p.episode_index) + o for p, o in zip(parts, offsets, strict=True)])
 
 
 @dataclass

@@ -42,3 +42,27 @@ def test_a_single_class_validation_split_is_named(latent_splits):
 def test_threshold_config_names_the_bad_value(kwargs, match):
     with pytest.raises(ValueError, match=match):
         ThresholdConfig(**kwargs)
+
+
+def test_pooled_episode_groups_keep_splits_apart_and_their_folds():
+    from types import SimpleNamespace
+
+    from lerobot_contactguard.evaluation.cross_validation import CVConfig, fold_splitter
+    from lerobot_contactguard.evaluation.held_out import episode_offsets, pooled_episode_groups
+
+    rng = np.random.default_rng(0)
+    parts = [SimpleNamespace(episode_index=np.sort(rng.integers(0, 30, 60))) for _ in range(3)]
+    groups = pooled_episode_groups(parts)
+    assert episode_offsets(parts).tolist() == [0, parts[0].episode_index.max() + 1, groups[119] + 1]
+    # the same episode index in two parts is two groups; each part's groups follow the previous part's
+    per_part = [set(groups[i * 60 : (i + 1) * 60]) for i in range(3)]
+    assert not (per_part[0] & per_part[1]) and max(per_part[0]) < min(per_part[1]) < min(per_part[2])
+    assert len(set(groups)) == sum(len(set(p.episode_index)) for p in parts)
+    # grouped folds depend on the groups' order only: far-apart offsets give the same folds
+    y = rng.integers(0, 2, len(groups))
+    spaced = np.concatenate([i * 1_000_000 + p.episode_index for i, p in enumerate(parts)])
+    splitter = fold_splitter(CVConfig(), 3)
+    for (a, _), (b, _) in zip(
+        splitter.split(groups, y, groups), splitter.split(spaced, y, spaced), strict=True
+    ):
+        assert a.tolist() == b.tolist()
