@@ -225,7 +225,9 @@ def run(cfg: TrainPredictorConfig) -> dict:
         )
     forecaster = None
     if trigger is not None:
-        world_model = with_forecaster(world_model, t.horizon, cfg.forecaster.landmarks)
+        world_model = with_forecaster(
+            world_model, t.horizon, cfg.forecaster.landmarks, cfg.forecaster.plan_residual
+        )
         forecaster = fit_and_compare(world_model, cfg, trigger, caches, val_ids)
     summary = {
         **cfg.identity(),
@@ -260,10 +262,16 @@ def read_summary(output_dir: Path, needed_by: str) -> dict:
     return json.loads(path.read_text())
 
 
-def with_forecaster(world_model, horizon: int, landmarks: int = 0):
+def with_forecaster(world_model, horizon: int, landmarks: int = 0, plan_residual: bool = False):
     """A copy of ``world_model`` (every weight kept but those of a forecaster it has) that carries an unfitted
-    forecaster of z_{t+horizon}: the kernel forecaster on ``landmarks`` windows, or the linear one (0)."""
-    config = dataclasses.replace(world_model.config, forecast_horizon=horizon, forecast_landmarks=landmarks)
+    forecaster of z_{t+horizon}: the kernel forecaster on ``landmarks`` windows, or the linear one (0); with
+    ``plan_residual``, reading the chunk's residual from the plan the scene predicts too."""
+    config = dataclasses.replace(
+        world_model.config,
+        forecast_horizon=horizon,
+        forecast_landmarks=landmarks,
+        forecast_plan_residual=plan_residual,
+    )
     model = type(world_model)(config, dataset_stats=world_model.normalization_stats())
     state = {k: v for k, v in world_model.state_dict().items() if not k.startswith("forecaster.")}
     missing, unexpected = model.load_state_dict(state, strict=False)
@@ -314,6 +322,7 @@ def fit_and_compare(
         world_model.action_dim,
         horizon,
         world_model.forecaster.n_landmarks,
+        world_model.forecaster.plan_residual,
     )
     fit_forecaster(check, cache, rows[~held], dataclasses.replace(f, alphas=[record["alpha"]]))
     record["held_out"] = {
@@ -396,13 +405,18 @@ def _forecaster_lines(record: dict | None, k: int) -> list[str]:
     """The report's forecaster section (nothing when it was not fit)."""
     if record is None:
         return []
-    held, kernel = record["held_out"], record.get("kernel")
+    held, kernel, plan = record["held_out"], record.get("kernel"), record.get("plan")
     form = (
         f"kernel ridge regression, RBF kernel on {kernel['landmarks']} landmark windows (gamma "
         f"{kernel['gamma']:.4g}: {kernel['gamma_scale']:g} over the windows' median squared distance)"
         if kernel
         else "linear ridge regression"
     )
+    if plan:
+        form += (
+            ", reading the chunk summary's distance from the plan that a ridge map of z_t predicts (strength "
+            f"{plan['alpha']:g}, held-out R^2 {plan['r2']:.3f})"
+        )
     return [
         f"## {'Kernel' if kernel else 'Linear'} forecaster (the guard's z_hat_{{t+K}})",
         "",

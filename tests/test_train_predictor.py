@@ -148,6 +148,37 @@ def test_bad_inputs_name_what_is_wrong(source, tmp_path):
         )
 
 
+def test_the_plan_residual_forecaster_is_fit_recorded_and_reloads_strictly(tmp_path):
+    """--forecaster.plan_residual=true: the checkpoint's forecaster reads the chunk's residual from the plan its
+    scene predicts (config.json and buffers), the record and report say so, and the guard's feature is it."""
+    data = make_fit_data(tmp_path / "data")
+    out = tmp_path / "out"
+    flags = ["--training.horizon=10", "--training.steps=2", "--training.eval_every=1"]
+    flags += ["--training.val_fraction=0.2", "--forecaster.fit=true", "--forecaster.plan_residual=true"]
+    flags += [
+        "--forecaster.k_pre=5",
+        "--forecaster.jitter=2",
+        "--forecaster.folds=3",
+        "--trigger.preset=piper",
+    ]
+    _command(data / "wm", [data / "train", data / "val"], out, *flags)
+    record = json.loads((out / "train_predictor.json").read_text())["forecaster_fit"]
+    assert record["plan"]["alpha"] > 0 and record["plan"]["r2"] <= 1.0
+    assert "from the plan that a ridge map of z_t predicts" in (out / "report.md").read_text()
+    world_model = load_world_model(out)
+    forecaster = world_model.forecaster
+    assert world_model.config.forecast_plan_residual and forecaster.plan_residual
+    d, a = int(world_model.config.latent_dim), world_model.action_dim
+    assert forecaster.plan_weight.abs().sum() > 0 and forecaster.weight.shape == (d, d + 4 * a)
+    trigger = TriggerConfig(preset="piper").build(world_model.config.action_feature_names)
+    source = DatasetSource(root=data / "train")
+    attempts = encode_labelled_attempts(world_model, source, trigger, LabelConfig(source="weak"), 5, 10)
+    context, actions = torch.from_numpy(attempts.context), torch.from_numpy(attempts.actions)
+    inputs = forecaster.features(context[:, -1], actions)  # (N, D + 4A): the residual is part of its input
+    assert inputs.shape[1] == d + 4 * a and inputs[:, d + 2 * a :].abs().sum() > 0
+    assert np.allclose(attempts.predicted_latent(world_model), forecaster(context[:, -1], actions).numpy())
+
+
 def test_the_forecaster_is_fit_before_closures_and_the_fitted_guard_reads_it(tmp_path):
     """The command with --forecaster.fit=true on grasp datasets (closures at frames 12 and 38 of each of 5
     episodes), then contactguard-fit's fit_guard on its checkpoint: the guard's feature is the forecast."""

@@ -37,7 +37,8 @@ CROSS_FIT_FOLDS = 5
 class CrossFitter:
     """Cross-fitted z_hat_{t+K} of labelled attempts for a world model with a fitted forecaster.
 
-    world_model: the world model whose forecaster is refit (its form, ``forecast_landmarks``, is kept).
+    world_model: the world model whose forecaster is refit (its form, ``forecast_landmarks`` and
+        ``forecast_plan_residual``, is kept).
     cache, rows: the merged latent cache and its anchored rows, the forecaster's fitting windows.
     shifts: dataset root -> the offset of its episode ids in ``cache`` (``EpisodeLatents.concat``'s).
     cfg: the fit's settings; its one ridge strength (``alphas``) is the one the forecaster was fit with.
@@ -90,6 +91,7 @@ class CrossFitter:
             **{
                 **summary["forecaster"],
                 "landmarks": world_model.forecaster.n_landmarks,
+                "plan_residual": world_model.forecaster.plan_residual,
                 "alphas": [summary["forecaster_fit"]["alpha"]],
             }
         )
@@ -118,7 +120,9 @@ class CrossFitter:
         """The world model with its forecaster refit without the windows of the episodes in ``fold``."""
         if fold not in self._refits:
             keep = (self.cache.episode[self.rows] % self.folds) != fold
-            model = with_forecaster(self.world_model, self.horizon, self.cfg.landmarks)
+            model = with_forecaster(
+                self.world_model, self.horizon, self.cfg.landmarks, self.cfg.plan_residual
+            )
             fit_forecaster(model.forecaster, self.cache, self.rows[keep], self.cfg)
             self._refits[fold] = model
         return self._refits[fold]

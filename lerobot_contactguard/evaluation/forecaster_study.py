@@ -10,7 +10,8 @@ same form refit without the windows of its episode's fold: what a forecast of an
 as on the test split; the probe is fit on the seen forecasts of the training attempts either way, as
 contactguard-fit fits it. For each form a row gives the ridge strength the K-step error chose and that error,
 and for both kinds of forecast the validation AUC of the probe fit on the training attempts and the
-cross-validated AUC over both splits pooled (seeds x folds, attempts of one episode in one fold). The
+cross-validated AUC over both splits pooled (seeds x folds, attempts of one episode in one fold). The linear
+forecaster is also fit with the plan residual (``--forecaster.plan_residual``, ``world_model/forecaster.py``). The
 ``*_future_fit`` columns fit the probe on the training attempts' real z_{t+K} instead (``contactguard-fit
 --fit_on=future``) and score the same cross-fitted forecasts. The first row is the probe on z_t itself, for
 reference. With ``world_model_episodes`` (n, ...) the linear forecaster is also fit on the windows of only the
@@ -56,8 +57,9 @@ def study_forecasters(
     cv: CVConfig,
     world_model_episodes: list[int] = (),
 ) -> list[dict]:
-    """Rows for the contactguard-demo output folder ``run``: z_t, the linear forecaster, the kernel one with
-    ``landmarks`` landmarks at each of ``gamma_scales``, each fit as ``run``'s second stage fit its own, then
+    """Rows for the contactguard-demo output folder ``run``: z_t, the linear forecaster without and with the
+    plan residual, the kernel one with ``landmarks`` landmarks at each of ``gamma_scales``, each fit as
+    ``run``'s second stage fit its own, then
     the linear one fit with only the first n world-model episodes for each n of ``world_model_episodes``
     (``world_model_episodes`` of a row: None = all)."""
     stage2 = Path(run) / "train_predictor"
@@ -86,14 +88,23 @@ def study_forecasters(
     results = [
         {**_scores("z_t", None, None, {}, current, splits, cv), **_scores_of(current, current, splits, cv)}
     ]
-    forms = [(0, None, None), *((landmarks, s, None) for s in gamma_scales)]
-    forms += [(0, None, n) for n in world_model_episodes]
-    for form, scale, n_world in forms:
+    forms = [
+        (0, None, None, False),
+        (0, None, None, True),
+        *((landmarks, s, None, False) for s in gamma_scales),
+    ]
+    forms += [(0, None, n, False) for n in world_model_episodes]
+    for form, scale, n_world, residual in forms:
         cfg = ForecasterConfig(
-            **{**summary["forecaster"], "landmarks": form, "gamma_scale": scale or fit_cfg.gamma_scale}
+            **{
+                **summary["forecaster"],
+                "landmarks": form,
+                "gamma_scale": scale or fit_cfg.gamma_scale,
+                "plan_residual": residual,
+            }
         )
         rows = deployed.rows if n_world is None else _first_world_model_episodes(deployed, roots, n_world)
-        model = with_forecaster(world_model, horizon, form)
+        model = with_forecaster(world_model, horizon, form, residual)
         record = fit_forecaster(model.forecaster, deployed.cache, rows, cfg)
         seen = [a.predicted_latent(model) for a in splits]
         refit_cfg = dataclasses.replace(cfg, alphas=[record["alpha"]])
@@ -102,6 +113,7 @@ def study_forecasters(
         results.append(
             {
                 **_scores("kernel" if form else "linear", form, scale, record, seen, splits, cv),
+                "plan_residual": residual,
                 "world_model_episodes": n_world,
                 **_scores_of(seen, crossfit, splits, cv),
                 **_scores_of(future, crossfit, splits, cv, "_future_fit"),

@@ -330,5 +330,6 @@ def _world_model_summary(world_model: ContactGuardWMPolicy) -> dict[str, Any]:
         "use_state",
         "forecast_horizon",
         "forecast_landmarks",
+        "forecast_plan_residual",
     )
     return {name: getattr(config, name) for name in names}

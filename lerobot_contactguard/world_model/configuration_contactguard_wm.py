@@ -56,6 +56,9 @@ class ContactGuardWMConfig(PreTrainedConfig):
         forecast_landmarks: R, landmark windows of that forecaster's kernel ridge regression, or 0 for its
             linear form (what every model saved before 2026-12-19 has). Set with ``forecast_horizon``
             (``contactguard-train-predictor --forecaster.landmarks``). Default 0.
+        forecast_plan_residual: that forecaster also reads how far the chunk's summary lies from the plan
+            the scene predicts (``contactguard-train-predictor --forecaster.plan_residual``). Default False
+            (what every model saved before 2026-12-22 has).
         sigreg_weight: lambda, weight of SIGReg in the loss (unitless). Default 0.09.
         sigreg_directions: M, random unit directions per SIGReg call. Default 512.
         sigreg_knots: trapezoid knots over t in [0, sigreg_t_max]. Default 17.
@@ -93,6 +96,7 @@ class ContactGuardWMConfig(PreTrainedConfig):
     open_loop_training: bool = False
     forecast_horizon: int = 0
     forecast_landmarks: int = 0
+    forecast_plan_residual: bool = False
 
     sigreg_weight: float = 0.09
     sigreg_directions: int = 512
@@ -144,6 +148,10 @@ class ContactGuardWMConfig(PreTrainedConfig):
             raise ValueError(
                 "`forecast_landmarks` must be an integer >= 0 (0: the linear forecaster), got "
                 f"{self.forecast_landmarks!r}."
+            )
+        if not isinstance(self.forecast_plan_residual, bool):
+            raise ValueError(
+                f"`forecast_plan_residual` must be true or false, got {self.forecast_plan_residual!r}."
             )
         if self.sigreg_knots < 2:
             raise ValueError(f"`sigreg_knots` must be >= 2 (trapezoid rule), got {self.sigreg_knots}.")

@@ -9,6 +9,13 @@ per-dimension statistics: ``s`` = mean |a_{k+1} - a_k| (how far and how unevenly
 sign discarded) and ``m`` = mean a_k (where it goes). A world model that carries one (``forecast_horizon`` =
 K > 0) gives the guard this forecast as its z_hat_{t+K}; its autoregressive rollout stays for the diagnostics.
 
+A linear map of [z_t, s, m] cannot read a failure that comes from a plan missing to either side of where the
+scene says it should go (a grasp too far left or too far right, a closure too early or too late, fail alike),
+and neither can a linear probe of its forecast. With ``plan_residual`` (the world model's
+``forecast_plan_residual``) the input also carries r = |[s, m] - P z_t|: how far each summary value lies from
+the plan a ridge map P (fit on the same windows) expects from the scene, sign discarded. The forecaster can
+then map a plan that is unusual for its scene onto the future it had in the fitting windows.
+
 Two forms, set by the world model's ``forecast_landmarks`` (R):
 - R = 0, the default: the linear map W x + b of the block-scaled input x.
 - R > 0: kernel ridge regression with a Gaussian (RBF) kernel on R landmark windows (Nystroem's approximation,
@@ -42,6 +49,9 @@ from lerobot_contactguard.world_model.latent_training import EpisodeLatents, Win
 
 OUTSIDE_MARGIN = 0.05
 """A chunk summary value counts as outside the forecaster's fitted range beyond this fraction of its width."""
+PLAN_ALPHAS = (0.1, 1.0, 10.0, 100.0, 1000.0)
+"""Ridge strengths tried for the plan map P (on z_t; chosen by held-out error on each fit's own folds, so a
+refit at the forecaster's one chosen strength still chooses its own)."""
 MEDIAN_SAMPLE = 1000
 """Windows (a fixed-seed subset) whose pairwise distances give the kernel's median heuristic."""
 
@@ -57,15 +67,20 @@ def chunk_summary(actions: Tensor) -> Tensor:
 class LatentForecaster(nn.Module):
     """z_t (B, D) and a K-step chunk (B, K, A) -> z_hat_{t+K} (B, D); weights set by ``fit_forecaster``.
 
-    ``landmarks`` R > 0 makes it the kernel forecaster on R landmark windows, 0 the linear one. Everything is
-    a buffer (saved in the world model's model.safetensors, never trained by gradient); ``fitted`` is False
+    ``landmarks`` R > 0 makes it the kernel forecaster on R landmark windows, 0 the linear one;
+    ``plan_residual`` adds the summary's residual from the plan the scene predicts (2A more inputs). Everything
+    is a buffer (saved in the world model's model.safetensors, never trained by gradient); ``fitted`` is False
     until ``fit_forecaster`` ran, and an unfitted forecaster refuses to forecast.
     """
 
-    def __init__(self, latent_dim: int, action_dim: int, horizon: int, landmarks: int = 0):
+    def __init__(
+        self, latent_dim: int, action_dim: int, horizon: int, landmarks: int = 0, plan_residual: bool = False
+    ):
         super().__init__()
-        n_in = latent_dim + 2 * action_dim
+        n_summary = (4 if plan_residual else 2) * action_dim  # [s, m] and, with the residual, r
+        n_in = latent_dim + n_summary
         self.latent_dim, self.horizon, self.n_landmarks = latent_dim, horizon, landmarks
+        self.plan_residual = plan_residual
         if landmarks:
             self.register_buffer("feature_mean", torch.zeros(n_in))  # standardisation of the scaled input
             self.register_buffer("feature_std", torch.ones(n_in))
@@ -74,26 +89,35 @@ class LatentForecaster(nn.Module):
             self.register_buffer("gamma", torch.tensor(0.0))
         else:
             self.register_buffer("weight", torch.zeros(latent_dim, n_in))
+        if plan_residual:  # P: the scaled summary the scene predicts, plan_weight z_t + plan_bias
+            self.register_buffer("plan_weight", torch.zeros(2 * action_dim, latent_dim))
+            self.register_buffer("plan_bias", torch.zeros(2 * action_dim))
         self.register_buffer("bias", torch.zeros(latent_dim))
         self.register_buffer("feature_scale", torch.ones(n_in))
-        self.register_buffer("summary_low", torch.zeros(2 * action_dim))  # scaled, set by the fit
-        self.register_buffer("summary_high", torch.zeros(2 * action_dim))
+        self.register_buffer("summary_low", torch.zeros(n_summary))  # scaled, set by the fit
+        self.register_buffer("summary_high", torch.zeros(n_summary))
         self.register_buffer("fitted", torch.tensor(False))
 
     def features(self, z: Tensor, actions: Tensor) -> Tensor:
         """(B, D + 2A) scaled inputs: [z_t, s(chunk), m(chunk)] / feature_scale, the summary clamped to its
-        fitted range."""
+        fitted range; (B, D + 4A) with the plan residual r (scaled, clamped) after them."""
         summary = self._scaled_summary(actions)  # (B, 2A)
-        return torch.cat([z, summary.clamp(self.summary_low, self.summary_high)], dim=-1)  # (B, D + 2A)
+        if self.plan_residual:
+            expected = z @ self.plan_weight.T + self.plan_bias  # (B, 2A)
+            residual = (summary - expected).abs() / self.feature_scale[self.latent_dim + summary.shape[1] :]
+            summary = torch.cat([summary, residual], dim=-1)  # (B, 4A)
+        return torch.cat([z, summary.clamp(self.summary_low, self.summary_high)], dim=-1)
 
     def outside_range(self, actions: Tensor) -> Tensor:
         """(B,) int64: how many of each chunk's 2A summary values lie beyond their fitted range by more than
         ``OUTSIDE_MARGIN`` of its width. A value that was constant over the fitting windows (an idle arm's) is
         not counted: ridge gives it no weight, so clamping it changes nothing."""
         summary = self._scaled_summary(actions)  # (B, 2A)
-        width = self.summary_high - self.summary_low  # (2A,)
+        n = summary.shape[1]
+        low, high = self.summary_low[:n], self.summary_high[:n]  # (2A,)
+        width = high - low
         margin = OUTSIDE_MARGIN * width
-        beyond = (summary < self.summary_low - margin) | (summary > self.summary_high + margin)  # (B, 2A)
+        beyond = (summary < low - margin) | (summary > high + margin)  # (B, 2A)
         return (beyond & (width > 0)).sum(-1)
 
     def _scaled_summary(self, actions: Tensor) -> Tensor:
@@ -103,7 +127,8 @@ class LatentForecaster(nn.Module):
                 f"the forecaster predicts z_{{t+{self.horizon}}} from a {self.horizon}-step chunk; got a "
                 f"chunk of {actions.shape[1]} steps (actions {tuple(actions.shape)})."
             )
-        return chunk_summary(actions) / self.feature_scale[self.latent_dim :]  # (B, 2A)
+        summary = chunk_summary(actions)  # (B, 2A)
+        return summary / self.feature_scale[self.latent_dim : self.latent_dim + summary.shape[1]]
 
     def forward(self, z: Tensor, actions: Tensor) -> Tensor:
         """z (B, D), actions (B, K, A) normalised -> z_hat_{t+K} (B, D)."""
@@ -131,6 +156,9 @@ class ForecasterConfig:
             windows; fewer when there are fewer windows), or 0 for the linear forecaster. Default 0: the
             kernel forecaster reproduces the futures of the episodes it was fit on far better than those of
             new ones, and its guard read the test split worse (docs/results.md, "Tried on 2026-12-19").
+        plan_residual: add r = |[s, m] - P z_t| to the input, each chunk summary value's distance from the one
+            a ridge map P of the scene (z_t) predicts (its strength one of ``PLAN_ALPHAS``, chosen by held-out
+            error on the same grouped folds). Default False.
         gamma_scale: the kernel's gamma is this over the median squared distance between standardised
             windows (unitless). Default 1.0 (the median heuristic).
         k_pre: frames between the anchor and the gripper closure, as the guard's (``contactguard-fit``'s)
@@ -144,6 +172,7 @@ class ForecasterConfig:
 
     fit: bool = False
     landmarks: int = 0
+    plan_residual: bool = False
     gamma_scale: float = 1.0
     k_pre: int = 15
     jitter: int = 4
@@ -158,6 +187,8 @@ class ForecasterConfig:
             if not isinstance(value, int) or value < 0:
                 unit = "windows; 0: the linear forecaster" if name == "landmarks" else "frames"
                 raise ValueError(f"forecaster.{name} must be an integer >= 0 ({unit}), got {value!r}.")
+        if not isinstance(self.plan_residual, bool):
+            raise ValueError(f"forecaster.plan_residual must be true or false, got {self.plan_residual!r}.")
         if not self.gamma_scale > 0:
             raise ValueError(f"forecaster.gamma_scale must be > 0, got {self.gamma_scale!r}.")
         if not self.alphas or any(a <= 0 for a in self.alphas):
@@ -195,7 +226,11 @@ def fit_forecaster(
     """Fit ``forecaster`` in place on the windows anchored at ``rows`` of ``cache``; returns its record.
 
     The record has ``windows``, ``episodes``, ``alpha`` (chosen), ``cv_mse`` (ridge strength -> mean
-    held-out-fold MSE of z_hat_{t+K}), ``persistence_mse`` (z_t for z_{t+K}, the same folds' windows).
+    held-out-fold MSE of z_hat_{t+K}), ``persistence_mse`` (z_t for z_{t+K}, the same folds' windows) and
+    ``plan`` (None, or the plan map's chosen ``alpha`` and the held-out-fold ``r2`` of the summary it
+    predicts from z_t). The plan map and the block scales are fit on every window before the folds choose the
+    ridge strength (a D -> 2A map on thousands of windows); a refit without some episodes
+    (``evaluation/cross_fit.py``) refits them too.
     """
     horizon = forecaster.horizon
     groups = cache.episode[rows].numpy()
@@ -210,10 +245,19 @@ def fit_forecaster(
     )  # (M, 1, D), (M, K, A), (M, K, D)
     raw = torch.cat([now[:, -1], chunk_summary(chunks)], dim=-1).double().numpy()  # (M, D + 2A)
     target = targets[:, -1].double().numpy()  # (M, D): z_{t+K}, inside the episode for anchored rows
-    scale = _block_scale(raw, cache.latents.shape[1], cache.actions.shape[1])
+    latent_dim, action_dim = cache.latents.shape[1], cache.actions.shape[1]
+    scale = _block_scale(raw, latent_dim, action_dim)
     x = raw / scale
     folds = list(GroupKFold(cfg.folds).split(x, target, groups))
-    latent_dim = target.shape[1]
+    plan = None
+    if forecaster.plan_residual:
+        plan_map, plan = _fit_plan_map(x[:, :latent_dim], x[:, latent_dim:], folds)
+        residual = np.abs(x[:, latent_dim:] - plan_map.predict(x[:, :latent_dim]))  # (M, 2A)
+        residual_scale = _block_scale(residual, 0, action_dim)
+        x = np.concatenate([x, residual / residual_scale], axis=1)  # (M, D + 4A)
+        scale = np.concatenate([scale, residual_scale])
+        forecaster.plan_weight.copy_(torch.from_numpy(plan_map.coef_))
+        forecaster.plan_bias.copy_(torch.from_numpy(np.asarray(plan_map.intercept_)))
     held_out = [_clamped_summary(x[te], x[tr], latent_dim) for tr, te in folds]  # as the fitted one clamps
     gamma = _median_gamma(x, cfg.gamma_scale) if forecaster.n_landmarks else None
     fold_maps = [_kernel_map(x[tr], forecaster.n_landmarks, gamma) for tr, _ in folds]
@@ -248,10 +292,26 @@ def fit_forecaster(
         "windows": len(rows),
         "episodes": n_episodes,
         "kernel": kernel,
+        "plan": plan,
         "alpha": alpha,
         "cv_mse": cv_mse,
         "persistence_mse": persistence,
     }
+
+
+def _fit_plan_map(z: np.ndarray, summary: np.ndarray, folds: list) -> tuple[Ridge, dict]:
+    """P: the ridge map z (M, D) -> summary (M, 2A) at the strength of ``PLAN_ALPHAS`` with the lowest
+    held-out MSE over ``folds``, refit on every window; and its record (``alpha``, held-out ``r2``)."""
+
+    def held_out_mse(alpha: float) -> float:
+        fits = [(Ridge(alpha=alpha).fit(z[tr], summary[tr]), te) for tr, te in folds]
+        return float(np.mean([((p.predict(z[te]) - summary[te]) ** 2).mean() for p, te in fits]))
+
+    mse = {alpha: held_out_mse(alpha) for alpha in PLAN_ALPHAS}
+    alpha = min(mse, key=mse.get)
+    spread = float(np.mean([((summary[te] - summary[tr].mean(0)) ** 2).mean() for tr, te in folds]))
+    r2 = 1.0 - mse[alpha] / spread if spread > 0 else 0.0
+    return Ridge(alpha=alpha).fit(z, summary), {"alpha": alpha, "r2": r2}
 
 
 def _median_gamma(x: np.ndarray, gamma_scale: float) -> float:
@@ -314,9 +374,10 @@ def _clamped_summary(x: np.ndarray, fitted: np.ndarray, latent_dim: int) -> np.n
 
 
 def _block_scale(raw: np.ndarray, latent_dim: int, action_dim: int) -> np.ndarray:
-    """(D + 2A,) ones for the latent, one root mean square per summary block (1 where a block is all zero)."""
+    """(D + nA,) ones for the first D (latent) columns of ``raw``, then one root mean square per block of A
+    summary columns (1 where a block is all zero)."""
     scale = np.ones(raw.shape[1])
-    for begin in (latent_dim, latent_dim + action_dim):
+    for begin in range(latent_dim, raw.shape[1], action_dim):
         block = raw[:, begin : begin + action_dim]
         rms = float(np.sqrt((block**2).mean()))
         scale[begin : begin + action_dim] = rms if rms > 0 else 1.0

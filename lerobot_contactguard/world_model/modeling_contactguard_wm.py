@@ -47,7 +47,12 @@ _RUNTIME_FIELDS = (
 )
 # Fields added after models were first saved, with the value every earlier model implicitly had: left out of
 # the fingerprint while they hold it, so that guards saved before the field existed still load.
-_LATER_FIELDS = {"view_fusion": "mean", "forecast_horizon": 0, "forecast_landmarks": 0}
+_LATER_FIELDS = {
+    "view_fusion": "mean",
+    "forecast_horizon": 0,
+    "forecast_landmarks": 0,
+    "forecast_plan_residual": False,
+}
 _NORM_EPS = 1e-8  # lerobot's NormalizerProcessorStep epsilon: (x - mean) / (std + eps)
 
 
@@ -108,7 +113,13 @@ class ContactGuardWMPolicy(PreTrainedPolicy):
             config.head_hidden_mult,
         )
         self.forecaster = (
-            LatentForecaster(dim, self.action_dim, config.forecast_horizon, config.forecast_landmarks)
+            LatentForecaster(
+                dim,
+                self.action_dim,
+                config.forecast_horizon,
+                config.forecast_landmarks,
+                config.forecast_plan_residual,
+            )
             if config.forecast_horizon
             else None
         )

@@ -242,11 +242,12 @@ def test_cross_fitting_a_world_model_its_folder_did_not_write_is_refused(demo_fo
 
 def test_each_form_is_judged_on_the_training_and_validation_attempts(demo_folder, tmp_path):
     rows = _study(demo_folder, tmp_path, "--forecaster_gamma_scales=[1.0,4.0]", "--forecaster_landmarks=64")
-    assert [(r["form"], r["gamma_scale"]) for r in rows] == [
-        ("z_t", None),
-        ("linear", None),
-        ("kernel", 1.0),
-        ("kernel", 4.0),
+    assert [(r["form"], r["gamma_scale"], r.get("plan_residual")) for r in rows] == [
+        ("z_t", None, None),
+        ("linear", None, False),
+        ("linear", None, True),
+        ("kernel", 1.0, False),
+        ("kernel", 4.0, False),
     ]
     labels = {}
     for split in ("probe_train", "probe_val"):
@@ -265,12 +266,13 @@ def test_each_form_is_judged_on_the_training_and_validation_attempts(demo_folder
     record = json.loads((demo_folder / "train_predictor" / "train_predictor.json").read_text())[
         "forecaster_fit"
     ]
-    own = rows[2]
+    own = rows[3]
     assert own["alpha"] == record["alpha"] and own["gamma"] == pytest.approx(
         record["kernel"]["gamma"], rel=1e-3
     )
     assert own["cv_mse_at_k"] == pytest.approx(min(record["cv_mse"].values()), rel=1e-3)
-    assert rows[3]["gamma"] == pytest.approx(4 * own["gamma"], rel=1e-3)
+    assert rows[4]["gamma"] == pytest.approx(4 * own["gamma"], rel=1e-3)
+    assert rows[2]["cv_mse_at_k"] != rows[1]["cv_mse_at_k"]  # the plan residual: another fit
     assert rows[1]["landmarks"] == 0 and own["landmarks"] == 64
     stage2 = load_world_model(
         demo_folder / "train_predictor"
@@ -298,10 +300,12 @@ def test_the_linear_forecaster_is_judged_on_fewer_unlabelled_episodes(demo_folde
     assert [(r["form"], r.get("world_model_episodes")) for r in rows] == [
         ("z_t", None),
         ("linear", None),
+        ("linear", None),
         ("linear", 0),
         ("linear", 2),
     ]
-    every, none, both = rows[1:]
+    assert [r.get("plan_residual") for r in rows] == [None, False, True, False, False]
+    every, _, none, both = rows[1:]
     scores = ["cv_mse_at_k", "val_auc_crossfit_future_fit", "cv_auc_crossfit_future_fit"]
     assert [both[k] for k in scores] == [every[k] for k in scores]  # both episodes of the split: all windows
     assert none["cv_mse_at_k"] != every["cv_mse_at_k"]  # fit without the world-model split's windows

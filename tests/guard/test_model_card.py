@@ -63,6 +63,14 @@ def test_a_guard_that_reads_a_forecaster_says_so(tmp_path):
     ).text
     assert "the world model's kernel ridge forecaster: the current latent" in text
     assert "a kernel ridge (RBF, 64 landmark windows) forecaster of z_{t+30}" in text
+    assert "plan residual" not in text
+    residual = with_forecaster(tiny_world_model(), horizon=30, plan_residual=True)
+    residual.forecaster.fitted.fill_(True)
+    text = ModelCard.load(
+        tiny_guard(residual, tiny_probe(residual)).save_pretrained(tmp_path / "r") / "README.md"
+    ).text
+    assert "mean action, and how far those lie from the plan the current latent predicts)" in text
+    assert "linear (with the plan residual, `--forecaster.plan_residual=true`) forecaster of z_{t+30}" in text
 
 
 def test_a_probe_fit_on_the_real_futures_is_described_so(tmp_path):

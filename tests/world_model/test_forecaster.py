@@ -5,6 +5,7 @@ import pytest
 import torch
 
 from lerobot_contactguard.world_model.forecaster import (
+    PLAN_ALPHAS,
     ForecasterConfig,
     LatentForecaster,
     anchor_rows,
@@ -118,6 +119,51 @@ def test_the_kernel_forecaster_reads_an_outcome_no_linear_map_of_z_t_reads():
     assert error(kernel) < 0.25 * spread and error(kernel) < 0.25 * error(linear)  # here 0.20, 1.08, 0.92
 
 
+def _miss_episodes(n: int, seed: int = 0) -> tuple[EpisodeLatents, dict[int, list[int]]]:
+    """Pairs of episodes whose z_t shows where the object is (dimension 1) and whose plans aim at it with a miss
+    of one size to either side (action 0's mean is where +- miss); the outcome after the closure is the miss's
+    size. Neither z_t nor the plan alone shows it, and no linear map of both reads it (the pair cancels)."""
+    g = torch.Generator().manual_seed(seed)
+    latents, actions, episode = [], [], []
+    for ep in range(n):
+        if ep % 2 == 0:  # a new pair: where in -1 .. 1, a miss of 0 .. 0.3 (the object varies more)
+            where, miss = 2 * torch.rand(1, generator=g).item() - 1, 0.3 * torch.rand(1, generator=g).item()
+        z = torch.randn(T, D, generator=g) * 0.05
+        z[:, 1] += where
+        z[CLOSURE:, 0] += 10.0 * miss
+        a = torch.randn(T, A, generator=g) * 0.05
+        a[:, 0] += where + (miss if ep % 2 == 0 else -miss)
+        latents.append(z)
+        actions.append(a)
+        episode.append(torch.full((T,), ep))
+    cache = EpisodeLatents(torch.cat(latents), torch.cat(actions), torch.cat(episode))
+    return cache, {ep: [CLOSURE] for ep in range(n)}
+
+
+def test_the_plan_residual_reads_a_miss_to_either_side_that_the_linear_forecaster_cannot():
+    cache, closures = _miss_episodes(80)
+    cfg = ForecasterConfig(fit=True, k_pre=2, jitter=1, folds=3, plan_residual=True)
+    rows = anchor_rows(cache.episode, closures, cfg.k_pre, cfg.jitter, 1, K)
+    residual, linear = LatentForecaster(D, A, K, plan_residual=True), LatentForecaster(D, A, K)
+    record = fit_forecaster(residual, cache, rows, cfg)
+    fit_forecaster(linear, cache, rows, ForecasterConfig(fit=True, k_pre=2, jitter=1, folds=3))
+    # the plan map reads where the plan aims from z_t: about half of the summary's spread (the miss is the rest)
+    assert record["plan"]["alpha"] in PLAN_ALPHAS and 0.2 < record["plan"]["r2"] < 0.9
+    assert residual.weight.shape == (D, D + 4 * A) and residual.summary_high.shape == (4 * A,)
+
+    new, new_closures = _miss_episodes(30, seed=1)
+    test_rows = anchor_rows(new.episode, new_closures, cfg.k_pre, cfg.jitter, 1, K)
+    chunks = new.actions[test_rows[:, None] + torch.arange(K)]  # (M, K, A)
+    size = new.latents[test_rows + K, 0]  # (M,) the outcome, 10 x the miss's size
+
+    def error(f: LatentForecaster) -> float:  # MSE of the outcome dimension
+        return float(((f(new.latents[test_rows], chunks)[:, 0] - size) ** 2).mean())
+
+    spread = float(((size - size.mean()) ** 2).mean())
+    assert error(linear) > 0.7 * spread  # the linear map reads none of it
+    assert error(residual) < 0.5 * spread and error(residual) < 0.5 * error(linear)  # here 0.21, 0.57, 0.79
+
+
 def test_a_larger_gamma_scale_gives_a_narrower_kernel():
     cache, closures = _offset_episodes(20)
     rows = anchor_rows(cache.episode, closures, 2, 1, 1, K)
@@ -209,6 +255,7 @@ def test_too_few_episodes_for_the_folds_is_a_clear_error():
         ({"folds": 1}, "forecaster.folds must be an integer >= 2, got 1"),
         ({"landmarks": -1}, r"forecaster.landmarks must be an integer >= 0 \(windows; 0: the linear"),
         ({"gamma_scale": 0.0}, "forecaster.gamma_scale must be > 0, got 0.0"),
+        ({"plan_residual": "yes"}, "forecaster.plan_residual must be true or false, got 'yes'"),
     ],
 )
 def test_config_names_the_bad_value(overrides, message):

@@ -419,3 +419,36 @@ def test_a_config_json_without_forecast_landmarks_loads_its_forecaster_as_the_li
     assert old.fingerprint() == model.fingerprint()
     kernel = with_forecaster(tiny_world_model(), horizon=5, landmarks=16)
     assert kernel.forecaster.landmarks.shape[0] == 16 and kernel.fingerprint() != model.fingerprint()
+
+
+def test_a_forecaster_with_the_plan_residual_saves_and_reloads_strictly(tmp_path):
+    """Its plan map and the residual's scales and ranges are buffers of model.safetensors; config.json's
+    forecast_plan_residual rebuilds them, and a config.json without the field loads without the residual."""
+    import json
+
+    from helpers.tiny_guard import tiny_world_model
+
+    from lerobot_contactguard.train_predictor import with_forecaster
+    from lerobot_contactguard.world_model import load_world_model, save_world_model
+
+    model = with_forecaster(tiny_world_model(), horizon=5, plan_residual=True)
+    for name in ("weight", "plan_weight", "plan_bias", "feature_scale", "summary_high"):
+        getattr(model.forecaster, name).uniform_(0.5, 1.0)
+    model.forecaster.fitted.fill_(True)
+    save_world_model(model, tmp_path / "residual")
+    config = json.loads((tmp_path / "residual" / "config.json").read_text())
+    assert config["forecast_plan_residual"] is True
+    loaded = load_world_model(tmp_path / "residual")
+    assert loaded.forecaster.plan_residual and loaded.fingerprint() == model.fingerprint()
+    z = torch.randn(2, model.config.latent_dim)
+    actions = torch.randn(2, 5, model.action_dim)
+    assert torch.equal(loaded.forecaster(z, actions), model.forecaster(z, actions))
+    plain = with_forecaster(tiny_world_model(), horizon=5)
+    save_world_model(plain, tmp_path / "plain")
+    config = json.loads((tmp_path / "plain" / "config.json").read_text())
+    assert config.pop("forecast_plan_residual") is False  # as every model saved before the field has it
+    (tmp_path / "plain" / "config.json").write_text(json.dumps(config))
+    old = load_world_model(tmp_path / "plain")
+    assert (
+        not old.forecaster.plan_residual and old.fingerprint() == plain.fingerprint() != model.fingerprint()
+    )
