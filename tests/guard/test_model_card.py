@@ -2,6 +2,7 @@
 
 import tomllib
 from fnmatch import fnmatch
+from pathlib import Path
 
 import numpy as np
 from helpers.paths import REPO_ROOT
@@ -44,6 +45,13 @@ def test_a_card_without_results_says_so(tmp_path):
     assert "rolls the world model forward" in text and "forecast" not in text
 
 
+def _card_of_fitted(world_model, folder: Path) -> str:
+    """The card text of a tiny guard on ``world_model``, its forecaster marked fitted."""
+    world_model.forecaster.fitted.fill_(True)
+    guard = tiny_guard(world_model, tiny_probe(world_model))
+    return ModelCard.load(guard.save_pretrained(folder) / "README.md").text
+
+
 def test_a_guard_that_reads_a_forecaster_says_so(tmp_path):
     from lerobot_contactguard.train_predictor import with_forecaster
 
@@ -56,19 +64,13 @@ def test_a_guard_that_reads_a_forecaster_says_so(tmp_path):
         "a linear forecaster of z_{t+30} fit by `contactguard-train-predictor --forecaster.fit=true`" in text
     )
     assert "rolls the world model forward" not in text
-    kernel = with_forecaster(tiny_world_model(), horizon=30, landmarks=64)
-    kernel.forecaster.fitted.fill_(True)
-    text = ModelCard.load(
-        tiny_guard(kernel, tiny_probe(kernel)).save_pretrained(tmp_path / "k") / "README.md"
-    ).text
+    text = _card_of_fitted(with_forecaster(tiny_world_model(), horizon=30, landmarks=64), tmp_path / "k")
     assert "the world model's kernel ridge forecaster: the current latent" in text
     assert "a kernel ridge (RBF, 64 landmark windows) forecaster of z_{t+30}" in text
     assert "plan residual" not in text
-    residual = with_forecaster(tiny_world_model(), horizon=30, plan_residual=True)
-    residual.forecaster.fitted.fill_(True)
-    text = ModelCard.load(
-        tiny_guard(residual, tiny_probe(residual)).save_pretrained(tmp_path / "r") / "README.md"
-    ).text
+    text = _card_of_fitted(
+        with_forecaster(tiny_world_model(), horizon=30, plan_residual=True), tmp_path / "r"
+    )
     assert "mean action, and how far those lie from the plan the current latent predicts)" in text
     assert "linear (with the plan residual, `--forecaster.plan_residual=true`) forecaster of z_{t+30}" in text
 

@@ -36,20 +36,26 @@ def test_anchor_rows_keep_windows_inside_their_episode():
     assert rows.tolist() == [3, 4, 5, 11, 12, 13, 18]
 
 
+def _episodes(n: int, seed: int, draw) -> tuple[EpisodeLatents, dict[int, list[int]]]:
+    """A cache of n episodes of T frames, each closing at CLOSURE; ``draw(ep, g)`` gives its (T, D) latents
+    and (T, A) actions from the generator g."""
+    g = torch.Generator().manual_seed(seed)
+    latents, actions = zip(*(draw(ep, g) for ep in range(n)), strict=True)
+    episode = torch.arange(n).repeat_interleave(T)  # (n T,)
+    return EpisodeLatents(torch.cat(latents), torch.cat(actions), episode), {ep: [CLOSURE] for ep in range(n)}
+
+
 def _shaky_episodes(n: int, seed: int = 0) -> tuple[EpisodeLatents, dict[int, list[int]]]:
     """Episodes whose chunk noise level decides the latent K frames after the anchor; z_t does not show it."""
-    g = torch.Generator().manual_seed(seed)
-    latents, actions, episode = [], [], []
-    for ep in range(n):
+
+    def draw(ep: int, g: torch.Generator) -> tuple[torch.Tensor, torch.Tensor]:
         level = 0.1 + torch.rand(1, generator=g).item()
         a = torch.randn(T, A, generator=g) * level  # (T, A) zero-mean: the mean action says nothing
         z = torch.randn(T, D, generator=g) * 0.1
         z[CLOSURE:, 0] += 3.0 * level  # after the closure, the outcome: set by how shaky the plan is
-        latents.append(z)
-        actions.append(a)
-        episode.append(torch.full((T,), ep))
-    cache = EpisodeLatents(torch.cat(latents), torch.cat(actions), torch.cat(episode))
-    return cache, {ep: [CLOSURE] for ep in range(n)}
+        return z, a
+
+    return _episodes(n, seed, draw)
 
 
 def test_the_fit_reads_what_the_chunk_step_size_decides_and_z_t_does_not():
@@ -81,18 +87,15 @@ def test_the_fit_reads_what_the_chunk_step_size_decides_and_z_t_does_not():
 def _offset_episodes(n: int, seed: int = 0) -> tuple[EpisodeLatents, dict[int, list[int]]]:
     """Episodes whose z_t shows a signed offset and whose outcome after the closure is its size, |offset|: a
     miss to either side fails alike, which no linear map of z_t reads (the sign averages it away)."""
-    g = torch.Generator().manual_seed(seed)
-    latents, actions, episode = [], [], []
-    for ep in range(n):
+
+    def draw(ep: int, g: torch.Generator) -> tuple[torch.Tensor, torch.Tensor]:
         offset = 2 * torch.rand(1, generator=g).item() - 1
         z = torch.randn(T, D, generator=g) * 0.05
         z[:, 1] += offset
         z[CLOSURE:, 0] += 3.0 * abs(offset)
-        latents.append(z)
-        actions.append(torch.randn(T, A, generator=g) * 0.1)
-        episode.append(torch.full((T,), ep))
-    cache = EpisodeLatents(torch.cat(latents), torch.cat(actions), torch.cat(episode))
-    return cache, {ep: [CLOSURE] for ep in range(n)}
+        return z, torch.randn(T, A, generator=g) * 0.1
+
+    return _episodes(n, seed, draw)
 
 
 def test_the_kernel_forecaster_reads_an_outcome_no_linear_map_of_z_t_reads():
@@ -123,21 +126,21 @@ def _miss_episodes(n: int, seed: int = 0) -> tuple[EpisodeLatents, dict[int, lis
     """Pairs of episodes whose z_t shows where the object is (dimension 1) and whose plans aim at it with a miss
     of one size to either side (action 0's mean is where +- miss); the outcome after the closure is the miss's
     size. Neither z_t nor the plan alone shows it, and no linear map of both reads it (the pair cancels)."""
-    g = torch.Generator().manual_seed(seed)
-    latents, actions, episode = [], [], []
-    for ep in range(n):
+    pair = {}
+
+    def draw(ep: int, g: torch.Generator) -> tuple[torch.Tensor, torch.Tensor]:
         if ep % 2 == 0:  # a new pair: where in -1 .. 1, a miss of 0 .. 0.3 (the object varies more)
-            where, miss = 2 * torch.rand(1, generator=g).item() - 1, 0.3 * torch.rand(1, generator=g).item()
+            pair.update(
+                where=2 * torch.rand(1, generator=g).item() - 1, miss=0.3 * torch.rand(1, generator=g).item()
+            )
         z = torch.randn(T, D, generator=g) * 0.05
-        z[:, 1] += where
-        z[CLOSURE:, 0] += 10.0 * miss
+        z[:, 1] += pair["where"]
+        z[CLOSURE:, 0] += 10.0 * pair["miss"]
         a = torch.randn(T, A, generator=g) * 0.05
-        a[:, 0] += where + (miss if ep % 2 == 0 else -miss)
-        latents.append(z)
-        actions.append(a)
-        episode.append(torch.full((T,), ep))
-    cache = EpisodeLatents(torch.cat(latents), torch.cat(actions), torch.cat(episode))
-    return cache, {ep: [CLOSURE] for ep in range(n)}
+        a[:, 0] += pair["where"] + (pair["miss"] if ep % 2 == 0 else -pair["miss"])
+        return z, a
+
+    return _episodes(n, seed, draw)
 
 
 def test_the_plan_residual_reads_a_miss_to_either_side_that_the_linear_forecaster_cannot():
