@@ -11,9 +11,9 @@ as on the test split; the probe is fit on the seen forecasts of the training att
 contactguard-fit fits it. For each form a row gives the ridge strength the K-step error chose and that error,
 and for both kinds of forecast the validation AUC of the probe fit on the training attempts and the
 cross-validated AUC over both splits pooled (seeds x folds, attempts of one episode in one fold). The linear
-forecaster is also fit with the plan residual (``--forecaster.plan_residual``, ``world_model/forecaster.py``). The
-``*_future_fit`` columns fit the probe on the training attempts' real z_{t+K} instead (``contactguard-fit
---fit_on=future``) and score the same cross-fitted forecasts. The first row is the probe on z_t itself, for
+forecaster is also fit with the plan residual (``--forecaster.plan_residual``, ``world_model/forecaster.py``;
+``plan_r2``: the held-out R^2 of its plan map). The ``*_future_fit`` columns fit the probe on the training
+attempts' real z_{t+K} instead (``contactguard-fit --fit_on=future``) and score the same cross-fitted forecasts. The first row is the probe on z_t itself, for
 reference. With ``world_model_episodes`` (n, ...) the linear forecaster is also fit on the windows of only the
 first n episodes of the unlabelled world-model split (and every labelled episode's, as the second stage fits
 it): how the guard's reading grows with the unlabelled episodes, judged as every other row.
@@ -202,6 +202,7 @@ def _scores(
         "gamma_scale": gamma_scale,
         "gamma": kernel.get("gamma"),
         "alpha": record.get("alpha"),
+        "plan_r2": (record.get("plan") or {}).get("r2"),
         "cv_mse_at_k": min(record["cv_mse"].values()) if record else None,
         "persistence_mse_at_k": record.get("persistence_mse"),
         "val_auc": val_auc,

@@ -273,6 +273,7 @@ def test_each_form_is_judged_on_the_training_and_validation_attempts(demo_folder
     assert own["cv_mse_at_k"] == pytest.approx(min(record["cv_mse"].values()), rel=1e-3)
     assert rows[4]["gamma"] == pytest.approx(4 * own["gamma"], rel=1e-3)
     assert rows[2]["cv_mse_at_k"] != rows[1]["cv_mse_at_k"]  # the plan residual: another fit
+    assert rows[2]["plan_r2"] <= 1.0 and rows[1]["plan_r2"] is None
     assert rows[1]["landmarks"] == 0 and own["landmarks"] == 64
     stage2 = load_world_model(
         demo_folder / "train_predictor"
