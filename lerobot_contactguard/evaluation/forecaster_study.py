@@ -13,10 +13,11 @@ and for both kinds of forecast the validation AUC of the probe fit on the traini
 cross-validated AUC over both splits pooled (seeds x folds, attempts of one episode in one fold). The linear
 forecaster is also fit with the plan residual (``--forecaster.plan_residual``, ``world_model/forecaster.py``;
 ``plan_r2``: the held-out R^2 of its plan map). The ``*_future_fit`` columns fit the probe on the training
-attempts' real z_{t+K} instead (``contactguard-fit --fit_on=future``) and score the same cross-fitted forecasts. The first row is the probe on z_t itself, for
-reference. With ``world_model_episodes`` (n, ...) the linear forecaster is also fit on the windows of only the
-first n episodes of the unlabelled world-model split (and every labelled episode's, as the second stage fits
-it): how the guard's reading grows with the unlabelled episodes, judged as every other row.
+attempts' real z_{t+K} instead (``contactguard-fit --fit_on=future``) and score the same cross-fitted
+forecasts. The first row is the probe on z_t itself, for reference. With ``world_model_episodes`` (n, ...)
+the linear forecaster is also fit on the windows of only the first n episodes of the unlabelled world-model
+split (and every labelled episode's, as the second stage fits it): how the guard's reading grows with the
+unlabelled episodes, judged as every other row.
 """
 
 from __future__ import annotations
@@ -59,9 +60,8 @@ def study_forecasters(
 ) -> list[dict]:
     """Rows for the contactguard-demo output folder ``run``: z_t, the linear forecaster without and with the
     plan residual, the kernel one with ``landmarks`` landmarks at each of ``gamma_scales``, each fit as
-    ``run``'s second stage fit its own, then
-    the linear one fit with only the first n world-model episodes for each n of ``world_model_episodes``
-    (``world_model_episodes`` of a row: None = all)."""
+    ``run``'s second stage fit its own, then the linear one fit with only the first n world-model episodes for
+    each n of ``world_model_episodes`` (``world_model_episodes`` of a row: None = all)."""
     stage2 = Path(run) / "train_predictor"
     needed_by = "the forecaster study (a contactguard-demo output folder)"
     summary = read_summary(stage2, needed_by)

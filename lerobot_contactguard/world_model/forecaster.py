@@ -68,9 +68,9 @@ class LatentForecaster(nn.Module):
     """z_t (B, D) and a K-step chunk (B, K, A) -> z_hat_{t+K} (B, D); weights set by ``fit_forecaster``.
 
     ``landmarks`` R > 0 makes it the kernel forecaster on R landmark windows, 0 the linear one;
-    ``plan_residual`` adds the summary's residual from the plan the scene predicts (2A more inputs). Everything
-    is a buffer (saved in the world model's model.safetensors, never trained by gradient); ``fitted`` is False
-    until ``fit_forecaster`` ran, and an unfitted forecaster refuses to forecast.
+    ``plan_residual`` adds the summary's residual from the plan the scene predicts (2A more inputs).
+    Everything is a buffer (saved in the world model's model.safetensors, never trained by gradient);
+    ``fitted`` is False until ``fit_forecaster`` ran, and an unfitted forecaster refuses to forecast.
     """
 
     def __init__(
@@ -265,13 +265,7 @@ def fit_forecaster(
         (_transform(kmap, x[tr]), _transform(kmap, x_te))
         for kmap, (tr, _), x_te in zip(fold_maps, folds, held_out, strict=True)
     ]
-    cv_mse = {}
-    for alpha in cfg.alphas:
-        errors = [
-            float(((Ridge(alpha=alpha).fit(u_tr, target[tr]).predict(u_te) - target[te]) ** 2).mean())
-            for (tr, te), (u_tr, u_te) in zip(folds, fold_inputs, strict=True)
-        ]
-        cv_mse[float(alpha)] = float(np.mean(errors))
+    cv_mse = {float(alpha): _held_out_mse(alpha, folds, fold_inputs, target) for alpha in cfg.alphas}
     alpha = min(cv_mse, key=cv_mse.get)
     kmap = _kernel_map(x, forecaster.n_landmarks, gamma)
     ridge = Ridge(alpha=alpha).fit(_transform(kmap, x), target)
@@ -299,15 +293,21 @@ def fit_forecaster(
     }
 
 
+def _held_out_mse(alpha: float, folds: list, inputs: list, target: np.ndarray) -> float:
+    """The mean over ``folds`` (train, held-out rows) of the MSE to ``target`` (M, n) of a ridge at ``alpha``
+    fit on each fold's training rows; ``inputs``: each fold's (training, held-out) input rows."""
+    errors = [
+        ((Ridge(alpha=alpha).fit(x_tr, target[tr]).predict(x_te) - target[te]) ** 2).mean()
+        for (tr, te), (x_tr, x_te) in zip(folds, inputs, strict=True)
+    ]
+    return float(np.mean(errors))
+
+
 def _fit_plan_map(z: np.ndarray, summary: np.ndarray, folds: list) -> tuple[Ridge, dict]:
     """P: the ridge map z (M, D) -> summary (M, 2A) at the strength of ``PLAN_ALPHAS`` with the lowest
     held-out MSE over ``folds``, refit on every window; and its record (``alpha``, held-out ``r2``)."""
-
-    def held_out_mse(alpha: float) -> float:
-        fits = [(Ridge(alpha=alpha).fit(z[tr], summary[tr]), te) for tr, te in folds]
-        return float(np.mean([((p.predict(z[te]) - summary[te]) ** 2).mean() for p, te in fits]))
-
-    mse = {alpha: held_out_mse(alpha) for alpha in PLAN_ALPHAS}
+    inputs = [(z[tr], z[te]) for tr, te in folds]
+    mse = {alpha: _held_out_mse(alpha, folds, inputs, summary) for alpha in PLAN_ALPHAS}
     alpha = min(mse, key=mse.get)
     spread = float(np.mean([((summary[te] - summary[tr].mean(0)) ** 2).mean() for tr, te in folds]))
     r2 = 1.0 - mse[alpha] / spread if spread > 0 else 0.0
@@ -363,13 +363,14 @@ def _store(forecaster: LatentForecaster, kmap, ridge: Ridge, gamma: float | None
 
 
 def _summary_range(x: np.ndarray, latent_dim: int) -> tuple[np.ndarray, np.ndarray]:
-    """(2A,) lowest and highest value of each summary column of ``x`` (M, D + 2A): the range a fit clamps to."""
+    """(nA,) lowest and highest value of each summary column of ``x`` (M, D + nA; n = 4 with the plan
+    residual): the range a fit clamps to."""
     return x[:, latent_dim:].min(0), x[:, latent_dim:].max(0)
 
 
 def _clamped_summary(x: np.ndarray, fitted: np.ndarray, latent_dim: int) -> np.ndarray:
-    """``x`` (M, D + 2A) with its summary columns clamped to their range over ``fitted`` (N, D + 2A)."""
-    low, high = _summary_range(fitted, latent_dim)  # (2A,)
+    """``x`` (M, D + nA) with its summary columns clamped to their range over ``fitted`` (N, D + nA)."""
+    low, high = _summary_range(fitted, latent_dim)  # (nA,)
     return np.concatenate([x[:, :latent_dim], np.clip(x[:, latent_dim:], low, high)], axis=1)
 
 
