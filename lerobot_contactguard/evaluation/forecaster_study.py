@@ -14,9 +14,13 @@ cross-validated AUC over both splits pooled (seeds x folds, attempts of one epis
 forecaster is also fit with the plan residual (``--forecaster.plan_residual``, ``world_model/forecaster.py``;
 ``plan_r2``: the held-out R^2 of its plan map). The ``*_future_fit`` columns fit the probe on the training
 attempts' real z_{t+K} instead (``contactguard-fit --fit_on=future``) and score the same cross-fitted
-forecasts. The first row is the probe on z_t itself, for reference. With ``world_model_episodes`` (n, ...)
-the linear forecaster is also fit on the windows of only the first n episodes of the unlabelled world-model
-split (and every labelled episode's, as the second stage fits it): how the guard's reading grows with the
+forecasts; the ``*_future_fit_concat_z_t`` columns fit one probe on [z_t, z_{t+K}] and score [z_t,
+forecast], the ``*_future_fit_mean_z_t`` ones average the logits of the probe on z_t and the future-fit probe
+on the forecast: two readouts of the current latent next to the forecast, which alone loses some of what z_t
+reads (docs/results.md, "What the plan's deviation decides, and a readout of z_t next to the forecast"). The
+first row is the probe on z_t itself, for reference. With ``world_model_episodes`` (n, ...) the linear
+forecaster is also fit on the windows of only the first n episodes of the unlabelled world-model split (and
+every labelled episode's, as the second stage fits it): how the guard's reading grows with the
 unlabelled episodes, judged as every other row.
 """
 
@@ -24,6 +28,7 @@ from __future__ import annotations
 
 import dataclasses
 import logging
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -35,18 +40,18 @@ from lerobot_contactguard.attempts.labels import LabelConfig
 from lerobot_contactguard.evaluation.cross_fit import CrossFitter
 from lerobot_contactguard.evaluation.cross_validation import CVConfig, out_of_fold_scores, per_seed_auc
 from lerobot_contactguard.evaluation.held_out import pooled_episode_groups
-from lerobot_contactguard.evaluation.methods import RecordedRowsScorer
+from lerobot_contactguard.evaluation.methods import RecordedRowsScorer, Scorer
 from lerobot_contactguard.features import AttemptFeatures, encode_labelled_attempts
 from lerobot_contactguard.probe import FailureProbe, ProbeConfig
 from lerobot_contactguard.robots.trigger import TriggerConfig
-from lerobot_contactguard.sim.constants import SPLITS
+from lerobot_contactguard.sim.constants import LABELLED_SPLITS, SPLITS
 from lerobot_contactguard.train_predictor import read_summary, with_forecaster
 from lerobot_contactguard.world_model import load_world_model
 from lerobot_contactguard.world_model.forecaster import ForecasterConfig, fit_forecaster
 
 logger = logging.getLogger(__name__)
-LABELLED_SPLITS = ("probe_train", "probe_val")
-"""The benchmark splits a study reads labels from (contactguard-sim's names); the test split is never read."""
+CONCAT, MEAN = "_future_fit_concat_z_t", "_future_fit_mean_z_t"
+"""Suffixes of the columns of the two readouts of z_t beside the forecast."""
 WORLD_MODEL_SPLIT = SPLITS[0]
 """The unlabelled split whose episodes ``world_model_episodes`` counts."""
 
@@ -117,6 +122,10 @@ def study_forecasters(
                 "world_model_episodes": n_world,
                 **_scores_of(seen, crossfit, splits, cv),
                 **_scores_of(future, crossfit, splits, cv, "_future_fit"),
+                **_scores_of(_beside(current, future), _beside(current, crossfit), splits, cv, CONCAT),
+                **_scores_of(
+                    _beside(current, future), _beside(current, crossfit), splits, cv, MEAN, _mean_logit
+                ),
             }
         )
         logger.info("forecaster study %s: %s", run, results[-1])
@@ -146,17 +155,23 @@ def _first_world_model_episodes(deployed: CrossFitter, roots: list[Path], n: int
 
 
 def _aucs(
-    fit: list[np.ndarray], scored: list[np.ndarray], splits: list[AttemptFeatures], cv: CVConfig, desc: str
+    fit: list[np.ndarray],
+    scored: list[np.ndarray],
+    splits: list[AttemptFeatures],
+    cv: CVConfig,
+    desc: str,
+    make_probe: Callable[[], Scorer] | None = None,
 ) -> tuple[float, np.ndarray]:
-    """The validation AUC of the probe fit on ``fit``'s training latents and scored on ``scored``'s validation
-    ones, and the per-seed CV AUCs over both splits pooled (fit on ``fit``, held-out attempts scored on
-    ``scored``; episode ids kept apart per split)."""
+    """The validation AUC of the probe (``make_probe``, default ``_probe``) fit on ``fit``'s training latents
+    and scored on ``scored``'s validation ones, and the per-seed CV AUCs over both splits pooled (fit on
+    ``fit``, held-out attempts scored on ``scored``; episode ids kept apart per split)."""
+    make_probe = make_probe or _probe
     (train, val), y = splits, np.concatenate([splits[0].labels, splits[1].labels])
-    probe = _probe().fit(fit[0], train.labels)
+    probe = make_probe().fit(fit[0], train.labels)
     val_auc = float(roc_auc_score(val.labels, probe.predict_proba(scored[1])))
     groups = pooled_episode_groups(splits)  # (N,)
     x, x_score = np.concatenate(fit), np.concatenate(scored)
-    oof = out_of_fold_scores(_probe, x, y, groups, cv, desc=desc, x_score=x_score)
+    oof = out_of_fold_scores(make_probe, x, y, groups, cv, desc=desc, x_score=x_score)
     return val_auc, per_seed_auc(y, oof)
 
 
@@ -166,16 +181,46 @@ def _probe() -> RecordedRowsScorer:
     return RecordedRowsScorer(FailureProbe(ProbeConfig()))
 
 
+def _beside(current: list[np.ndarray], latents: list[np.ndarray]) -> list[np.ndarray]:
+    """Each split's [z_t, latent] (N, 2D)."""
+    return [np.concatenate([z, x], axis=1) for z, x in zip(current, latents, strict=True)]
+
+
+class MeanLogitProbes:
+    """Two probes at the paper's settings on the halves of [z_t, latent] (N, 2D), one on z_t, one on the
+    latent; P(fail) is the sigmoid of the mean of their logits."""
+
+    def fit(self, x: np.ndarray, y: np.ndarray) -> MeanLogitProbes:
+        d = x.shape[1] // 2
+        self.probes = [
+            FailureProbe(ProbeConfig()).fit(x[:, :d], y),
+            FailureProbe(ProbeConfig()).fit(x[:, d:], y),
+        ]
+        return self
+
+    def predict_proba(self, x: np.ndarray) -> np.ndarray:
+        d = x.shape[1] // 2
+        logit = (self.probes[0].decision_function(x[:, :d]) + self.probes[1].decision_function(x[:, d:])) / 2
+        return 1.0 / (1.0 + np.exp(-logit))
+
+
+def _mean_logit() -> RecordedRowsScorer:
+    """``MeanLogitProbes`` fit on the attempts whose [z_t, z_{t+K}] is recorded."""
+    return RecordedRowsScorer(MeanLogitProbes())
+
+
 def _scores_of(
     fit: list[np.ndarray],
     crossfit: list[np.ndarray],
     splits: list[AttemptFeatures],
     cv: CVConfig,
     suffix: str = "",
+    make_probe: Callable[[], Scorer] | None = None,
 ) -> dict:
-    """Cross-fitted columns (named ``*_crossfit`` + ``suffix``): the probe fit on ``fit`` (the seen forecasts,
-    as contactguard-fit fits it by default, or the real futures) and scored on the ``crossfit`` forecasts."""
-    val_auc, aucs = _aucs(fit, crossfit, splits, cv, f"cv cross-fitted{suffix}")
+    """Cross-fitted columns (named ``*_crossfit`` + ``suffix``): the probe (``make_probe``, default the
+    paper's) fit on ``fit`` (the seen forecasts, as contactguard-fit fits it by default, or the real futures)
+    and scored on the ``crossfit`` forecasts."""
+    val_auc, aucs = _aucs(fit, crossfit, splits, cv, f"cv cross-fitted{suffix}", make_probe)
     return {
         f"val_auc_crossfit{suffix}": val_auc,
         f"cv_auc_crossfit{suffix}": float(aucs.mean()),

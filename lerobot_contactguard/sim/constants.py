@@ -29,3 +29,7 @@ MANIFEST_FILE = "meta/contactguard_split.json"
 
 SPLITS = ("world_model", "probe_train", "probe_val", "probe_test")
 """Dataset splits in generation order; the index of a split enters its episode seeds."""
+
+LABELLED_SPLITS = SPLITS[1:3]
+"""The splits whose labels fit a guard's probe and tau (probe_train, probe_val); the test split only scores
+it."""

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-from lerobot_contactguard.sim.constants import ATTEMPTS_FILE, FAILURE_KINDS
+from lerobot_contactguard.sim.constants import ATTEMPTS_FILE, FAILURE_KINDS, LABELLED_SPLITS
 from lerobot_contactguard.sim.output import record_entry
 
 PREVENTION_TARGET = 0.6
@@ -55,8 +55,12 @@ def plan_predictability(rows: list[dict], folds: int = 5, repeats: int = 5) -> d
     ``operating_point``: what one threshold on those scores reaches against the closed loop's targets
     (``PREVENTION_TARGET``, ``FALSE_ABORT_TARGET``): the most failures vetoed with at most 10 % of the
     successes aborted, the fewest successes aborted to veto 60 %, and whether one threshold does both, i.e.
-    whether a monitor that knew the plan's deviation could meet them on this benchmark. None with fewer than
-    ``folds`` attempts of either outcome."""
+    whether a monitor that knew the plan's deviation could meet them on this benchmark. ``auc_signed``: the
+    same regression on the signed values, what a readout linear in the plan's deviation can reach (a miss to
+    either side fails alike, so a linear read of a signed deviation sees neither side); ``auc_one_signed``:
+    per field, the AUC with that field alone signed, the others absolute (how much of the outcome hangs on
+    the magnitude of that field's two-sided deviation). None with fewer than ``folds`` attempts of either
+    outcome."""
     from sklearn.linear_model import LogisticRegression
     from sklearn.metrics import roc_auc_score, roc_curve
     from sklearn.model_selection import StratifiedKFold, cross_val_predict
@@ -67,23 +71,38 @@ def plan_predictability(rows: list[dict], folds: int = 5, repeats: int = 5) -> d
     if min(labels.sum(), len(labels) - labels.sum()) < folds:
         return None
     names = sorted(rows[0]["perturbation"])
-    x = np.abs(np.array([[row["perturbation"][n] for n in names] for row in rows], dtype=float))
+    signed = np.array([[row["perturbation"][n] for n in names] for row in rows], dtype=float)  # (N, F)
     modes = np.array([row["perturbation_mode"] for row in rows])
-    scores = np.zeros(len(rows))
-    for seed in range(repeats):
-        model = make_pipeline(StandardScaler(), LogisticRegression(class_weight="balanced", max_iter=5000))
-        cv = StratifiedKFold(folds, shuffle=True, random_state=seed)
-        scores += cross_val_predict(model, x, labels, cv=cv, method="predict_proba")[:, 1] / repeats
 
-    def auc(mask: np.ndarray) -> float | None:
+    def cv_scores(x: np.ndarray) -> np.ndarray:
+        scores = np.zeros(len(rows))
+        for seed in range(repeats):
+            model = make_pipeline(
+                StandardScaler(), LogisticRegression(class_weight="balanced", max_iter=5000)
+            )
+            cv = StratifiedKFold(folds, shuffle=True, random_state=seed)
+            scores += cross_val_predict(model, x, labels, cv=cv, method="predict_proba")[:, 1] / repeats
+        return scores
+
+    def auc(mask: np.ndarray, scores: np.ndarray) -> float | None:
         both = len(set(labels[mask])) == 2
         return round(float(roc_auc_score(labels[mask], scores[mask])), 3) if both else None
+
+    every = np.ones(len(rows), dtype=bool)
+    scores = cv_scores(np.abs(signed))
+    one_signed = {}
+    for i, name in enumerate(names):
+        x = np.abs(signed)
+        x[:, i] = signed[:, i]
+        one_signed[name] = auc(every, cv_scores(x))
 
     false_aborts, prevented, _ = roc_curve(labels, scores)  # one point per threshold, none to all vetoed
     most = float(prevented[false_aborts <= FALSE_ABORT_TARGET].max())
     return {
         "features": names,
-        "auc": auc(np.ones(len(rows), dtype=bool)),
+        "auc": auc(every, scores),
+        "auc_signed": auc(every, cv_scores(signed)),
+        "auc_one_signed": one_signed,
         "operating_point": {
             "targets": {"prevention": PREVENTION_TARGET, "false_abort_rate": FALSE_ABORT_TARGET},
             "most_prevented_within_false_aborts": round(most, 3),
@@ -96,10 +115,27 @@ def plan_predictability(rows: list[dict], folds: int = 5, repeats: int = 5) -> d
             mode: {
                 "attempts": int((modes == mode).sum()),
                 "failure_rate": round(float(labels[modes == mode].mean()), 3),
-                "auc": auc(modes == mode),
+                "auc": auc(modes == mode, scores),
             }
             for mode in sorted(set(modes))
         },
+    }
+
+
+def labelled_predictability(rows_of: dict[str, list[dict]]) -> dict | None:
+    """``plan_predictability``'s AUCs (``auc``, ``auc_signed``, ``auc_one_signed``) on the attempts of the
+    labelled splits of ``rows_of`` (split -> its attempts' rows) alone: a monitor that knew the plan's
+    deviation, learning from as many attempts as the guard's probe and tau do. None as
+    ``plan_predictability``."""
+    splits = [s for s in rows_of if s in LABELLED_SPLITS]
+    rows = [row for s in splits for row in rows_of[s]]
+    plan = plan_predictability(rows)
+    if plan is None:
+        return None
+    return {
+        "splits": splits,
+        "attempts": len(rows),
+        **{k: plan[k] for k in ("auc", "auc_signed", "auc_one_signed")},
     }
 
 
@@ -159,7 +195,7 @@ def write_report(output_dir: Path, splits: list[str], extra: dict | None = None)
     output_dir = Path(output_dir)
     report_dir = output_dir / "report"
     report: dict = {"output_dir": str(output_dir), "splits": {}, **(extra or {})}
-    every_row: list[dict] = []
+    rows_of: dict[str, list[dict]] = {}
     for split in splits:
         rows = read_attempts(output_dir / split)
         entry = split_summary(rows)
@@ -168,8 +204,9 @@ def write_report(output_dir: Path, splits: list[str], extra: dict | None = None)
         entry["picture"] = picture.name if shown else None
         entry["picture_episodes"] = shown
         report["splits"][split] = entry
-        every_row += rows
-    report["plan_predictability"] = plan_predictability(every_row)
+        rows_of[split] = rows
+    report["plan_predictability"] = plan_predictability([row for rows in rows_of.values() for row in rows])
+    report["plan_predictability_labelled"] = labelled_predictability(rows_of)
     record_entry(output_dir, report_dir.name)  # overwrite=true may delete it, and only what is listed
     report_dir.mkdir(parents=True, exist_ok=True)
     (report_dir / "report.json").write_text(json.dumps(report, indent=2))
@@ -190,7 +227,7 @@ def _markdown(report: dict) -> str:
     for key in ("generation_seconds", "frames", "frames_generated", "frames_per_s"):
         if key in report:
             lines.append(f"\n{key}: {report[key]}")
-    lines += _plan_markdown(report.get("plan_predictability"))
+    lines += _plan_markdown(report["plan_predictability"], report["plan_predictability_labelled"])
     for split, entry in report["splits"].items():
         if entry["picture"]:
             eps = entry["picture_episodes"]
@@ -204,7 +241,7 @@ def _markdown(report: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
-def _plan_markdown(plan: dict | None) -> list[str]:
+def _plan_markdown(plan: dict | None, labelled: dict | None) -> list[str]:
     if plan is None:
         return []
     lines = [
@@ -216,6 +253,8 @@ def _plan_markdown(plan: dict | None) -> list[str]:
         "plan's deviation exactly could reach. A mode near 0.5 fails for reasons the plan does not fix.",
         "",
         f"All attempts: AUC {plan['auc']}. {_operating_sentence(plan['operating_point'])}",
+        *_signed_lines(plan),
+        *_labelled_lines(labelled),
         "",
         "| mode | attempts | failure rate | AUC within the mode |",
         "|---|---|---|---|",
@@ -224,6 +263,28 @@ def _plan_markdown(plan: dict | None) -> list[str]:
         auc = "-" if entry["auc"] is None else entry["auc"]
         lines.append(f"| {mode} | {entry['attempts']} | {entry['failure_rate']} | {auc} |")
     return lines
+
+
+def _signed_lines(plan: dict) -> list[str]:
+    """The signed values' AUC and each field's, as a paragraph."""
+    one = ", ".join(f"{name} {auc}" for name, auc in plan["auc_one_signed"].items())
+    return [
+        "",
+        f"On the signed values the same regression reads AUC {plan['auc_signed']}: a readout linear in "
+        "the plan's deviation sees neither side of a miss that fails to either side. With one field signed "
+        f"and the others absolute: {one}.",
+    ]
+
+
+def _labelled_lines(labelled: dict | None) -> list[str]:
+    """The same regressions on the labelled splits' attempts alone (as many as the guard learns from)."""
+    if labelled is None:
+        return []
+    return [
+        "",
+        f"On the {labelled['attempts']} attempts of {' and '.join(labelled['splits'])} alone (the attempts "
+        f"the guard's probe and tau learn from): AUC {labelled['auc']}, signed {labelled['auc_signed']}.",
+    ]
 
 
 def _operating_sentence(point: dict) -> str:

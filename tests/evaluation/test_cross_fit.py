@@ -6,12 +6,16 @@ import json
 import shutil
 from pathlib import Path
 
+import numpy as np
 import pytest
 from helpers.cli import main_error
 from helpers.closed_loop_guard import CAMERA
 from helpers.sim import benchmark_flags
 from helpers.tiny_guard import tiny_world_model
+from sklearn.metrics import roc_auc_score
 
+from lerobot_contactguard.evaluation.forecaster_study import CONCAT, MEAN, MeanLogitProbes
+from lerobot_contactguard.probe import FailureProbe, ProbeConfig
 from lerobot_contactguard.scripts import contactguard_bench
 from lerobot_contactguard.world_model import load_world_model, save_world_model
 
@@ -257,8 +261,10 @@ def test_each_form_is_judged_on_the_training_and_validation_attempts(demo_folder
         assert (row["train"], row["val"]) == (labels["probe_train"], labels["probe_val"])
         keys = ["val_auc", "cv_auc", "val_auc_crossfit", "cv_auc_crossfit"]
         if row["form"] != "z_t":  # the probe fit on the real z_{t+K}, scoring the same cross-fitted forecasts
-            keys += ["val_auc_crossfit_future_fit", "cv_auc_crossfit_future_fit"]
+            readouts = ("_future_fit", CONCAT, MEAN)  # the forecast alone, beside z_t in one probe, in two
+            keys += [f"{split}_auc_crossfit{r}" for split in ("val", "cv") for r in readouts]
             assert row["cv_auc_crossfit_future_fit"] != row["cv_auc_crossfit"]
+            assert len({row[f"cv_auc_crossfit{r}"] for r in readouts}) == 3
         for key in keys:
             assert 0.0 <= row[key] <= 1.0, (row["form"], key)
     assert rows[0]["cv_auc_crossfit"] == rows[0]["cv_auc"]  # z_t has no forecaster to cross-fit
@@ -279,6 +285,24 @@ def test_each_form_is_judged_on_the_training_and_validation_attempts(demo_folder
         demo_folder / "train_predictor"
     )  # strict: the kernel forecaster's buffers saved
     assert stage2.forecaster.n_landmarks == 64 and stage2.forecaster.landmarks.abs().sum() > 0
+
+
+def test_the_mean_logit_readout_reads_what_each_half_reads():
+    """Failures of two kinds, one seen only in z_t, one only in the latent: the mean of the two probes'
+    logits reads both, each probe alone one."""
+    rng = np.random.default_rng(0)
+    n, d = 400, 4
+    x = rng.normal(size=(n, 2 * d))  # (N, 2D): [z_t, latent]
+    y = ((x[:, 0] > 1.0) | (x[:, d] > 1.0)).astype(int)
+    train, test = slice(0, 300), slice(300, None)
+    both = MeanLogitProbes().fit(x[train], y[train]).predict_proba(x[test])
+    halves = [
+        FailureProbe(ProbeConfig()).fit(x[train, half], y[train]).predict_proba(x[test, half])
+        for half in (slice(0, d), slice(d, None))
+    ]
+    auc = roc_auc_score(y[test], both)
+    assert auc > 0.85 and all(auc > roc_auc_score(y[test], p) + 0.1 for p in halves)
+    assert ((both > 0) & (both < 1)).all()
 
 
 def test_a_folder_without_a_finished_second_stage_is_named(tmp_path):

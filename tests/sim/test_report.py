@@ -13,7 +13,12 @@ from PIL import Image
 from lerobot_contactguard.evaluation.closed_loop import OperatingTargets
 from lerobot_contactguard.sim.constants import FAILURE_KINDS
 from lerobot_contactguard.sim.generate import SPLITS
-from lerobot_contactguard.sim.report import plan_predictability, read_attempts, split_summary
+from lerobot_contactguard.sim.report import (
+    labelled_predictability,
+    plan_predictability,
+    read_attempts,
+    split_summary,
+)
 
 
 @pytest.mark.slow
@@ -41,7 +46,11 @@ def test_report_counts_and_pictures(benchmark_root: Path):
     markdown = (benchmark_root / "report" / "report.md").read_text()
     assert "| probe_train |" in markdown and "closure_" in markdown
     plan = report["plan_predictability"]  # None where the tiny benchmark lacks either outcome
-    assert plan is None or "What the drawn perturbation decides" in markdown
+    assert plan is None or (
+        "What the drawn perturbation decides" in markdown and f"reads AUC {plan['auc_signed']}" in markdown
+    )
+    labelled = report["plan_predictability_labelled"]  # None where the labelled splits lack an outcome
+    assert labelled is None or f"On the {labelled['attempts']} attempts of" in markdown
 
 
 def test_split_summary_counts():
@@ -80,7 +89,30 @@ def test_plan_predictability_separates_decided_from_undecided_failures():
         np.mean([r["label"] for r in rows[40:]]), abs=1e-3
     )
     assert 0.6 < plan["auc"] < plan["modes"]["lateral"]["auc"]
+    # the lateral miss fails to either side: its signed value reads nothing of it, the others' signs no matter
+    assert plan["auc_signed"] < plan["auc"] - 0.2 and plan["auc_one_signed"]["lateral_offset"] < 0.6
+    assert plan["auc_one_signed"]["noise"] == plan["auc_one_signed"]["grip"] == plan["auc"]
     assert plan_predictability(rows[:4]) is None  # fewer attempts of an outcome than folds
+
+
+def test_the_labelled_splits_are_read_alone():
+    """The guard's labelled splits' attempts, read without the world-model and test splits' ones."""
+    rng = np.random.default_rng(2)
+
+    def rows(n: int, decided: bool) -> list[dict]:
+        out = []
+        for _ in range(n):
+            lateral = rng.uniform(0.0, 0.06) * rng.choice([-1, 1])
+            label = int(abs(lateral) > 0.03) if decided else int(rng.random() < 0.5)
+            out.append(_row("lateral", label, lateral, 0.0))
+        return out
+
+    rows_of = {"world_model": rows(60, False), "probe_train": rows(40, True), "probe_val": rows(20, True)}
+    labelled = labelled_predictability({**rows_of, "probe_test": rows(20, False)})
+    assert labelled["splits"] == ["probe_train", "probe_val"] and labelled["attempts"] == 60
+    assert labelled["auc"] > 0.95 and labelled["auc_signed"] < 0.75  # the coin flips of the others left out
+    assert plan_predictability([r for v in rows_of.values() for r in v])["auc"] < labelled["auc"] - 0.1
+    assert labelled_predictability({"world_model": rows(60, True)}) is None  # no labelled split
 
 
 def test_plan_operating_point_says_whether_a_threshold_meets_the_closed_loop_targets():
