@@ -1,6 +1,7 @@
 """The lerobot-train config files ship inside the package: found through importlib.resources, as an installed
 wheel finds them, and declared as package data so that a wheel carries them."""
 
+import json
 import tomllib
 from importlib.resources import files
 from pathlib import Path
@@ -10,7 +11,7 @@ from helpers.paths import REPO_ROOT
 
 from lerobot_contactguard.configs import config_names, config_path
 
-SHIPPED = ["contactguard_wm_cpu", "contactguard_wm_paper"]
+SHIPPED = ["contactguard_wm_cpu", "contactguard_wm_cpu64", "contactguard_wm_paper"]
 
 
 def test_every_config_is_found_through_importlib_resources():
@@ -19,6 +20,16 @@ def test_every_config_is_found_through_importlib_resources():
         resource = files("lerobot_contactguard.configs") / f"{name}.json"
         assert resource.is_file() and config_path(name) == Path(str(resource))
         assert '"type": "contactguard_wm"' in config_path(name).read_text()
+
+
+def test_the_64_px_config_is_the_cpu_one_at_64_px():
+    """docs/results.md's 64 px runs changed the image size and nothing else."""
+    cpu, cpu64 = (
+        json.loads(config_path(n).read_text()) for n in ("contactguard_wm_cpu", "contactguard_wm_cpu64")
+    )
+    assert (cpu["policy"]["image_size"], cpu64["policy"]["image_size"]) == (48, 64)
+    cpu64["policy"]["image_size"] = 48
+    assert cpu64 == cpu
 
 
 def test_an_unknown_config_names_the_shipped_ones():

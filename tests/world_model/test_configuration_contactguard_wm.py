@@ -74,7 +74,9 @@ def test_lerobot_plugin_discovery_registers_contactguard_wm():
     assert result.stdout.split()[-2:] == ["ContactGuardWMPolicy", "ContactGuardWMConfig"]
 
 
-@pytest.mark.parametrize("name", ["contactguard_wm_paper.json", "contactguard_wm_cpu.json"])
+@pytest.mark.parametrize(
+    "name", ["contactguard_wm_paper.json", "contactguard_wm_cpu.json", "contactguard_wm_cpu64.json"]
+)
 def test_configs_parse_as_lerobot_train_configs(name):
     """The package's configs/*.json, found as an installed wheel finds them (importlib.resources), are
     `lerobot-train --config_path` files: lerobot's own parser reads them."""
