@@ -99,6 +99,7 @@ def study_forecasters(
         *((landmarks, s, None, False) for s in gamma_scales),
     ]
     forms += [(0, None, n, False) for n in world_model_episodes]
+    future_beside = _beside(current, future)  # (N, 2D) per split: what the readouts of z_t beside it fit on
     for form, scale, n_world, residual in forms:
         cfg = ForecasterConfig(
             **{
@@ -115,6 +116,7 @@ def study_forecasters(
         refit_cfg = dataclasses.replace(cfg, alphas=[record["alpha"]])
         fitter = CrossFitter(model, deployed.cache, rows, deployed.shift, refit_cfg)
         crossfit = [fitter.forecasts(a) for a in splits]
+        crossfit_beside = _beside(current, crossfit)
         results.append(
             {
                 **_scores("kernel" if form else "linear", form, scale, record, seen, splits, cv),
@@ -122,10 +124,8 @@ def study_forecasters(
                 "world_model_episodes": n_world,
                 **_scores_of(seen, crossfit, splits, cv),
                 **_scores_of(future, crossfit, splits, cv, "_future_fit"),
-                **_scores_of(_beside(current, future), _beside(current, crossfit), splits, cv, CONCAT),
-                **_scores_of(
-                    _beside(current, future), _beside(current, crossfit), splits, cv, MEAN, _mean_logit
-                ),
+                **_scores_of(future_beside, crossfit_beside, splits, cv, CONCAT),
+                **_scores_of(future_beside, crossfit_beside, splits, cv, MEAN, _mean_logit),
             }
         )
         logger.info("forecaster study %s: %s", run, results[-1])

@@ -92,6 +92,9 @@ def plan_predictability(rows: list[dict], folds: int = 5, repeats: int = 5) -> d
     scores = cv_scores(np.abs(signed))
     one_signed = {}
     for i, name in enumerate(names):
+        if (signed[:, i] >= 0).all():  # signed is absolute: the same regression as ``scores``
+            one_signed[name] = auc(every, scores)
+            continue
         x = np.abs(signed)
         x[:, i] = signed[:, i]
         one_signed[name] = auc(every, cv_scores(x))
