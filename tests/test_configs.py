@@ -11,7 +11,7 @@ from helpers.paths import REPO_ROOT
 
 from lerobot_contactguard.configs import config_names, config_path
 
-SHIPPED = ["contactguard_wm_cpu", "contactguard_wm_cpu64", "contactguard_wm_paper"]
+SHIPPED = ["contactguard_wm_cpu", "contactguard_wm_cpu48", "contactguard_wm_paper"]
 
 
 def test_every_config_is_found_through_importlib_resources():
@@ -22,14 +22,15 @@ def test_every_config_is_found_through_importlib_resources():
         assert '"type": "contactguard_wm"' in config_path(name).read_text()
 
 
-def test_the_64_px_config_is_the_cpu_one_at_64_px():
-    """docs/results.md's 64 px runs changed the image size and nothing else."""
-    cpu, cpu64 = (
-        json.loads(config_path(n).read_text()) for n in ("contactguard_wm_cpu", "contactguard_wm_cpu64")
+def test_the_48_px_config_is_the_cpu_one_at_48_px():
+    """The CPU config moved from 48 to 64 px (docs/results.md, "A 64 px world model") and nothing else; the
+    48 px file reproduces the results quoted before that."""
+    cpu, cpu48 = (
+        json.loads(config_path(n).read_text()) for n in ("contactguard_wm_cpu", "contactguard_wm_cpu48")
     )
-    assert (cpu["policy"]["image_size"], cpu64["policy"]["image_size"]) == (48, 64)
-    cpu64["policy"]["image_size"] = 48
-    assert cpu64 == cpu
+    assert (cpu["policy"]["image_size"], cpu48["policy"]["image_size"]) == (64, 48)
+    cpu48["policy"]["image_size"] = 64
+    assert cpu48 == cpu
 
 
 def test_an_unknown_config_names_the_shipped_ones():

@@ -75,7 +75,7 @@ def test_lerobot_plugin_discovery_registers_contactguard_wm():
 
 
 @pytest.mark.parametrize(
-    "name", ["contactguard_wm_paper.json", "contactguard_wm_cpu.json", "contactguard_wm_cpu64.json"]
+    "name", ["contactguard_wm_paper.json", "contactguard_wm_cpu.json", "contactguard_wm_cpu48.json"]
 )
 def test_configs_parse_as_lerobot_train_configs(name):
     """The package's configs/*.json, found as an installed wheel finds them (importlib.resources), are
