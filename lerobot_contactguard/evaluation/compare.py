@@ -20,6 +20,8 @@ from lerobot_contactguard.evaluation.closed_loop import EpisodeResult, Operating
 METRICS = ("evaluate/metrics.json", "metrics.json")
 CLOSED_LOOPS = ("closed_loop/closed_loop.json", "closed_loop.json")
 SIM_REPORT = "simulate/report/report.json"
+# the benchmark report's plan predictability: of every attempt, and of the guard's labelled splits alone
+PLAN_KEYS = {"all": "plan_predictability", "labelled": "plan_predictability_labelled"}
 
 
 def _first_file(run: Path, names: tuple[str, ...]) -> Path | None:
@@ -55,9 +57,19 @@ def read_run(run: Path, targets: OperatingTargets | None = None) -> dict:
             }
     sim = run / SIM_REPORT
     if sim.is_file():
-        plan = json.loads(sim.read_text()).get("plan_predictability")
-        summary["plan_auc"] = None if plan is None else plan["auc"]
+        report = json.loads(sim.read_text())
+        every = sum(entry["attempts"] for entry in report["splits"].values())
+        summary["plan"] = {name: _plan_aucs(report.get(key), every) for name, key in PLAN_KEYS.items()}
     return summary
+
+
+def _plan_aucs(plan: dict | None, every: int) -> dict | None:
+    """A benchmark report's plan AUCs on the absolute and the signed deviation (None where an older report has
+    no signed one) and the attempts they read (``every``, all of the report's, unless the entry says);
+    None where the report has none."""
+    if plan is None:
+        return None
+    return {"auc": plan["auc"], "auc_signed": plan.get("auc_signed"), "attempts": plan.get("attempts", every)}
 
 
 def _offline(metrics: dict) -> dict:
@@ -149,11 +161,30 @@ def render_markdown(comparison: dict) -> str:
                     ]
                 lines.append(f"| {n} | `{mode}` | " + " | ".join([*map(_f, vals), *picks]) + " |")
         lines += _by_mode_markdown(closed)
-    plans = [(n, r["plan_auc"]) for n, r in zip(names, runs, strict=True) if "plan_auc" in r]
+    plans = [(n, r["plan"]) for n, r in zip(names, runs, strict=True) if "plan" in r]
     if plans:
-        lines += ["", "What the drawn perturbation decides (benchmark report, CV AUC): "]
-        lines[-1] += ", ".join(f"{n} {_f(v)}" for n, v in plans)
+        lines += _plan_markdown(plans)
     return "\n".join(lines) + "\n"
+
+
+def _plan_markdown(plans: list[tuple[str, dict]]) -> list[str]:
+    """The benchmark reports' plan AUCs, absolute / signed, of every attempt and of the labelled splits."""
+    lines = [
+        "",
+        "What the drawn perturbation decides (each benchmark report's CV AUC of a monitor that knew the plan's "
+        "deviation, on its absolute / signed values; labelled: the guard's training and validation attempts "
+        "alone, as many as its probe and tau learn from).",
+        "",
+        "| run | every attempt: absolute / signed | labelled attempts: absolute / signed |",
+        "|---|---|---|",
+    ]
+    for n, plan in plans:
+        cells = []
+        for name in PLAN_KEYS:
+            p = plan[name]
+            cells.append("n/a" if p is None else f"{_f(p['auc'])} / {_f(p['auc_signed'])} ({p['attempts']})")
+        lines.append(f"| {n} | " + " | ".join(cells) + " |")
+    return lines
 
 
 def _by_mode_markdown(closed: list[tuple[str, dict]]) -> list[str]:

@@ -255,6 +255,52 @@ def _write_closed_loop(folder, first_p_fail):
     write_report(report, folder)
 
 
+def test_compare_reads_each_benchmark_reports_signed_and_labelled_plan_auc(tmp_path):
+    """A benchmark report with the signed and labelled plan AUCs, and an older one with neither, side by side."""
+    from lerobot_contactguard.scripts import contactguard_compare
+    from lerobot_contactguard.sim.report import labelled_predictability, plan_predictability
+
+    rng = np.random.default_rng(0)
+
+    def rows(n: int) -> list[dict]:  # a lateral miss to either side: the signed offset reads less of it
+        offsets = rng.uniform(0.0, 0.06, n) * rng.choice([-1, 1], n)
+        return [
+            {
+                "label": int(abs(x) > 0.03),
+                "perturbation_mode": "lateral",
+                "perturbation": {"lateral_offset": x},
+            }
+            for x in offsets
+        ]
+
+    rows_of = {"world_model": rows(60), "probe_train": rows(40), "probe_val": rows(20)}
+    plan = plan_predictability([r for v in rows_of.values() for r in v])
+    labelled = labelled_predictability(rows_of)
+    splits = {name: {"attempts": len(v)} for name, v in rows_of.items()}
+    reports = {
+        "seed_a": {"splits": splits, "plan_predictability": plan, "plan_predictability_labelled": labelled},
+        "seed_b": {"splits": splits, "plan_predictability": {"auc": 0.75}},  # written before either existed
+    }
+    runs = []
+    for name, report in reports.items():
+        (tmp_path / name).mkdir()
+        _write_closed_loop(tmp_path / name / "closed_loop", [0.9, 0.7, 0.2, 0.1])
+        (tmp_path / name / "simulate" / "report").mkdir(parents=True)
+        (tmp_path / name / "simulate" / "report" / "report.json").write_text(json.dumps(report))
+        runs.append(tmp_path / name)
+    out = tmp_path / "compare"
+    contactguard_compare.main([f"--runs=[{runs[0]},{runs[1]}]", f"--output_dir={out}"])
+    comparison = json.loads((out / "compare.json").read_text())
+    a, b = (r["plan"] for r in comparison["runs"])
+    assert a["all"] == {"auc": plan["auc"], "auc_signed": plan["auc_signed"], "attempts": 120}
+    assert a["labelled"]["attempts"] == 60 and a["labelled"]["auc_signed"] == labelled["auc_signed"]
+    assert plan["auc_signed"] < plan["auc"] - 0.2
+    assert b == {"all": {"auc": 0.75, "auc_signed": None, "attempts": 120}, "labelled": None}
+    table = (out / "compare.md").read_text()
+    assert f"| seed_a | {plan['auc']:.3f} / {plan['auc_signed']:.3f} (120) | " in table
+    assert "| seed_b | 0.750 / n/a (120) | n/a |" in table
+
+
 def test_two_eval_runs_side_by_side_through_contactguard_compare(guard_and_data, tmp_path, capsys):
     """Two real contactguard-eval outputs (different CV seeds): compare's table holds each run's own numbers."""
     from lerobot_contactguard.scripts import contactguard_compare
