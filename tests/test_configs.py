@@ -23,7 +23,7 @@ def test_every_config_is_found_through_importlib_resources():
 
 
 def test_the_48_px_config_is_the_cpu_one_at_48_px():
-    """The CPU config moved from 48 to 64 px (docs/results.md, "A 64 px world model") and nothing else; the
+    """The CPU config moved from 48 to 64 px (docs/results.md, "The CPU default at 64 px") and nothing else; the
     48 px file reproduces the results quoted before that."""
     cpu, cpu48 = (
         json.loads(config_path(n).read_text()) for n in ("contactguard_wm_cpu", "contactguard_wm_cpu48")
