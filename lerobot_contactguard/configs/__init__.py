@@ -1,8 +1,8 @@
 """The ``lerobot-train --config_path`` files of the world model, shipped inside the package (package data):
 ``contactguard_wm_paper`` (the paper's settings), ``contactguard_wm_cpu`` (a CPU budget at 64 px; what
 ``contactguard-demo`` trains) and ``contactguard_wm_cpu48`` (the same at 48 px, the CPU default until
-2026-12-22: the 64 px guard read more on three benchmark seeds for about 10-14 more minutes of steps,
-docs/results.md "A 64 px world model").
+2026-12-22, about 10 minutes faster in ``make demo``; the two compared on three benchmark seeds in docs/results.md,
+"The CPU default at 64 px").
 
     from lerobot_contactguard.configs import config_path
     config_path("contactguard_wm_cpu")   # a Path: lerobot-train --config_path=<it>
