@@ -1,8 +1,9 @@
 """The ``lerobot-train --config_path`` files of the world model, shipped inside the package (package data):
-``contactguard_wm_paper`` (the paper's settings), ``contactguard_wm_cpu`` (a CPU budget at 64 px; what
-``contactguard-demo`` trains) and ``contactguard_wm_cpu48`` (the same at 48 px, the CPU default until
-2026-12-22, about 10 minutes faster in ``make demo``; the two compared on three benchmark seeds in docs/results.md,
-"The CPU default at 64 px").
+``contactguard_wm_paper`` (the paper's settings), ``contactguard_wm_cpu`` (a CPU budget: 64 px, 400 steps of a
+cosine schedule of 800 that lerobot shortens to the run; what ``contactguard-demo`` trains) and
+``contactguard_wm_cpu48`` (48 px and 800 steps, the CPU default until 2026-12-22 14:40). The 64 px file ran 800
+steps until 2026-12-22 evening (``--steps=800`` reproduces it). The sizes are compared on three benchmark seeds in
+docs/results.md, "The CPU default at 64 px", the step counts in "400 first-stage steps".
 
     from lerobot_contactguard.configs import config_path
     config_path("contactguard_wm_cpu")   # a Path: lerobot-train --config_path=<it>

@@ -16,12 +16,11 @@ import json
 from pathlib import Path
 
 from lerobot_contactguard.evaluation.closed_loop import EpisodeResult, OperatingTargets, mode_metrics
+from lerobot_contactguard.sim.report import PLAN_KEYS
 
 METRICS = ("evaluate/metrics.json", "metrics.json")
 CLOSED_LOOPS = ("closed_loop/closed_loop.json", "closed_loop.json")
 SIM_REPORT = "simulate/report/report.json"
-# the benchmark report's plan predictability: of every attempt, and of the guard's labelled splits alone
-PLAN_KEYS = {"all": "plan_predictability", "labelled": "plan_predictability_labelled"}
 
 
 def _first_file(run: Path, names: tuple[str, ...]) -> Path | None:

@@ -17,6 +17,10 @@ PREVENTION_TARGET = 0.6
 FALSE_ABORT_TARGET = 0.1
 """Fraction of the successes it may abort at most: the closed loop's other default target."""
 
+PLAN_KEYS = {"all": "plan_predictability", "labelled": "plan_predictability_labelled"}
+"""Keys of ``report.json`` with the plan predictability of every attempt and of the labelled splits alone
+(``evaluation.compare`` reads them)."""
+
 PICTURE_OFFSETS = (-8, 0, 8, 16)
 """Frames relative to closure shown in the pictures."""
 
@@ -208,8 +212,8 @@ def write_report(output_dir: Path, splits: list[str], extra: dict | None = None)
         entry["picture_episodes"] = shown
         report["splits"][split] = entry
         rows_of[split] = rows
-    report["plan_predictability"] = plan_predictability([row for rows in rows_of.values() for row in rows])
-    report["plan_predictability_labelled"] = labelled_predictability(rows_of)
+    report[PLAN_KEYS["all"]] = plan_predictability([row for rows in rows_of.values() for row in rows])
+    report[PLAN_KEYS["labelled"]] = labelled_predictability(rows_of)
     record_entry(output_dir, report_dir.name)  # overwrite=true may delete it, and only what is listed
     report_dir.mkdir(parents=True, exist_ok=True)
     (report_dir / "report.json").write_text(json.dumps(report, indent=2))
@@ -230,7 +234,7 @@ def _markdown(report: dict) -> str:
     for key in ("generation_seconds", "frames", "frames_generated", "frames_per_s"):
         if key in report:
             lines.append(f"\n{key}: {report[key]}")
-    lines += _plan_markdown(report["plan_predictability"], report["plan_predictability_labelled"])
+    lines += _plan_markdown(report[PLAN_KEYS["all"]], report[PLAN_KEYS["labelled"]])
     for split, entry in report["splits"].items():
         if entry["picture"]:
             eps = entry["picture_episodes"]
