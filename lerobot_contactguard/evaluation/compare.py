@@ -119,6 +119,19 @@ def compare_runs(runs: list[Path], targets: OperatingTargets | None = None) -> d
     return {"reference": reference, "methods": methods, "runs": summaries, "replicates": replicates}
 
 
+def run_labels(runs: list[str]) -> list[str]:
+    """Each run's column label: its folder's name, or as many of its last path parts as set it apart from every
+    other run (two clones' ``outputs/demo`` read ``a/outputs/demo`` and ``b/outputs/demo``)."""
+    parts = [Path(r).parts for r in runs]
+    labels = []
+    for mine in parts:
+        n = 1
+        while n < len(mine) and sum(p[-n:] == mine[-n:] for p in parts) > 1:
+            n += 1
+        labels.append("/".join(mine[-n:]))
+    return labels
+
+
 def _f(value: float | None) -> str:
     return "n/a" if value is None else f"{value:.3f}"
 
@@ -127,7 +140,7 @@ def render_markdown(comparison: dict) -> str:
     """The comparison as tables: CV AUC, test AUC and the bootstrap difference per method and run with
     metrics, then every run's closed loop."""
     runs = comparison["runs"]
-    names = [Path(r["run"]).name for r in runs]
+    names = run_labels([r["run"] for r in runs])
     lines = ["# ContactGuard: runs side by side", "", f"Runs: {', '.join(f'`{r["run"]}`' for r in runs)}."]
     if comparison["methods"]:
         lines += _offline_markdown(comparison)
@@ -212,8 +225,10 @@ def _by_mode_markdown(closed: list[tuple[str, dict]]) -> list[str]:
 
 def _offline_markdown(comparison: dict) -> list[str]:
     """CV AUC, test AUC and the bootstrap difference per method, one column group per run with metrics."""
+    every = [r["run"] for r in comparison["runs"]]
+    labels = dict(zip(every, run_labels(every), strict=True))
     runs = [r for r in comparison["runs"] if "cv" in r]
-    names = [Path(r["run"]).name for r in runs]
+    names = [labels[r["run"]] for r in runs]
     ref = comparison["reference"]
     lines = [
         f"CV: mean +- std over the CV seeds; bootstrap: the paired 95 % interval of the CV AUC difference against "

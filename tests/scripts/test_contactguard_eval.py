@@ -301,6 +301,24 @@ def test_compare_reads_each_benchmark_reports_signed_and_labelled_plan_auc(tmp_p
     assert "| seed_b | 0.750 / n/a (120) | n/a |" in table
 
 
+def test_compare_labels_two_clones_demo_folders_apart(tmp_path):
+    """Two clones' ``outputs/demo`` (the same folder name) get a column and a row each, labelled by the path parts
+    that differ, not both ``demo``."""
+    from lerobot_contactguard.evaluation.compare import run_labels
+    from lerobot_contactguard.scripts import contactguard_compare
+
+    runs = [tmp_path / clone / "outputs" / "demo" for clone in ("clone_a", "clone_b")]
+    for run, scores in zip(runs, ([0.9, 0.7, 0.2, 0.1], [0.9, 0.2, 0.7, 0.1]), strict=True):
+        run.mkdir(parents=True)
+        _write_closed_loop(run / "closed_loop", scores)
+    out = tmp_path / "compare"
+    contactguard_compare.main([f"--runs=[{runs[0]},{runs[1]}]", f"--output_dir={out}"])
+    table = (out / "compare.md").read_text()
+    assert "| clone_a/outputs/demo | `hold` | 1.000 | 0.000 |" in table  # each row its own clone's numbers
+    assert "| clone_b/outputs/demo | `hold` | 0.500 | 0.500 |" in table
+    assert run_labels(["x/demo", "y/demo4242", "z/demo"]) == ["x/demo", "demo4242", "z/demo"]
+
+
 def test_two_eval_runs_side_by_side_through_contactguard_compare(guard_and_data, tmp_path, capsys):
     """Two real contactguard-eval outputs (different CV seeds): compare's table holds each run's own numbers."""
     from lerobot_contactguard.scripts import contactguard_compare
