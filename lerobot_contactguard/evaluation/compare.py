@@ -143,7 +143,7 @@ def render_markdown(comparison: dict) -> str:
     names = run_labels([r["run"] for r in runs])
     lines = ["# ContactGuard: runs side by side", "", f"Runs: {', '.join(f'`{r["run"]}`' for r in runs)}."]
     if comparison["methods"]:
-        lines += _offline_markdown(comparison)
+        lines += _offline_markdown(comparison, names)
     closed = [(n, r["closed_loop"]) for n, r in zip(names, runs, strict=True) if "closed_loop" in r]
     if closed:
         targets = next(iter(closed[0][1].values()))["tradeoff"]["targets"]
@@ -223,12 +223,11 @@ def _by_mode_markdown(closed: list[tuple[str, dict]]) -> list[str]:
     return lines
 
 
-def _offline_markdown(comparison: dict) -> list[str]:
-    """CV AUC, test AUC and the bootstrap difference per method, one column group per run with metrics."""
-    every = [r["run"] for r in comparison["runs"]]
-    labels = dict(zip(every, run_labels(every), strict=True))
-    runs = [r for r in comparison["runs"] if "cv" in r]
-    names = [labels[r["run"]] for r in runs]
+def _offline_markdown(comparison: dict, labels: list[str]) -> list[str]:
+    """CV AUC, test AUC and the bootstrap difference per method, one column group per run with metrics
+    (``labels``: every run's, in order)."""
+    with_metrics = [(n, r) for n, r in zip(labels, comparison["runs"], strict=True) if "cv" in r]
+    names, runs = [n for n, _ in with_metrics], [r for _, r in with_metrics]
     ref = comparison["reference"]
     lines = [
         f"CV: mean +- std over the CV seeds; bootstrap: the paired 95 % interval of the CV AUC difference against "
