@@ -185,6 +185,13 @@ class DemoConfig:
             episode the guard keeps vetoing runs to this limit with a decision every tick (at 20 s, the
             command's default, those episodes took most of the seed-0 closed loop's 1075 s on 2026-12-16).
         sim_args: extra ``contactguard-sim`` flags (e.g. ``["--probe_test_episodes=30"]``). Default none.
+        train_args: extra ``lerobot-train`` flags of every world model the demo trains (e.g. ``["--seed=2000"]``
+            for another first-stage run on the same benchmark). Default none. Flags the demo sets itself
+            (``MANAGED_FLAGS``) are refused: use ``train_steps``, ``output_dir`` or ``world_model_config``.
+        predictor_args: extra ``contactguard-train-predictor`` flags (e.g.
+            ``["--forecaster.plan_residual=true"]`` or ``["--forecaster.landmarks=1024"]``, the forecaster forms
+            docs/results.md tried). Default none. Flags the demo sets itself are refused: use
+            ``predictor_steps``, ``k_pre`` or ``forecaster``.
         redo: steps to run again although they finished (their old output is kept aside). Default none.
     """
 
@@ -201,6 +208,8 @@ class DemoConfig:
     closed_loop_modes: list[str] = field(default_factory=lambda: ["hold"])
     closed_loop_max_episode_s: float = 10.0
     sim_args: list[str] = field(default_factory=list)
+    train_args: list[str] = field(default_factory=list)
+    predictor_args: list[str] = field(default_factory=list)
     redo: list[str] = field(default_factory=list)
 
     def __post_init__(self) -> None:
@@ -230,9 +239,48 @@ class DemoConfig:
             raise ValueError(f"closed_loop_episodes={self.closed_loop_episodes} must be >= 1.")
         if not self.closed_loop_max_episode_s > 0:
             raise ValueError(f"closed_loop_max_episode_s={self.closed_loop_max_episode_s} s must be > 0.")
+        for name in ("sim_args", "train_args", "predictor_args"):
+            _check_extra_flags(name, getattr(self, name))
         unknown = sorted(set(self.redo) - set(STEP_NAMES))
         if unknown:
             raise ValueError(f"redo names unknown steps {unknown}; the steps are {list(STEP_NAMES)}.")
+
+
+MANAGED_FLAGS = {
+    "sim_args": {"--output_dir": "output_dir"},
+    "train_args": {
+        "--config_path": "world_model_config",
+        "--dataset.repo_id": "(the benchmark's world-model split)",
+        "--dataset.root": "(the benchmark's world-model split)",
+        "--output_dir": "output_dir",
+        "--steps": "train_steps",
+    },
+    "predictor_args": {
+        "--world_model": "(the first stage's output)",
+        "--datasets": "(every non-test split of the benchmark)",
+        "--output_dir": "output_dir",
+        "--training.steps": "predictor_steps",
+        "--training.eval_every": "(25 steps)",
+        "--forecaster.fit": "forecaster",
+        "--forecaster.k_pre": "k_pre",
+        "--trigger.preset": "(aloha_sim, the benchmark's)",
+    },
+}
+"""Per pass-through option, the flags the demo sets itself and the demo option (or what) sets each."""
+
+
+def _check_extra_flags(name: str, flags: list[str]) -> None:
+    """Raises ValueError naming the flag when ``flags`` (``--key=value`` each) is not a list of flags or sets
+    one that the demo sets itself (``MANAGED_FLAGS[name]``)."""
+    for flag in flags:
+        if not isinstance(flag, str) or not flag.startswith("--") or "=" not in flag:
+            raise ValueError(f"{name} takes flags of the form '--key=value'; got {flag!r}.")
+        key = flag.split("=", 1)[0]
+        if key in MANAGED_FLAGS[name]:
+            raise ValueError(
+                f"{name}: {key} is set by contactguard-demo itself (from {MANAGED_FLAGS[name][key]}); "
+                f"drop {flag!r}."
+            )
 
 
 STEP_NAMES = (
@@ -277,6 +325,7 @@ def _train(cfg: DemoConfig, name: str, policy: dict | None = None) -> Callable[[
             f"--output_dir={out}",
             "--policy.push_to_hub=false",
             *steps,
+            *cfg.train_args,
         ]
 
     return command
@@ -325,6 +374,7 @@ def build_steps(cfg: DemoConfig) -> list[Step]:
                 f"--datasets=[{unlabelled}]",
                 f"--output_dir={out}",
                 *predictor_steps,
+                *cfg.predictor_args,
             ],
         ),
     ]

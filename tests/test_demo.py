@@ -114,3 +114,43 @@ def test_bad_options_are_named(tmp_path):
         DemoConfig(output_dir=tmp_path, train_steps=0)
     with pytest.raises(ValueError, match="closed_loop_max_episode_s=0 s must be > 0"):
         DemoConfig(output_dir=tmp_path, closed_loop_max_episode_s=0)
+
+
+def test_extra_flags_reach_their_commands_and_the_demos_own_are_refused(tmp_path):
+    """``--train_args`` and ``--predictor_args`` go to lerobot-train and contactguard-train-predictor as a user
+    gives them on contactguard-demo's command line; a flag the demo sets itself is refused by name."""
+    import draccus
+    from helpers.datasets import make_dataset
+
+    from lerobot_contactguard.train_predictor import TrainPredictorConfig
+
+    for split in ("world_model", "probe_train", "probe_val"):  # the stage-2 parser checks its datasets
+        make_dataset(tmp_path / "simulate" / split, n_episodes=1, n_frames=4, with_images=False)
+    cfg = draccus.parse(
+        DemoConfig,
+        args=[
+            f"--output_dir={tmp_path}",
+            "--train_args=[--seed=2000]",
+            # a list-valued flag inside the list is quoted, as on a shell: '...,"--forecaster.alphas=[0.1,1.0]"]'
+            '--predictor_args=[--forecaster.plan_residual=true,"--forecaster.alphas=[0.1,1.0]"]',
+        ],
+    )
+    steps = {s.name: s for s in build_steps(cfg)}
+    train = steps["train_world_model"].command(tmp_path / "train_world_model")
+    assert train[-1] == "--seed=2000" and sum(a.startswith("--seed=") for a in train) == 1
+    stage2 = steps["train_predictor"].command(tmp_path / "train_predictor")
+    parsed = draccus.parse(TrainPredictorConfig, args=stage2[1:])  # as the console script parses it
+    assert parsed.forecaster.plan_residual and parsed.forecaster.fit and parsed.forecaster.k_pre == 15
+    assert parsed.forecaster.alphas == [0.1, 1.0] and parsed.training.steps == 50
+    assert DemoConfig(output_dir=tmp_path).predictor_args == []
+    for name, flag, owner in (
+        ("train_args", "--steps=800", "train_steps"),
+        ("predictor_args", "--training.steps=100", "predictor_steps"),
+        ("predictor_args", "--forecaster.k_pre=5", "k_pre"),
+        ("sim_args", "--output_dir=elsewhere", "output_dir"),
+    ):
+        key = flag.split("=")[0]
+        with pytest.raises(ValueError, match=rf"{name}: {key} is set by contactguard-demo .*{owner}"):
+            DemoConfig(output_dir=tmp_path, **{name: [flag]})
+    with pytest.raises(ValueError, match=r"train_args takes flags of the form '--key=value'; got 'seed'"):
+        DemoConfig(output_dir=tmp_path, train_args=["seed"])
