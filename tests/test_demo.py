@@ -116,25 +116,21 @@ def test_bad_options_are_named(tmp_path):
         DemoConfig(output_dir=tmp_path, closed_loop_max_episode_s=0)
 
 
-def _lerobot_train_config(argv: list[str], monkeypatch):
-    """The TrainPipelineConfig that lerobot-train's own parser makes of ``argv`` (config file, then flags)."""
-    from lerobot.configs import parser
+def _lerobot_train_config(argv: list[str]):
+    """The TrainPipelineConfig that lerobot's parser makes of a lerobot-train ``argv``: its --config_path file,
+    then the other flags over it (as the package's config tests parse them)."""
+    import draccus
     from lerobot.configs.train import TrainPipelineConfig
 
     import lerobot_policy_contactguard  # noqa: F401  (registers contactguard_wm, as lerobot's discovery does)
 
-    monkeypatch.setattr(sys, "argv", argv)
-    parsed = {}
-
-    @parser.wrap()
-    def main(cfg: TrainPipelineConfig) -> None:
-        parsed["cfg"] = cfg
-
-    main()
-    return parsed["cfg"]
+    path = next(a.split("=", 1)[1] for a in argv if a.startswith("--config_path="))
+    flags = [a for a in argv[1:] if not a.startswith("--config_path=")]
+    with draccus.config_type("json"):
+        return draccus.parse(TrainPipelineConfig, path, args=flags)
 
 
-def test_extra_flags_reach_their_commands_and_the_demos_own_are_refused(tmp_path, monkeypatch):
+def test_extra_flags_reach_their_commands_and_the_demos_own_are_refused(tmp_path):
     """``--train_args`` and ``--predictor_args`` go to lerobot-train and contactguard-train-predictor as a user
     gives them on contactguard-demo's command line; a flag the demo sets itself is refused by name."""
     import draccus
@@ -156,7 +152,7 @@ def test_extra_flags_reach_their_commands_and_the_demos_own_are_refused(tmp_path
     steps = {s.name: s for s in build_steps(cfg)}
     train = steps["train_world_model"].command(tmp_path / "train_world_model")
     assert train[-1] == "--seed=2000" and sum(a.startswith("--seed=") for a in train) == 1
-    assert _lerobot_train_config(train, monkeypatch).seed == 2000  # lerobot's parser: the flag over the file
+    assert _lerobot_train_config(train).seed == 2000  # lerobot's parser: the flag over the file
     stage2 = steps["train_predictor"].command(tmp_path / "train_predictor")
     parsed = draccus.parse(TrainPredictorConfig, args=stage2[1:])  # as the console script parses it
     assert parsed.forecaster.plan_residual and parsed.forecaster.fit and parsed.forecaster.k_pre == 15
