@@ -15,7 +15,7 @@ import subprocess
 import sys
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 from lerobot_contactguard.configs import config_path
@@ -186,8 +186,9 @@ class DemoConfig:
             command's default, those episodes took most of the seed-0 closed loop's 1075 s on 2026-12-16).
         sim_args: extra ``contactguard-sim`` flags (e.g. ``["--probe_test_episodes=30"]``). Default none.
         train_args: extra ``lerobot-train`` flags of every world model the demo trains (e.g. ``["--seed=2000"]``
-            for another first-stage run on the same benchmark). Default none. Flags the demo sets itself
-            (``MANAGED_FLAGS``) are refused: use ``train_steps``, ``output_dir`` or ``world_model_config``.
+            for another first-stage run on the same benchmark). Default none. Flags the demo's own
+            lerobot-train command sets are refused (``MANAGED_FLAGS`` names the demo option for some: use
+            ``train_steps``, ``output_dir`` or ``world_model_config``).
         predictor_args: extra ``contactguard-train-predictor`` flags (e.g.
             ``["--forecaster.plan_residual=true"]`` or ``["--forecaster.landmarks=1024"]``, the forecaster forms
             docs/results.md tried). Default none. Flags the demo sets itself are refused: use
@@ -239,48 +240,62 @@ class DemoConfig:
             raise ValueError(f"closed_loop_episodes={self.closed_loop_episodes} must be >= 1.")
         if not self.closed_loop_max_episode_s > 0:
             raise ValueError(f"closed_loop_max_episode_s={self.closed_loop_max_episode_s} s must be > 0.")
-        for name in ("sim_args", "train_args", "predictor_args"):
-            _check_extra_flags(name, getattr(self, name))
+        for name in PASS_THROUGH:
+            _check_extra_flags(self, name)
         unknown = sorted(set(self.redo) - set(STEP_NAMES))
         if unknown:
             raise ValueError(f"redo names unknown steps {unknown}; the steps are {list(STEP_NAMES)}.")
 
 
+PASS_THROUGH = {
+    "sim_args": "simulate",
+    "train_args": "train_world_model",
+    "predictor_args": "train_predictor",
+}
+"""Per pass-through option, the step whose command takes its flags."""
 MANAGED_FLAGS = {
     "sim_args": {"--output_dir": "output_dir"},
     "train_args": {
         "--config_path": "world_model_config",
-        "--dataset.repo_id": "(the benchmark's world-model split)",
-        "--dataset.root": "(the benchmark's world-model split)",
         "--output_dir": "output_dir",
         "--steps": "train_steps",
     },
     "predictor_args": {
-        "--world_model": "(the first stage's output)",
-        "--datasets": "(every non-test split of the benchmark)",
         "--output_dir": "output_dir",
         "--training.steps": "predictor_steps",
-        "--training.eval_every": "(25 steps)",
         "--forecaster.fit": "forecaster",
         "--forecaster.k_pre": "k_pre",
-        "--trigger.preset": "(aloha_sim, the benchmark's)",
     },
 }
-"""Per pass-through option, the flags the demo sets itself and the demo option (or what) sets each."""
+"""Per pass-through option, the demo options that set a flag of its command. A flag is refused when the demo's
+command sets it (read from the built argv, so the refusal cannot drift from the command) or when it is listed
+here (``--steps`` also when ``train_steps`` is left to the config); the option named here goes into the error."""
 
 
-def _check_extra_flags(name: str, flags: list[str]) -> None:
-    """Raises ValueError naming the flag when ``flags`` (``--key=value`` each) is not a list of flags or sets
-    one that the demo sets itself (``MANAGED_FLAGS[name]``)."""
+def _check_extra_flags(cfg: DemoConfig, name: str) -> None:
+    """Raises ValueError naming the flag when ``cfg.<name>`` (``--key=value`` each) is not a list of flags or
+    sets one that the demo sets itself: one its own command for that step already has, or one of
+    ``MANAGED_FLAGS[name]``."""
+    flags = getattr(cfg, name)
     for flag in flags:
         if not isinstance(flag, str) or not flag.startswith("--") or "=" not in flag:
             raise ValueError(f"{name} takes flags of the form '--key=value'; got {flag!r}.")
+    if not flags:
+        return
+    own = _own_flags(cfg, PASS_THROUGH[name])
+    for flag in flags:
         key = flag.split("=", 1)[0]
-        if key in MANAGED_FLAGS[name]:
-            raise ValueError(
-                f"{name}: {key} is set by contactguard-demo itself (from {MANAGED_FLAGS[name][key]}); "
-                f"drop {flag!r}."
-            )
+        if key in MANAGED_FLAGS[name] or key in own:
+            option = MANAGED_FLAGS[name].get(key)
+            source = f"from {option}" if option else f"its {PASS_THROUGH[name]} command has {own[key]!r}"
+            raise ValueError(f"{name}: {key} is set by contactguard-demo itself ({source}); drop {flag!r}.")
+
+
+def _own_flags(cfg: DemoConfig, step: str) -> dict[str, str]:
+    """``--key`` -> ``--key=value`` of every flag the demo's own command for ``step`` sets (no extra flags)."""
+    bare = replace(cfg, sim_args=[], train_args=[], predictor_args=[])
+    command = next(s for s in build_steps(bare) if s.name == step).command(cfg.output_dir / step)
+    return {arg.split("=", 1)[0]: arg for arg in command[1:] if arg.startswith("--")}
 
 
 STEP_NAMES = (

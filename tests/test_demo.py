@@ -163,6 +163,18 @@ def test_extra_flags_reach_their_commands_and_the_demos_own_are_refused(tmp_path
         ("predictor_args", "--training.steps=100", "predictor_steps"),
         ("predictor_args", "--forecaster.k_pre=5", "k_pre"),
         ("sim_args", "--output_dir=elsewhere", "output_dir"),
+        # read from the built command, not from a list: the demo's value is in the error
+        (
+            "train_args",
+            "--policy.push_to_hub=true",
+            "train_world_model command has '--policy.push_to_hub=false'",
+        ),
+        ("train_args", "--dataset.root=mine", rf"'--dataset.root={tmp_path / 'simulate' / 'world_model'}'"),
+        (
+            "predictor_args",
+            "--trigger.preset=piper",
+            "train_predictor command has '--trigger.preset=aloha_sim'",
+        ),
     ):
         key = flag.split("=")[0]
         with pytest.raises(ValueError, match=rf"{name}: {key} is set by contactguard-demo .*{owner}"):
