@@ -179,7 +179,9 @@ class DemoConfig:
             long as the main one). Default False: without them their rows say "not run".
         closed_loop_episodes: seeded episodes of the closed-loop comparison. Default 40.
         closed_loop_modes: abort modes the closed loop runs (each on every episode, next to the unguarded
-            run). Default ``["hold"]``.
+            run). Default ``["hold", "replan"]``: ``hold`` scores the vetoes (prevented failures, false aborts
+            against the unguarded outcome), ``replan`` what they buy: a vetoed chunk is replaced by a re-sample
+            of the base policy that the guard passes (docs/results.md, "Replan: what a veto buys").
         closed_loop_max_episode_s: simulated seconds after which a closed-loop episode stops (s). Default 10:
             a scripted pick is judged within about 3 s (73 frames at 25 Hz on the default benchmark), and an
             episode the guard keeps vetoing runs to this limit with a decision every tick (at 20 s, the
@@ -206,7 +208,7 @@ class DemoConfig:
     tau_from: str = "out_of_fold"
     variants: bool = False
     closed_loop_episodes: int = 40
-    closed_loop_modes: list[str] = field(default_factory=lambda: ["hold"])
+    closed_loop_modes: list[str] = field(default_factory=lambda: ["hold", "replan"])
     closed_loop_max_episode_s: float = 10.0
     sim_args: list[str] = field(default_factory=list)
     train_args: list[str] = field(default_factory=list)

@@ -67,7 +67,7 @@ def test_the_pipeline_runs_installed_commands_in_order(tmp_path):
     evaluate = next(s for s in steps if s.name == "evaluate").command(tmp_path / "evaluate")
     assert any(a.startswith("--baselines.single_view_world_model=") for a in evaluate)
     closed_loop = next(s for s in steps if s.name == "closed_loop").command(tmp_path / "closed_loop")
-    assert "--max_episode_s=10.0" in closed_loop and "--abort_modes=[hold]" in closed_loop
+    assert "--max_episode_s=10.0" in closed_loop and "--abort_modes=[hold,replan]" in closed_loop
     stage2 = next(s for s in steps if s.name == "train_predictor").command(tmp_path / "train_predictor")
     assert "--forecaster.fit=true" in stage2 and "--trigger.preset=aloha_sim" in stage2
     assert "--forecaster.k_pre=15" in stage2

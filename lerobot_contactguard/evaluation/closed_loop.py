@@ -209,8 +209,12 @@ def mode_metrics(
 
     An episode is *aborted* when the guard vetoed a closure before the first one executed. Against the unguarded outcome of the
     same seed: failures prevented (aborted, unguarded failed), false aborts (aborted, unguarded succeeded),
-    missed failures (passed, unguarded failed), correct passes. ``pause_resume`` also scores the vetoes
-    against the outcome it recorded by resuming the vetoed chunk (the paper's protocol).
+    missed failures (passed, unguarded failed), correct passes. What the guarded run's outcomes come to, per
+    episode against the unguarded one: ``successes_lost`` (unguarded succeeded, guarded did not: what the false
+    aborts and anything else the guard changed cost) and ``failures_recovered`` (unguarded failed, guarded
+    succeeded: a ``replan`` whose re-sample the guard passed, or a ``pause_resume`` that resumed into a
+    success). ``pause_resume`` also scores the vetoes against the outcome it recorded by resuming the vetoed
+    chunk (the paper's protocol).
     """
     if [r.episode_seed for r in unguarded] != [r.episode_seed for r in guarded]:
         raise ValueError("unguarded and guarded episodes must pair up by episode seed, in the same order.")
@@ -230,6 +234,8 @@ def mode_metrics(
         "false_aborts": false_aborts,
         "missed_failures": int((passed & ~ok_a).sum()),
         "correct_passes": int((passed & ok_a).sum()),
+        "successes_lost": int((ok_a & ~ok_b).sum()),
+        "failures_recovered": int((~ok_a & ok_b).sum()),
         "prevention_rate": _rate(prevented, int((~ok_a).sum())),
         "false_abort_rate": _rate(false_aborts, int(ok_a.sum())),
         "outcomes_unguarded": _outcome_counts(unguarded),
@@ -443,6 +449,12 @@ class ClosedLoopReport:
                     f"false aborts {m['false_aborts_resumed']}; resumed outcome = unguarded outcome in "
                     f"{_pct(m['resumed_agrees_with_unguarded'])} of aborted episodes."
                 )
+            successes = m["outcomes_unguarded"].get("success", 0)
+            lines.append(
+                f"  Episode by episode against the unguarded run: {m['failures_recovered']} of its "
+                f"{m['episodes'] - successes} failures succeeded guarded, {m['successes_lost']} of its "
+                f"{successes} successes did not."
+            )
             if mode == "replan":
                 lines.append(f"  Re-sampled chunks judged: {m['replans']}.")
         lines += self._by_mode_markdown()

@@ -45,6 +45,27 @@ def test_metrics_pair_each_veto_with_the_unguarded_outcome():
         mode_metrics(unguarded, guarded[::-1], tau=0.5)
 
 
+def test_replan_metrics_count_the_failures_it_recovered_and_the_successes_it_lost():
+    """A veto answered by a re-sample: what the episode came to, not only whether it was vetoed."""
+    unguarded = [_episode(i, ok, None, None) for i, ok in enumerate([False, False, True, True, False])]
+    verdicts = ["abort", "abort", "abort", "pass", "pass"]
+    outcomes = [True, False, False, True, False]  # re-sampled: one failure recovered, one success lost
+    guarded = [_episode(i, ok, v, "replan") for i, (ok, v) in enumerate(zip(outcomes, verdicts, strict=True))]
+    m = mode_metrics(unguarded, guarded, tau=0.5)
+    assert (m["failures_prevented"], m["false_aborts"]) == (2, 1)  # the vetoes, as for hold
+    assert (m["failures_recovered"], m["successes_lost"]) == (1, 1)
+    assert m["success_rate_guarded"] == m["success_rate_unguarded"] == 0.4
+    report = ClosedLoopReport(
+        config={"n_episodes": 5, "seed": 0},
+        guard={"dir": "g", "tau": 0.5, "k_pre": 15, "horizon": 30, "fps": 25},
+        metrics={"replan": m},
+        episodes=[],
+        runs={},
+        seconds=1.0,
+    )
+    assert "1 of its 3 failures succeeded guarded, 1 of its 2 successes did not" in report.to_markdown()
+
+
 def test_the_vetoes_are_counted_by_the_perturbation_mode_of_each_episode():
     """Two weak-grip successes vetoed (false aborts) and a weak failure missed; a lateral failure prevented; a
     nominal success passed and one undecided: each lands in its mode's row with the first decisions' AUC within
