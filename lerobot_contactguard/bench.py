@@ -109,6 +109,11 @@ class BenchConfig:
     forecaster_gamma_scales: gamma scales of the kernel forecaster's rows (1 = the median heuristic).
         Default 0.25, 0.5, 1, 2, 4.
     forecaster_landmarks: landmarks of the kernel forecaster's rows. Default 1024.
+    forecaster_segments: for each S, rows of the linear forecaster reading the mean action of each of the
+        chunk's S parts, without and with the plan residual (``--forecaster.segments``). Default none.
+    forecaster_distilled: add the rows of students distilled from the future-fit probe over every fitting
+        window (``evaluation/distilled.py``): how much of the outcome the forecaster's inputs carry. Default
+        False.
     forecaster_world_model_episodes: for each n, a row of the linear forecaster fit with only the first n
         episodes of the unlabelled world-model split (episodes; each labelled episode's windows kept).
         Default none.
@@ -165,6 +170,8 @@ class BenchConfig:
     forecaster_runs: list[Path] = field(default_factory=list)
     forecaster_gamma_scales: list[float] = field(default_factory=lambda: [0.25, 0.5, 1.0, 2.0, 4.0])
     forecaster_landmarks: int = 1024
+    forecaster_segments: list[int] = field(default_factory=list)
+    forecaster_distilled: bool = False
     forecaster_world_model_episodes: list[int] = field(default_factory=list)
 
     def __post_init__(self) -> None:
@@ -217,6 +224,10 @@ class BenchConfig:
             )
         if any(g <= 0 for g in self.forecaster_gamma_scales):
             raise ValueError(f"`forecaster_gamma_scales` must be > 0, got {self.forecaster_gamma_scales}.")
+        if any(not isinstance(n, int) or n < 1 for n in self.forecaster_segments):
+            raise ValueError(
+                f"`forecaster_segments` must be integers >= 1 (parts of the chunk), got {self.forecaster_segments}."
+            )
         if any(not isinstance(n, int) or n < 0 for n in self.forecaster_world_model_episodes):
             raise ValueError(
                 "`forecaster_world_model_episodes` must be integers >= 0 (episodes), got "
@@ -617,6 +628,8 @@ def bench_forecaster(cfg: BenchConfig) -> list[dict]:
             cfg.forecaster_landmarks,
             CVConfig(),
             cfg.forecaster_world_model_episodes,
+            cfg.forecaster_segments,
+            cfg.forecaster_distilled,
         )
         for row in rows_of_run:
             attempts = row.pop("attempts")

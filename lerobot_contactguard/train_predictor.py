@@ -225,9 +225,8 @@ def run(cfg: TrainPredictorConfig) -> dict:
         )
     forecaster = None
     if trigger is not None:
-        world_model = with_forecaster(
-            world_model, t.horizon, cfg.forecaster.landmarks, cfg.forecaster.plan_residual
-        )
+        f = cfg.forecaster
+        world_model = with_forecaster(world_model, t.horizon, f.landmarks, f.plan_residual, f.segments)
         forecaster = fit_and_compare(world_model, cfg, trigger, caches, val_ids)
     summary = {
         **cfg.identity(),
@@ -262,15 +261,19 @@ def read_summary(output_dir: Path, needed_by: str) -> dict:
     return json.loads(path.read_text())
 
 
-def with_forecaster(world_model, horizon: int, landmarks: int = 0, plan_residual: bool = False):
+def with_forecaster(
+    world_model, horizon: int, landmarks: int = 0, plan_residual: bool = False, segments: int = 1
+):
     """A copy of ``world_model`` (every weight kept but those of a forecaster it has) that carries an unfitted
     forecaster of z_{t+horizon}: the kernel forecaster on ``landmarks`` windows, or the linear one (0); with
-    ``plan_residual``, reading the chunk's residual from the plan the scene predicts too."""
+    ``plan_residual``, reading the chunk's residual from the plan the scene predicts too; reading the mean
+    action of each of the chunk's ``segments`` parts."""
     config = dataclasses.replace(
         world_model.config,
         forecast_horizon=horizon,
         forecast_landmarks=landmarks,
         forecast_plan_residual=plan_residual,
+        forecast_segments=segments,
     )
     model = type(world_model)(config, dataset_stats=world_model.normalization_stats())
     state = {k: v for k, v in world_model.state_dict().items() if not k.startswith("forecaster.")}
@@ -323,6 +326,7 @@ def fit_and_compare(
         horizon,
         world_model.forecaster.n_landmarks,
         world_model.forecaster.plan_residual,
+        world_model.forecaster.segments,
     )
     fit_forecaster(check, cache, rows[~held], dataclasses.replace(f, alphas=[record["alpha"]]))
     record["held_out"] = {

@@ -38,7 +38,7 @@ class CrossFitter:
     """Cross-fitted z_hat_{t+K} of labelled attempts for a world model with a fitted forecaster.
 
     world_model: the world model whose forecaster is refit (its form, ``forecast_landmarks`` and
-        ``forecast_plan_residual``, is kept).
+        ``forecast_plan_residual`` and ``forecast_segments``, is kept).
     cache, rows: the merged latent cache and its anchored rows, the forecaster's fitting windows.
     shifts: dataset root -> the offset of its episode ids in ``cache`` (``EpisodeLatents.concat``'s).
     cfg: the fit's settings; its one ridge strength (``alphas``) is the one the forecaster was fit with.
@@ -92,6 +92,7 @@ class CrossFitter:
                 **summary["forecaster"],
                 "landmarks": world_model.forecaster.n_landmarks,
                 "plan_residual": world_model.forecaster.plan_residual,
+                "segments": world_model.forecaster.segments,
                 "alphas": [summary["forecaster_fit"]["alpha"]],
             }
         )
@@ -103,14 +104,20 @@ class CrossFitter:
         """(N, D) z_hat_{t+K} of ``attempts``: cross-fitted for those of a dataset the forecaster was fit on,
         the deployed forecast for the others. The datasets are read from the attempts' metadata."""
         out = attempts.predicted_latent(self.world_model)  # (N, D)
-        for root, rows, offset in dataset_parts(attempts):
-            if root.resolve() not in self.shift:
-                continue
-            episode = attempts.episode_index[rows] - offset + self.shift[root.resolve()]  # cache episode ids
-            for fold in np.unique(episode % self.folds):
-                mine = np.flatnonzero(episode % self.folds == fold) + rows.start
-                out[mine] = attempts.select(mine).predicted_latent(self._refit(int(fold)))
+        episode = self.cache_episodes(attempts)  # (N,)
+        for fold in np.unique(episode[episode >= 0] % self.folds):
+            mine = np.flatnonzero((episode >= 0) & (episode % self.folds == fold))
+            out[mine] = attempts.select(mine).predicted_latent(self._refit(int(fold)))
         return out
+
+    def cache_episodes(self, attempts: AttemptFeatures) -> np.ndarray:
+        """(N,) int64: each attempt's episode id in the merged cache, -1 for an attempt of a dataset the
+        forecaster was not fit on."""
+        episode = np.full(len(attempts), -1, dtype=np.int64)
+        for root, rows, offset in dataset_parts(attempts):
+            if root.resolve() in self.shift:
+                episode[rows] = attempts.episode_index[rows] - offset + self.shift[root.resolve()]
+        return episode
 
     def attempts_cross_fitted(self, attempts: AttemptFeatures) -> int:
         """How many of ``attempts`` come from a dataset the forecaster was fit on."""
@@ -120,9 +127,8 @@ class CrossFitter:
         """The world model with its forecaster refit without the windows of the episodes in ``fold``."""
         if fold not in self._refits:
             keep = (self.cache.episode[self.rows] % self.folds) != fold
-            model = with_forecaster(
-                self.world_model, self.horizon, self.cfg.landmarks, self.cfg.plan_residual
-            )
+            c = self.cfg
+            model = with_forecaster(self.world_model, self.horizon, c.landmarks, c.plan_residual, c.segments)
             fit_forecaster(model.forecaster, self.cache, self.rows[keep], self.cfg)
             self._refits[fold] = model
         return self._refits[fold]

@@ -18,10 +18,16 @@ forecasts; the ``*_future_fit_concat_z_t`` columns fit one probe on [z_t, z_{t+K
 forecast], the ``*_future_fit_mean_z_t`` ones average the logits of the probe on z_t and the future-fit probe
 on the forecast: two readouts of the current latent next to the forecast, which alone loses some of what z_t
 reads (docs/results.md, "What the plan's deviation decides, and a readout of z_t next to the forecast"). The
-first row is the probe on z_t itself, for reference. With ``world_model_episodes`` (n, ...) the linear
+``*_crossfit_fit`` columns fit the probe on the training attempts' cross-fitted forecasts, the kind of forecast
+it scores, and the ``*_stacked_fit`` ones on their real futures and cross-fitted forecasts together (each
+attempt twice, with its label). The first row is the probe on z_t itself, for reference. With ``segments`` (S, ...) the linear forecaster is
+also fit reading the mean action of each of the chunk's S parts (``--forecaster.segments``), without and
+with the plan residual. With ``world_model_episodes`` (n, ...) the linear
 forecaster is also fit on the windows of only the first n episodes of the unlabelled world-model split (and
 every labelled episode's, as the second stage fits it): how the guard's reading grows with the
-unlabelled episodes, judged as every other row.
+unlabelled episodes, judged as every other row. With ``distilled``, the last rows are students distilled from
+the future-fit probe over every fitting window (``evaluation/distilled.py``): how much of the outcome the
+forecaster's inputs [z_t, s, m] carry for a linear and for a boosted-tree reader.
 """
 
 from __future__ import annotations
@@ -29,9 +35,11 @@ from __future__ import annotations
 import dataclasses
 import logging
 from collections.abc import Callable
+from functools import partial
 from pathlib import Path
 
 import numpy as np
+import torch
 from sklearn.metrics import roc_auc_score
 from torch import Tensor
 
@@ -39,6 +47,7 @@ from lerobot_contactguard.attempts.extract import DatasetSource
 from lerobot_contactguard.attempts.labels import LabelConfig
 from lerobot_contactguard.evaluation.cross_fit import CrossFitter
 from lerobot_contactguard.evaluation.cross_validation import CVConfig, out_of_fold_scores, per_seed_auc
+from lerobot_contactguard.evaluation.distilled import STUDENTS, DistilledStudent
 from lerobot_contactguard.evaluation.held_out import pooled_episode_groups
 from lerobot_contactguard.evaluation.methods import RecordedRowsScorer, Scorer
 from lerobot_contactguard.features import AttemptFeatures, encode_labelled_attempts
@@ -47,11 +56,14 @@ from lerobot_contactguard.robots.trigger import TriggerConfig
 from lerobot_contactguard.sim.constants import LABELLED_SPLITS, SPLITS
 from lerobot_contactguard.train_predictor import read_summary, with_forecaster
 from lerobot_contactguard.world_model import load_world_model
-from lerobot_contactguard.world_model.forecaster import ForecasterConfig, fit_forecaster
+from lerobot_contactguard.world_model.forecaster import ForecasterConfig, chunk_summary, fit_forecaster
+from lerobot_contactguard.world_model.latent_training import WindowSampler
 
 logger = logging.getLogger(__name__)
 CONCAT, MEAN = "_future_fit_concat_z_t", "_future_fit_mean_z_t"
 """Suffixes of the columns of the two readouts of z_t beside the forecast."""
+CROSSFIT_FIT, STACKED_FIT = "_crossfit_fit", "_stacked_fit"
+"""Suffixes of the columns of the probe fit on the cross-fitted forecasts, and on them and the real futures."""
 WORLD_MODEL_SPLIT = SPLITS[0]
 """The unlabelled split whose episodes ``world_model_episodes`` counts."""
 
@@ -62,11 +74,15 @@ def study_forecasters(
     landmarks: int,
     cv: CVConfig,
     world_model_episodes: list[int] = (),
+    segments: list[int] = (),
+    distilled: bool = False,
 ) -> list[dict]:
     """Rows for the contactguard-demo output folder ``run``: z_t, the linear forecaster without and with the
     plan residual, the kernel one with ``landmarks`` landmarks at each of ``gamma_scales``, each fit as
-    ``run``'s second stage fit its own, then the linear one fit with only the first n world-model episodes for
-    each n of ``world_model_episodes`` (``world_model_episodes`` of a row: None = all)."""
+    ``run``'s second stage fit its own, then the linear one reading S chunk parts, without and with the plan
+    residual, for each S of ``segments``, and the linear one fit with only the first n world-model episodes
+    for each n of ``world_model_episodes`` (``world_model_episodes`` of a row: None = all); with
+    ``distilled``, a row per student of ``evaluation/distilled.py``."""
     stage2 = Path(run) / "train_predictor"
     needed_by = "the forecaster study (a contactguard-demo output folder)"
     summary = read_summary(stage2, needed_by)
@@ -93,24 +109,26 @@ def study_forecasters(
     results = [
         {**_scores("z_t", None, None, {}, current, splits, cv), **_scores_of(current, current, splits, cv)}
     ]
-    forms = [
-        (0, None, None, False),
-        (0, None, None, True),
-        *((landmarks, s, None, False) for s in gamma_scales),
+    forms = [  # (landmarks, gamma scale, world-model episodes, plan residual, segments)
+        (0, None, None, False, 1),
+        (0, None, None, True, 1),
+        *((landmarks, s, None, False, 1) for s in gamma_scales),
     ]
-    forms += [(0, None, n, False) for n in world_model_episodes]
+    forms += [(0, None, None, residual, n) for n in segments for residual in (False, True)]
+    forms += [(0, None, n, False, 1) for n in world_model_episodes]
     future_beside = _beside(current, future)  # (N, 2D) per split: what the readouts of z_t beside it fit on
-    for form, scale, n_world, residual in forms:
+    for form, scale, n_world, residual, parts in forms:
         cfg = ForecasterConfig(
             **{
                 **summary["forecaster"],
                 "landmarks": form,
                 "gamma_scale": scale or fit_cfg.gamma_scale,
                 "plan_residual": residual,
+                "segments": parts,
             }
         )
         rows = deployed.rows if n_world is None else _first_world_model_episodes(deployed, roots, n_world)
-        model = with_forecaster(world_model, horizon, form, residual)
+        model = with_forecaster(world_model, horizon, form, residual, parts)
         record = fit_forecaster(model.forecaster, deployed.cache, rows, cfg)
         seen = [a.predicted_latent(model) for a in splits]
         refit_cfg = dataclasses.replace(cfg, alphas=[record["alpha"]])
@@ -121,15 +139,52 @@ def study_forecasters(
             {
                 **_scores("kernel" if form else "linear", form, scale, record, seen, splits, cv),
                 "plan_residual": residual,
+                "segments": parts,
                 "world_model_episodes": n_world,
                 **_scores_of(seen, crossfit, splits, cv),
                 **_scores_of(future, crossfit, splits, cv, "_future_fit"),
                 **_scores_of(future_beside, crossfit_beside, splits, cv, CONCAT),
                 **_scores_of(future_beside, crossfit_beside, splits, cv, MEAN, _mean_logit),
+                **_scores_of(crossfit, crossfit, splits, cv, CROSSFIT_FIT),
+                **_scores_of(
+                    _beside(future, crossfit), _beside(crossfit, crossfit), splits, cv, STACKED_FIT, _stacked
+                ),
             }
         )
         logger.info("forecaster study %s: %s", run, results[-1])
+    if distilled:
+        results += _distilled_rows(deployed, splits, cv)
+        logger.info("forecaster study %s, distilled students: %s", run, results[-len(STUDENTS) :])
     return results
+
+
+def _distilled_rows(deployed: CrossFitter, splits: list[AttemptFeatures], cv: CVConfig) -> list[dict]:
+    """A row per student form: validation AUC (fit on the training attempts) and CV AUC over both splits, each
+    student fit on the fitting windows of ``deployed`` less the labelled episodes it does not fit on."""
+    now, chunks, futures, _ = WindowSampler(deployed.cache, 1, deployed.horizon).windows(deployed.rows)
+    inputs = torch.cat([now[:, -1], chunk_summary(chunks)], dim=-1).double().numpy()  # (M, D + 2A)
+    episodes = deployed.cache.episode[deployed.rows].numpy()  # (M,)
+    rows = []  # per split (N, 1 + D + 2A + D): [cache episode, z_t, s, m, real z_{t+K}]
+    for a in splits:
+        summary = chunk_summary(torch.as_tensor(a.actions)).numpy()  # (N, 2A)
+        episode = deployed.cache_episodes(a)[:, None]  # (N, 1)
+        rows.append(np.concatenate([episode, a.current_latent(), summary, a.future_latent()], axis=1))
+    labelled = np.concatenate([r[:, 0] for r in rows])
+    out = []
+    for student in STUDENTS:
+        make = partial(DistilledStudent, student, inputs, futures[:, -1].double().numpy(), episodes, labelled)
+        val_auc, aucs = _aucs(rows, rows, splits, cv, f"cv distilled {student}", make)
+        out.append(
+            {
+                "form": "distilled",
+                "student": student,
+                "val_auc": val_auc,
+                "cv_auc": float(aucs.mean()),
+                "cv_auc_std": float(aucs.std()),
+                "attempts": {"train": len(splits[0]), "val": len(splits[1])},
+            }
+        )
+    return out
 
 
 def _first_world_model_episodes(deployed: CrossFitter, roots: list[Path], n: int) -> Tensor:
@@ -202,6 +257,25 @@ class MeanLogitProbes:
         d = x.shape[1] // 2
         logit = (self.probes[0].decision_function(x[:, :d]) + self.probes[1].decision_function(x[:, d:])) / 2
         return 1.0 / (1.0 + np.exp(-logit))
+
+
+class StackedProbe:
+    """A probe at the paper's settings fit on both halves of [u, v] (N, 2D) stacked as 2N rows (each label
+    twice; a row whose u has NaN, a real future past its episode's end, is left out), scoring v."""
+
+    def fit(self, x: np.ndarray, y: np.ndarray) -> StackedProbe:
+        d = x.shape[1] // 2
+        rows, labels = np.concatenate([x[:, :d], x[:, d:]]), np.concatenate([y, y])  # (2N, D), (2N,)
+        keep = ~np.isnan(rows).any(axis=1)
+        self.probe = FailureProbe(ProbeConfig()).fit(rows[keep], labels[keep])
+        return self
+
+    def predict_proba(self, x: np.ndarray) -> np.ndarray:
+        return self.probe.predict_proba(x[:, x.shape[1] // 2 :])
+
+
+def _stacked() -> StackedProbe:
+    return StackedProbe()
 
 
 def _mean_logit() -> RecordedRowsScorer:

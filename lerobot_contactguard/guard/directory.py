@@ -331,5 +331,6 @@ def _world_model_summary(world_model: ContactGuardWMPolicy) -> dict[str, Any]:
         "forecast_horizon",
         "forecast_landmarks",
         "forecast_plan_residual",
+        "forecast_segments",
     )
     return {name: getattr(config, name) for name in names}

@@ -59,6 +59,9 @@ class ContactGuardWMConfig(PreTrainedConfig):
         forecast_plan_residual: that forecaster also reads how far the chunk's summary lies from the plan
             the scene predicts (``contactguard-train-predictor --forecaster.plan_residual``). Default False
             (what every model saved before 2026-12-22 has).
+        forecast_segments: S, the consecutive parts of the chunk whose mean actions that forecaster reads
+            (``contactguard-train-predictor --forecaster.segments``; 1: the whole chunk's mean, what every
+            model saved before 2026-12-23 has). Default 1.
         sigreg_weight: lambda, weight of SIGReg in the loss (unitless). Default 0.09.
         sigreg_directions: M, random unit directions per SIGReg call. Default 512.
         sigreg_knots: trapezoid knots over t in [0, sigreg_t_max]. Default 17.
@@ -97,6 +100,7 @@ class ContactGuardWMConfig(PreTrainedConfig):
     forecast_horizon: int = 0
     forecast_landmarks: int = 0
     forecast_plan_residual: bool = False
+    forecast_segments: int = 1
 
     sigreg_weight: float = 0.09
     sigreg_directions: int = 512
@@ -152,6 +156,11 @@ class ContactGuardWMConfig(PreTrainedConfig):
         if not isinstance(self.forecast_plan_residual, bool):
             raise ValueError(
                 f"`forecast_plan_residual` must be true or false, got {self.forecast_plan_residual!r}."
+            )
+        if not isinstance(self.forecast_segments, int) or self.forecast_segments < 1:
+            raise ValueError(
+                "`forecast_segments` must be an integer >= 1 (parts of the forecaster's chunk), got "
+                f"{self.forecast_segments!r}."
             )
         if self.sigreg_knots < 2:
             raise ValueError(f"`sigreg_knots` must be >= 2 (trapezoid rule), got {self.sigreg_knots}.")

@@ -6,8 +6,10 @@ z_t at any step k, docs/results.md "Where the rollout loses the outcome"). This 
 form on the same unlabelled latents (no grasp labels), on windows anchored where the guard reads the world
 model: k_pre frames before each gripper closure the trigger finds. Its input summarises the chunk by two
 per-dimension statistics: ``s`` = mean |a_{k+1} - a_k| (how far and how unevenly the plan moves each joint,
-sign discarded) and ``m`` = mean a_k (where it goes). A world model that carries one (``forecast_horizon`` =
-K > 0) gives the guard this forecast as its z_hat_{t+K}; its autoregressive rollout stays for the diagnostics.
+sign discarded) and ``m`` = mean a_k (where it goes); with ``segments`` S > 1, m is replaced by the mean
+action of each of the chunk's S consecutive parts, m_1 .. m_S (where it goes, and when). A world model that
+carries one (``forecast_horizon`` = K > 0) gives the guard this forecast as its z_hat_{t+K}; its autoregressive
+rollout stays for the diagnostics.
 
 A linear map of [z_t, s, m] cannot read a failure that comes from a plan missing to either side of where the
 scene says it should go (a grasp too far left or too far right, a closure too early or too late, fail alike),
@@ -56,31 +58,49 @@ MEDIAN_SAMPLE = 1000
 """Windows (a fixed-seed subset) whose pairwise distances give the kernel's median heuristic."""
 
 
-def chunk_summary(actions: Tensor) -> Tensor:
-    """actions (B, K, A) normalised -> (B, 2A): [mean_k |a_{k+1} - a_k|, mean_k a_k] per action dimension."""
-    if actions.ndim != 3 or actions.shape[1] < 2:
-        raise ValueError(f"chunk_summary expects actions (B, K, A) with K >= 2, got {tuple(actions.shape)}.")
+def chunk_summary(actions: Tensor, segments: int = 1) -> Tensor:
+    """actions (B, K, A) normalised -> (B, (1 + S) A): [mean_k |a_{k+1} - a_k|, then the mean action of each
+    of the S consecutive parts of the chunk, as even as K allows] per action dimension; S = 1: [s, m]."""
+    if actions.ndim != 3 or actions.shape[1] < max(2, segments):
+        raise ValueError(
+            f"chunk_summary expects actions (B, K, A) with K >= 2 and K >= segments={segments}, got "
+            f"{tuple(actions.shape)}."
+        )
     steps = (actions[:, 1:] - actions[:, :-1]).abs().mean(1)  # (B, A)
-    return torch.cat([steps, actions.mean(1)], dim=-1)  # (B, 2A)
+    means = [part.mean(1) for part in torch.tensor_split(actions, segments, dim=1)]  # S x (B, A)
+    return torch.cat([steps, *means], dim=-1)  # (B, (1 + S) A)
 
 
 class LatentForecaster(nn.Module):
     """z_t (B, D) and a K-step chunk (B, K, A) -> z_hat_{t+K} (B, D); weights set by ``fit_forecaster``.
 
     ``landmarks`` R > 0 makes it the kernel forecaster on R landmark windows, 0 the linear one;
-    ``plan_residual`` adds the summary's residual from the plan the scene predicts (2A more inputs).
+    ``plan_residual`` adds the summary's residual from the plan the scene predicts (as many inputs again);
+    ``segments`` S > 1 summarises where the chunk goes by the mean action of each of its S parts.
     Everything is a buffer (saved in the world model's model.safetensors, never trained by gradient);
     ``fitted`` is False until ``fit_forecaster`` ran, and an unfitted forecaster refuses to forecast.
     """
 
     def __init__(
-        self, latent_dim: int, action_dim: int, horizon: int, landmarks: int = 0, plan_residual: bool = False
+        self,
+        latent_dim: int,
+        action_dim: int,
+        horizon: int,
+        landmarks: int = 0,
+        plan_residual: bool = False,
+        segments: int = 1,
     ):
         super().__init__()
-        n_summary = (4 if plan_residual else 2) * action_dim  # [s, m] and, with the residual, r
+        if not isinstance(segments, int) or not 1 <= segments <= horizon:
+            raise ValueError(
+                f"the forecaster's segments must be an integer in 1..{horizon} (parts of its {horizon}-step "
+                f"chunk), got {segments!r}."
+            )
+        n_plan = (1 + segments) * action_dim  # [s, m_1 .. m_S]
+        n_summary = 2 * n_plan if plan_residual else n_plan  # and, with the residual, r
         n_in = latent_dim + n_summary
         self.latent_dim, self.horizon, self.n_landmarks = latent_dim, horizon, landmarks
-        self.plan_residual = plan_residual
+        self.plan_residual, self.segments = plan_residual, segments
         if landmarks:
             self.register_buffer("feature_mean", torch.zeros(n_in))  # standardisation of the scaled input
             self.register_buffer("feature_std", torch.ones(n_in))
@@ -90,8 +110,8 @@ class LatentForecaster(nn.Module):
         else:
             self.register_buffer("weight", torch.zeros(latent_dim, n_in))
         if plan_residual:  # P: the scaled summary the scene predicts, plan_weight z_t + plan_bias
-            self.register_buffer("plan_weight", torch.zeros(2 * action_dim, latent_dim))
-            self.register_buffer("plan_bias", torch.zeros(2 * action_dim))
+            self.register_buffer("plan_weight", torch.zeros(n_plan, latent_dim))
+            self.register_buffer("plan_bias", torch.zeros(n_plan))
         self.register_buffer("bias", torch.zeros(latent_dim))
         self.register_buffer("feature_scale", torch.ones(n_in))
         self.register_buffer("summary_low", torch.zeros(n_summary))  # scaled, set by the fit
@@ -99,35 +119,35 @@ class LatentForecaster(nn.Module):
         self.register_buffer("fitted", torch.tensor(False))
 
     def features(self, z: Tensor, actions: Tensor) -> Tensor:
-        """(B, D + 2A) scaled inputs: [z_t, s(chunk), m(chunk)] / feature_scale, the summary clamped to its
-        fitted range; (B, D + 4A) with the plan residual r (scaled, clamped) after them."""
-        summary = self._scaled_summary(actions)  # (B, 2A)
+        """(B, D + P) scaled inputs: [z_t, chunk summary (P = (1 + S) A)] / feature_scale, the summary clamped
+        to its fitted range; (B, D + 2P) with the plan residual r (scaled, clamped) after them."""
+        summary = self._scaled_summary(actions)  # (B, P)
         if self.plan_residual:
-            expected = z @ self.plan_weight.T + self.plan_bias  # (B, 2A)
+            expected = z @ self.plan_weight.T + self.plan_bias  # (B, P)
             residual = (summary - expected).abs() / self.feature_scale[self.latent_dim + summary.shape[1] :]
-            summary = torch.cat([summary, residual], dim=-1)  # (B, 4A)
+            summary = torch.cat([summary, residual], dim=-1)  # (B, 2P)
         return torch.cat([z, summary.clamp(self.summary_low, self.summary_high)], dim=-1)
 
     def outside_range(self, actions: Tensor) -> Tensor:
-        """(B,) int64: how many of each chunk's 2A summary values lie beyond their fitted range by more than
+        """(B,) int64: how many of each chunk's P summary values lie beyond their fitted range by more than
         ``OUTSIDE_MARGIN`` of its width. A value that was constant over the fitting windows (an idle arm's) is
         not counted: ridge gives it no weight, so clamping it changes nothing."""
-        summary = self._scaled_summary(actions)  # (B, 2A)
+        summary = self._scaled_summary(actions)  # (B, P)
         n = summary.shape[1]
-        low, high = self.summary_low[:n], self.summary_high[:n]  # (2A,)
+        low, high = self.summary_low[:n], self.summary_high[:n]  # (P,)
         width = high - low
         margin = OUTSIDE_MARGIN * width
-        beyond = (summary < low - margin) | (summary > high + margin)  # (B, 2A)
+        beyond = (summary < low - margin) | (summary > high + margin)  # (B, P)
         return (beyond & (width > 0)).sum(-1)
 
     def _scaled_summary(self, actions: Tensor) -> Tensor:
-        """actions (B, K, A) -> (B, 2A) chunk summary / its block scales; names a chunk of another length."""
+        """actions (B, K, A) -> (B, P) chunk summary / its block scales; names a chunk of another length."""
         if actions.shape[1] != self.horizon:
             raise ValueError(
                 f"the forecaster predicts z_{{t+{self.horizon}}} from a {self.horizon}-step chunk; got a "
                 f"chunk of {actions.shape[1]} steps (actions {tuple(actions.shape)})."
             )
-        summary = chunk_summary(actions)  # (B, 2A)
+        summary = chunk_summary(actions, self.segments)  # (B, P)
         return summary / self.feature_scale[self.latent_dim : self.latent_dim + summary.shape[1]]
 
     def forward(self, z: Tensor, actions: Tensor) -> Tensor:
@@ -137,10 +157,10 @@ class LatentForecaster(nn.Module):
                 "this world model's forecaster was never fit (forecast_horizon > 0 but no weights): run "
                 "contactguard-train-predictor with --forecaster.fit=true on it."
             )
-        x = self.features(z, actions)  # (B, D + 2A)
+        x = self.features(z, actions)  # (B, D + P)
         if not self.n_landmarks:
             return x @ self.weight.T + self.bias  # (B, D)
-        u = (x - self.feature_mean) / self.feature_std  # (B, D + 2A)
+        u = (x - self.feature_mean) / self.feature_std  # (B, D + P)
         kernel = torch.exp(-self.gamma * torch.cdist(u, self.landmarks).square())  # (B, R)
         return kernel @ self.coef + self.bias  # (B, D)
 
@@ -156,6 +176,8 @@ class ForecasterConfig:
             windows; fewer when there are fewer windows), or 0 for the linear forecaster. Default 0: the
             kernel forecaster reproduces the futures of the episodes it was fit on far better than those of
             new ones, and its guard read the test split worse (docs/results.md, "Tried on 2026-12-19").
+        segments: S, the consecutive parts of the chunk whose mean actions summarise where it goes (the
+            summary is [s, m_1 .. m_S], (1 + S) A values); 1: the whole chunk's mean m. Default 1.
         plan_residual: add r = |[s, m] - P z_t| to the input, each chunk summary value's distance from the one
             a ridge map P of the scene (z_t) predicts (its strength one of ``PLAN_ALPHAS``, chosen by held-out
             error on the same grouped folds). Default False.
@@ -172,6 +194,7 @@ class ForecasterConfig:
 
     fit: bool = False
     landmarks: int = 0
+    segments: int = 1
     plan_residual: bool = False
     gamma_scale: float = 1.0
     k_pre: int = 15
@@ -182,6 +205,10 @@ class ForecasterConfig:
     folds: int = 5
 
     def __post_init__(self) -> None:
+        if not isinstance(self.segments, int) or self.segments < 1:
+            raise ValueError(
+                f"forecaster.segments must be an integer >= 1 (parts of the chunk), got {self.segments!r}."
+            )
         for name in ("k_pre", "jitter", "landmarks"):
             value = getattr(self, name)
             if not isinstance(value, int) or value < 0:
@@ -229,7 +256,7 @@ def fit_forecaster(
     held-out-fold MSE of z_hat_{t+K}), ``persistence_mse`` (z_t for z_{t+K}, the same folds' windows) and
     ``plan`` (None, or the plan map's chosen ``alpha`` and the held-out-fold ``r2`` of the summary it
     predicts from z_t). The plan map and the block scales are fit on every window before the folds choose the
-    ridge strength (a D -> 2A map on thousands of windows); a refit without some episodes
+    ridge strength (a D -> P map on thousands of windows); a refit without some episodes
     (``evaluation/cross_fit.py``) refits them too.
     """
     horizon = forecaster.horizon
@@ -243,7 +270,8 @@ def fit_forecaster(
     now, chunks, targets, _ = WindowSampler(cache, 1, horizon).windows(
         rows
     )  # (M, 1, D), (M, K, A), (M, K, D)
-    raw = torch.cat([now[:, -1], chunk_summary(chunks)], dim=-1).double().numpy()  # (M, D + 2A)
+    summary = chunk_summary(chunks, forecaster.segments)  # (M, P)
+    raw = torch.cat([now[:, -1], summary], dim=-1).double().numpy()  # (M, D + P)
     target = targets[:, -1].double().numpy()  # (M, D): z_{t+K}, inside the episode for anchored rows
     latent_dim, action_dim = cache.latents.shape[1], cache.actions.shape[1]
     scale = _block_scale(raw, latent_dim, action_dim)
@@ -252,9 +280,9 @@ def fit_forecaster(
     plan = None
     if forecaster.plan_residual:
         plan_map, plan = _fit_plan_map(x[:, :latent_dim], x[:, latent_dim:], folds)
-        residual = np.abs(x[:, latent_dim:] - plan_map.predict(x[:, :latent_dim]))  # (M, 2A)
+        residual = np.abs(x[:, latent_dim:] - plan_map.predict(x[:, :latent_dim]))  # (M, P)
         residual_scale = _block_scale(residual, 0, action_dim)
-        x = np.concatenate([x, residual / residual_scale], axis=1)  # (M, D + 4A)
+        x = np.concatenate([x, residual / residual_scale], axis=1)  # (M, D + 2P)
         scale = np.concatenate([scale, residual_scale])
         forecaster.plan_weight.copy_(torch.from_numpy(plan_map.coef_))
         forecaster.plan_bias.copy_(torch.from_numpy(np.asarray(plan_map.intercept_)))
@@ -304,7 +332,7 @@ def _held_out_mse(alpha: float, folds: list, inputs: list, target: np.ndarray) -
 
 
 def _fit_plan_map(z: np.ndarray, summary: np.ndarray, folds: list) -> tuple[Ridge, dict]:
-    """P: the ridge map z (M, D) -> summary (M, 2A) at the strength of ``PLAN_ALPHAS`` with the lowest
+    """P: the ridge map z (M, D) -> summary (M, (1 + S) A) at the strength of ``PLAN_ALPHAS`` with the lowest
     held-out MSE over ``folds``, refit on every window; and its record (``alpha``, held-out ``r2``)."""
     inputs = [(z[tr], z[te]) for tr, te in folds]
     mse = {alpha: _held_out_mse(alpha, folds, inputs, summary) for alpha in PLAN_ALPHAS}

@@ -52,6 +52,7 @@ _LATER_FIELDS = {
     "forecast_horizon": 0,
     "forecast_landmarks": 0,
     "forecast_plan_residual": False,
+    "forecast_segments": 1,
 }
 _NORM_EPS = 1e-8  # lerobot's NormalizerProcessorStep epsilon: (x - mean) / (std + eps)
 
@@ -119,6 +120,7 @@ class ContactGuardWMPolicy(PreTrainedPolicy):
                 config.forecast_horizon,
                 config.forecast_landmarks,
                 config.forecast_plan_residual,
+                config.forecast_segments,
             )
             if config.forecast_horizon
             else None

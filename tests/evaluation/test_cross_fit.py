@@ -321,16 +321,23 @@ def test_the_linear_forecaster_is_judged_on_fewer_unlabelled_episodes(demo_folde
         tmp_path,
         "--forecaster_gamma_scales=[]",
         "--forecaster_world_model_episodes=[0,2]",
+        "--forecaster_segments=[3]",
+        "--forecaster_distilled=true",
     )
     assert [(r["form"], r.get("world_model_episodes")) for r in rows] == [
         ("z_t", None),
-        ("linear", None),
-        ("linear", None),
+        *[("linear", None)] * 4,
         ("linear", 0),
         ("linear", 2),
+        ("distilled", None),
+        ("distilled", None),
     ]
-    assert [r.get("plan_residual") for r in rows] == [None, False, True, False, False]
-    every, _, none, both = rows[1:]
+    assert [r.get("plan_residual") for r in rows[:7]] == [None, False, True, False, True, False, False]
+    assert [r.get("segments") for r in rows[:7]] == [None, 1, 1, 3, 3, 1, 1]
+    assert [r.get("student") for r in rows[7:]] == ["linear", "boosted"]
+    assert all(0 <= r[k] <= 1 for r in rows[7:] for k in ("val_auc", "cv_auc"))
+    every, _, parts, parts_residual, none, both = rows[1:7]
+    assert parts["cv_mse_at_k"] != every["cv_mse_at_k"] != parts_residual["cv_mse_at_k"]  # other inputs
     scores = ["cv_mse_at_k", "val_auc_crossfit_future_fit", "cv_auc_crossfit_future_fit"]
     assert [both[k] for k in scores] == [every[k] for k in scores]  # both episodes of the split: all windows
     assert none["cv_mse_at_k"] != every["cv_mse_at_k"]  # fit without the world-model split's windows

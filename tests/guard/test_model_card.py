@@ -73,6 +73,10 @@ def test_a_guard_that_reads_a_forecaster_says_so(tmp_path):
     )
     assert "mean action, and how far those lie from the plan the current latent predicts)" in text
     assert "linear (with the plan residual, `--forecaster.plan_residual=true`) forecaster of z_{t+30}" in text
+    assert "over each of" not in text and "--forecaster.segments" not in text
+    text = _card_of_fitted(with_forecaster(tiny_world_model(), horizon=30, segments=3), tmp_path / "s")
+    assert "step sizes and mean action over each of 3 parts of it)" in text
+    assert "linear (reading the chunk's mean action in 3 parts, `--forecaster.segments=3`) forecaster" in text
 
 
 def test_a_probe_fit_on_the_real_futures_is_described_so(tmp_path):

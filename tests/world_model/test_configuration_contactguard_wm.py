@@ -47,6 +47,11 @@ def test_delta_indices_give_context_then_targets():
             -1,
             "`forecast_landmarks` must be an integer >= 0 (0: the linear forecaster), got -1",
         ),
+        (
+            "forecast_segments",
+            0,
+            "`forecast_segments` must be an integer >= 1 (parts of the forecaster's chunk), got 0",
+        ),
     ],
 )
 def test_bad_values_are_rejected_by_name(field, value, message):

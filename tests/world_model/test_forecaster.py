@@ -27,6 +27,59 @@ def test_chunk_summary_is_the_mean_step_magnitude_and_the_mean_action():
         chunk_summary(actions[:, :1])
 
 
+def test_chunk_summary_with_segments_gives_the_mean_action_of_each_part():
+    actions = torch.arange(5.0).reshape(1, 5, 1)  # (1, K=5, A=1): 0, 1, 2, 3, 4
+    # steps all 1; parts [0, 1, 2] and [3, 4] (torch.tensor_split's, the first the longer) -> 1.0, 3.5
+    assert torch.equal(chunk_summary(actions, segments=2), torch.tensor([[1.0, 1.0, 3.5]]))
+    assert torch.equal(chunk_summary(actions, segments=1), chunk_summary(actions))
+    with pytest.raises(ValueError, match=r"K >= segments=6, got \(1, 5, 1\)"):
+        chunk_summary(actions, segments=6)
+
+
+def _order_episodes(n: int, seed: int = 0) -> tuple[EpisodeLatents, dict[int, list[int]]]:
+    """Episodes whose chunk visits +v then -v on action 0 (or -v then +v), switching half-way through the
+    chunk, where v is random: the whole chunk's mean and step size are the same for both orders, but the
+    latent K frames after the anchor follows where the plan ends."""
+
+    def draw(ep: int, g: torch.Generator) -> tuple[torch.Tensor, torch.Tensor]:
+        value = (0.5 + torch.rand(1, generator=g).item()) * (1 if ep % 2 else -1)
+        a = torch.randn(T, A, generator=g) * 0.01  # (T, A)
+        anchor = CLOSURE - 2
+        a[anchor : anchor + K // 2, 0] += value
+        a[anchor + K // 2 : anchor + K, 0] -= value
+        z = torch.randn(T, D, generator=g) * 0.1
+        z[anchor + K :, 0] -= 3.0 * value  # the state the plan ends in
+        return z, a
+
+    return _episodes(n, seed, draw)
+
+
+def test_two_segments_read_where_the_chunk_ends_which_its_mean_does_not():
+    cache, closures = _order_episodes(60)
+    cfg = ForecasterConfig(fit=True, k_pre=2, jitter=0, folds=3)
+    rows = anchor_rows(cache.episode, closures, cfg.k_pre, cfg.jitter, 1, K)
+    parts, whole = LatentForecaster(D, A, K, segments=2), LatentForecaster(D, A, K)
+    fit_forecaster(parts, cache, rows, ForecasterConfig(fit=True, k_pre=2, jitter=0, folds=3, segments=2))
+    fit_forecaster(whole, cache, rows, cfg)
+    assert parts.weight.shape == (D, D + 3 * A) and parts.summary_high.shape == (3 * A,)
+
+    new, new_closures = _order_episodes(20, seed=1)
+    test_rows = anchor_rows(new.episode, new_closures, cfg.k_pre, cfg.jitter, 1, K)
+    chunks = new.actions[test_rows[:, None] + torch.arange(K)]  # (M, K, A)
+    end = new.latents[test_rows + K, 0]  # (M,)
+
+    def error(f: LatentForecaster) -> float:  # MSE of the end-state dimension
+        return float(((f(new.latents[test_rows], chunks)[:, 0] - end) ** 2).mean())
+
+    spread = float(((end - end.mean()) ** 2).mean())
+    assert error(whole) > 0.7 * spread  # the mean of +v then -v is 0 either way
+    assert error(parts) < 0.1 * spread
+    with pytest.raises(
+        ValueError, match=r"segments must be an integer in 1..6 \(parts of its 6-step chunk\), got 7"
+    ):
+        LatentForecaster(D, A, K, segments=7)
+
+
 def test_anchor_rows_keep_windows_inside_their_episode():
     episode = torch.tensor([0] * 10 + [5] * 12)  # two episodes, ids 0 and 5
     closures = {0: [6], 5: [4, 11], 9: [3]}  # episode 9 is not in this cache
@@ -259,6 +312,7 @@ def test_too_few_episodes_for_the_folds_is_a_clear_error():
         ({"landmarks": -1}, r"forecaster.landmarks must be an integer >= 0 \(windows; 0: the linear"),
         ({"gamma_scale": 0.0}, "forecaster.gamma_scale must be > 0, got 0.0"),
         ({"plan_residual": "yes"}, "forecaster.plan_residual must be true or false, got 'yes'"),
+        ({"segments": 0}, r"forecaster.segments must be an integer >= 1 \(parts of the chunk\), got 0"),
     ],
 )
 def test_config_names_the_bad_value(overrides, message):

@@ -452,3 +452,34 @@ def test_a_forecaster_with_the_plan_residual_saves_and_reloads_strictly(tmp_path
     assert (
         not old.forecaster.plan_residual and old.fingerprint() == plain.fingerprint() != model.fingerprint()
     )
+
+
+def test_a_forecaster_reading_chunk_segments_saves_and_reloads_strictly(tmp_path):
+    """config.json's forecast_segments rebuilds the forecaster's input size; a config.json without the field
+    loads the whole-chunk forecaster that every model saved before it has."""
+    import json
+
+    from helpers.tiny_guard import tiny_world_model
+
+    from lerobot_contactguard.train_predictor import with_forecaster
+    from lerobot_contactguard.world_model import load_world_model, save_world_model
+
+    model = with_forecaster(tiny_world_model(), horizon=6, segments=3)
+    a, d = model.action_dim, model.config.latent_dim
+    assert model.forecaster.weight.shape == (d, d + 4 * a)  # [z_t, s, m_1, m_2, m_3]
+    for name in ("weight", "bias", "feature_scale", "summary_high"):
+        getattr(model.forecaster, name).uniform_(0.5, 1.0)
+    model.forecaster.fitted.fill_(True)
+    save_world_model(model, tmp_path / "parts")
+    assert json.loads((tmp_path / "parts" / "config.json").read_text())["forecast_segments"] == 3
+    loaded = load_world_model(tmp_path / "parts")
+    assert loaded.forecaster.segments == 3 and loaded.fingerprint() == model.fingerprint()
+    z, actions = torch.randn(2, d), torch.randn(2, 6, a)
+    assert torch.equal(loaded.forecaster(z, actions), model.forecaster(z, actions))
+    plain = with_forecaster(tiny_world_model(), horizon=6)
+    save_world_model(plain, tmp_path / "plain")
+    config = json.loads((tmp_path / "plain" / "config.json").read_text())
+    assert config.pop("forecast_segments") == 1
+    (tmp_path / "plain" / "config.json").write_text(json.dumps(config))
+    old = load_world_model(tmp_path / "plain")
+    assert old.forecaster.segments == 1 and old.fingerprint() == plain.fingerprint() != model.fingerprint()
