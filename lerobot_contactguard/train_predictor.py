@@ -38,7 +38,6 @@ from lerobot_contactguard.robots.trigger import GripperTrigger, TriggerConfig
 from lerobot_contactguard.world_model import load_world_model, save_world_model
 from lerobot_contactguard.world_model.forecaster import (
     ForecasterConfig,
-    LatentForecaster,
     anchor_rows,
     anchored_errors,
     fit_forecaster,
@@ -320,14 +319,7 @@ def fit_and_compare(
     held = torch.isin(cache.episode[rows], val_ids)
     logger.info("forecaster: %d anchored windows (%d in held-out episodes)", len(rows), int(held.sum()))
     record = fit_forecaster(world_model.forecaster, cache, rows, f)
-    check = LatentForecaster(
-        int(world_model.config.latent_dim),
-        world_model.action_dim,
-        horizon,
-        world_model.forecaster.n_landmarks,
-        world_model.forecaster.plan_residual,
-        world_model.forecaster.segments,
-    )
+    check = world_model.forecaster.unfitted_copy()
     fit_forecaster(check, cache, rows[~held], dataclasses.replace(f, alphas=[record["alpha"]]))
     record["held_out"] = {
         "windows": int(held.sum()),

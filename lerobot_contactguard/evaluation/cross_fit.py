@@ -121,7 +121,7 @@ class CrossFitter:
 
     def attempts_cross_fitted(self, attempts: AttemptFeatures) -> int:
         """How many of ``attempts`` come from a dataset the forecaster was fit on."""
-        return sum(r.stop - r.start for root, r, _ in dataset_parts(attempts) if root.resolve() in self.shift)
+        return int((self.cache_episodes(attempts) >= 0).sum())
 
     def _refit(self, fold: int):
         """The world model with its forecaster refit without the windows of the episodes in ``fold``."""

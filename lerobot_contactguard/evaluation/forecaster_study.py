@@ -56,8 +56,12 @@ from lerobot_contactguard.robots.trigger import TriggerConfig
 from lerobot_contactguard.sim.constants import LABELLED_SPLITS, SPLITS
 from lerobot_contactguard.train_predictor import read_summary, with_forecaster
 from lerobot_contactguard.world_model import load_world_model
-from lerobot_contactguard.world_model.forecaster import ForecasterConfig, chunk_summary, fit_forecaster
-from lerobot_contactguard.world_model.latent_training import WindowSampler
+from lerobot_contactguard.world_model.forecaster import (
+    ForecasterConfig,
+    chunk_summary,
+    fit_forecaster,
+    window_inputs,
+)
 
 logger = logging.getLogger(__name__)
 CONCAT, MEAN = "_future_fit_concat_z_t", "_future_fit_mean_z_t"
@@ -147,7 +151,12 @@ def study_forecasters(
                 **_scores_of(future_beside, crossfit_beside, splits, cv, MEAN, _mean_logit),
                 **_scores_of(crossfit, crossfit, splits, cv, CROSSFIT_FIT),
                 **_scores_of(
-                    _beside(future, crossfit), _beside(crossfit, crossfit), splits, cv, STACKED_FIT, _stacked
+                    _beside(future, crossfit),
+                    _beside(crossfit, crossfit),
+                    splits,
+                    cv,
+                    STACKED_FIT,
+                    StackedProbe,
                 ),
             }
         )
@@ -161,8 +170,7 @@ def study_forecasters(
 def _distilled_rows(deployed: CrossFitter, splits: list[AttemptFeatures], cv: CVConfig) -> list[dict]:
     """A row per student form: validation AUC (fit on the training attempts) and CV AUC over both splits, each
     student fit on the fitting windows of ``deployed`` less the labelled episodes it does not fit on."""
-    now, chunks, futures, _ = WindowSampler(deployed.cache, 1, deployed.horizon).windows(deployed.rows)
-    inputs = torch.cat([now[:, -1], chunk_summary(chunks)], dim=-1).double().numpy()  # (M, D + 2A)
+    inputs, futures = window_inputs(deployed.cache, deployed.rows, deployed.horizon)  # (M, D + 2A), (M, D)
     episodes = deployed.cache.episode[deployed.rows].numpy()  # (M,)
     rows = []  # per split (N, 1 + D + 2A + D): [cache episode, z_t, s, m, real z_{t+K}]
     for a in splits:
@@ -172,7 +180,7 @@ def _distilled_rows(deployed: CrossFitter, splits: list[AttemptFeatures], cv: CV
     labelled = np.concatenate([r[:, 0] for r in rows])
     out = []
     for student in STUDENTS:
-        make = partial(DistilledStudent, student, inputs, futures[:, -1].double().numpy(), episodes, labelled)
+        make = partial(DistilledStudent, student, inputs, futures, episodes, labelled)
         val_auc, aucs = _aucs(rows, rows, splits, cv, f"cv distilled {student}", make)
         out.append(
             {
@@ -272,10 +280,6 @@ class StackedProbe:
 
     def predict_proba(self, x: np.ndarray) -> np.ndarray:
         return self.probe.predict_proba(x[:, x.shape[1] // 2 :])
-
-
-def _stacked() -> StackedProbe:
-    return StackedProbe()
 
 
 def _mean_logit() -> RecordedRowsScorer:

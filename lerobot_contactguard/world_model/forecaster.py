@@ -99,7 +99,12 @@ class LatentForecaster(nn.Module):
         n_plan = (1 + segments) * action_dim  # [s, m_1 .. m_S]
         n_summary = 2 * n_plan if plan_residual else n_plan  # and, with the residual, r
         n_in = latent_dim + n_summary
-        self.latent_dim, self.horizon, self.n_landmarks = latent_dim, horizon, landmarks
+        self.latent_dim, self.action_dim, self.horizon, self.n_landmarks = (
+            latent_dim,
+            action_dim,
+            horizon,
+            landmarks,
+        )
         self.plan_residual, self.segments = plan_residual, segments
         if landmarks:
             self.register_buffer("feature_mean", torch.zeros(n_in))  # standardisation of the scaled input
@@ -117,6 +122,17 @@ class LatentForecaster(nn.Module):
         self.register_buffer("summary_low", torch.zeros(n_summary))  # scaled, set by the fit
         self.register_buffer("summary_high", torch.zeros(n_summary))
         self.register_buffer("fitted", torch.tensor(False))
+
+    def unfitted_copy(self) -> LatentForecaster:
+        """A new, unfitted forecaster of the same form (sizes, landmarks, plan residual, segments)."""
+        return LatentForecaster(
+            self.latent_dim,
+            self.action_dim,
+            self.horizon,
+            self.n_landmarks,
+            self.plan_residual,
+            self.segments,
+        )
 
     def features(self, z: Tensor, actions: Tensor) -> Tensor:
         """(B, D + P) scaled inputs: [z_t, chunk summary (P = (1 + S) A)] / feature_scale, the summary clamped
@@ -267,12 +283,7 @@ def fit_forecaster(
             f"fitting the forecaster needs windows from at least forecaster.folds={cfg.folds} episodes; "
             f"{len(rows)} anchored windows come from {n_episodes} (too few gripper closures found?)."
         )
-    now, chunks, targets, _ = WindowSampler(cache, 1, horizon).windows(
-        rows
-    )  # (M, 1, D), (M, K, A), (M, K, D)
-    summary = chunk_summary(chunks, forecaster.segments)  # (M, P)
-    raw = torch.cat([now[:, -1], summary], dim=-1).double().numpy()  # (M, D + P)
-    target = targets[:, -1].double().numpy()  # (M, D): z_{t+K}, inside the episode for anchored rows
+    raw, target = window_inputs(cache, rows, horizon, forecaster.segments)  # (M, D + P), (M, D)
     latent_dim, action_dim = cache.latents.shape[1], cache.actions.shape[1]
     scale = _block_scale(raw, latent_dim, action_dim)
     x = raw / scale
@@ -319,6 +330,18 @@ def fit_forecaster(
         "cv_mse": cv_mse,
         "persistence_mse": persistence,
     }
+
+
+def window_inputs(
+    cache: EpisodeLatents, rows: Tensor, horizon: int, segments: int = 1
+) -> tuple[np.ndarray, np.ndarray]:
+    """The unscaled forecaster inputs [z_t, chunk summary] (M, D + P) of the windows anchored at ``rows`` of
+    ``cache`` and their real z_{t+K} (M, D), float64; z_{t+K} lies inside the episode for anchored rows."""
+    now, chunks, targets, _ = WindowSampler(cache, 1, horizon).windows(
+        rows
+    )  # (M, 1, D), (M, K, A), (M, K, D)
+    raw = torch.cat([now[:, -1], chunk_summary(chunks, segments)], dim=-1)  # (M, D + P)
+    return raw.double().numpy(), targets[:, -1].double().numpy()
 
 
 def _held_out_mse(alpha: float, folds: list, inputs: list, target: np.ndarray) -> float:
