@@ -194,7 +194,12 @@ def run(cfg: TrainPredictorConfig) -> dict:
         )
     # the forecaster's trigger, built now so that one that does not fit these actions fails before the training
     trigger = cfg.trigger.build(world_model.config.action_feature_names or []) if cfg.forecaster.fit else None
-    source_fingerprint = world_model.fingerprint()
+    source_fingerprint, first_stride = world_model.fingerprint(), world_model.config.frame_stride
+    if first_stride != 1:
+        logger.info(
+            "the first stage's predictor stepped %d frames; this stage trains it at one", first_stride
+        )
+        world_model.config.frame_stride = 1  # what the predictor is judged and trained as from here on
     caches = [
         cached_latents(world_model, root, out / LATENTS_DIR / f"{i}_{root.name}.safetensors", cfg)
         for i, root in enumerate(cfg.datasets)
@@ -230,6 +235,7 @@ def run(cfg: TrainPredictorConfig) -> dict:
     summary = {
         **cfg.identity(),
         "source_fingerprint": source_fingerprint,
+        "first_stage_frame_stride": first_stride,
         "fingerprint": world_model.fingerprint(),
         "frames": len(cache),
         "episodes": len(cache.episode_ids()),

@@ -92,6 +92,30 @@ def test_the_stage_lowers_the_held_out_open_loop_error(source, tmp_path):
     assert "| k | rollout before |" in (tmp_path / "out" / "report.md").read_text()
 
 
+def test_a_strided_first_stage_comes_out_stepping_one_frame(source, tmp_path):
+    """A lerobot-train model at frame_stride 2 cannot be rolled out chunk-wise; the stage's output can."""
+    strided, _, _ = build_world_model(source / "data", **TINY_POLICY, frame_stride=2)
+    save_world_model(strided.eval(), tmp_path / "wm")
+    first = load_world_model(tmp_path / "wm")
+    context, chunk = torch.zeros(1, first.config.n_context, first.config.latent_dim), torch.zeros(1, 5, 14)
+    with pytest.raises(ValueError, match="steps frame_stride=2 frames per action"):
+        first.future_latent(context, chunk)
+    out = tmp_path / "out"
+    run(
+        TrainPredictorConfig(
+            world_model=tmp_path / "wm",
+            datasets=[source / "data"],
+            output_dir=out,
+            num_workers=0,
+            training=RESUMED,
+        )
+    )
+    summary = json.loads((out / "train_predictor.json").read_text())
+    trained = load_world_model(out)
+    assert (summary["first_stage_frame_stride"], trained.config.frame_stride) == (2, 1)
+    assert trained.future_latent(context, chunk).shape == (1, first.config.latent_dim)
+
+
 def test_an_interrupted_run_resumes_to_the_same_weights(source, tmp_path, monkeypatch):
     whole = run(_config(source, tmp_path / "whole", training=RESUMED))
 

@@ -38,6 +38,7 @@ from lerobot_contactguard.sim.scripted_policy import ScriptedPickConfig
 logger = logging.getLogger(__name__)
 
 ROBOT_TYPE = "contactguard_aloha_sim"
+VIDEO_CODECS = ("h264", "hevc", "libsvtav1")  # what lerobot's RGBEncoderConfig encodes in software
 
 TASK_TEXT = {"transfer_cube": "Pick up the red cube with the right arm and hold it."}
 
@@ -62,7 +63,11 @@ class GenerationConfig:
         probe_test_episodes: labelled probe test episodes. Default 60.
         seed: base seed; every episode seed derives from (seed, split, episode index). Default 0.
         workers: simulation processes (1 = simulate in this process). Default 2.
-        video: store cameras as AV1 video instead of PNG images in parquet. Default False.
+        video: store cameras as MP4 video, encoded as the frames arrive (lerobot's streaming encoder), instead
+            of PNG images in parquet. Default False.
+        video_codec: the codec of ``video``: one of ``VIDEO_CODECS``; ``libsvtav1`` is lerobot-record's
+            default. Default ``h264``.
+        video_crf: the constant-rate factor of ``video`` (lower is closer to the rendered frames). Default 18.
         overwrite: delete an existing ``output_dir`` first. Default False.
         resume: continue an interrupted run in ``output_dir`` with the same config. Default False.
         n_action_steps: frames executed from each planned chunk before the next is planned. Default 25.
@@ -78,6 +83,8 @@ class GenerationConfig:
     seed: int = 0
     workers: int = 2
     video: bool = False
+    video_codec: str = "h264"
+    video_crf: int = 18
     overwrite: bool = False
     resume: bool = False
     n_action_steps: int = 25
@@ -91,6 +98,10 @@ class GenerationConfig:
         for split, n in self.episodes_per_split().items():
             if n < 0:
                 raise ValueError(f"{split}_episodes={n} must be >= 0.")
+        if self.video_codec not in VIDEO_CODECS:
+            raise ValueError(f"video_codec={self.video_codec!r} is not one of {VIDEO_CODECS}.")
+        if not 0 <= self.video_crf <= 51:
+            raise ValueError(f"video_crf={self.video_crf} is out of range; expected 0..51.")
         if not 1 <= self.workers <= 64:
             raise ValueError(f"workers={self.workers} is out of range; expected 1..64.")
         if self.overwrite and self.resume:
@@ -107,6 +118,7 @@ class GenerationConfig:
     def content_key(self) -> dict:
         """The settings that decide a dataset's content (compared on resume)."""
         keys = ("seed", "video", "n_action_steps", "scene", "policy", "outcome", "perturbations")
+        keys += ("video_codec", "video_crf") if self.video else ()
         content = {"revision": BENCHMARK_REVISION, **{k: asdict(self)[k] for k in keys}}
         return json.loads(json.dumps(content, default=list))
 
@@ -233,6 +245,7 @@ class SplitWriter:
                 robot_type=ROBOT_TYPE,
                 use_videos=self.cfg.video,
                 image_writer_threads=2,
+                **self._video_writer(),
             )
             return 0
         if manifest["content"] != self.cfg.content_key():
@@ -247,9 +260,20 @@ class SplitWriter:
         self.rows = self._read_rows()
         done = manifest["episodes_done"]
         if done < self.n_episodes:
-            self.dataset = LeRobotDataset.resume(repo_id, root=self.root, image_writer_threads=2)
+            self.dataset = LeRobotDataset.resume(
+                repo_id, root=self.root, image_writer_threads=2, **self._video_writer()
+            )
             self.manifest_path.unlink()  # in progress again: a hard kill now leaves no stale manifest
         return done
+
+    def _video_writer(self) -> dict:
+        """LeRobotDataset.create / resume arguments of the configured video encoder (none for images)."""
+        from lerobot.configs.video import RGBEncoderConfig
+
+        if not self.cfg.video:
+            return {}
+        encoder = RGBEncoderConfig(vcodec=self.cfg.video_codec, crf=self.cfg.video_crf)
+        return {"rgb_encoder": encoder, "streaming_encoding": True}
 
     def _read_rows(self) -> list[dict]:
         path = self.root / ATTEMPTS_FILE

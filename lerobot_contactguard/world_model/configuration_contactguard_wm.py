@@ -26,6 +26,11 @@ class ContactGuardWMConfig(PreTrainedConfig):
     Attributes:
         n_context: C, latents in the predictor's context window (frames). Default 3.
         n_targets: L, one-step targets per training sample (frames). Default 5.
+        frame_stride: s, dataset frames between consecutive latents of a ``lerobot-train`` sample: its
+            observations are at ``t + s (1-C) ... t + s L`` and each step's action is the last of the s it spans
+            (``t + s i + s - 1``), so the L targets reach ``s L`` frames ahead at the cost of L. A rollout
+            steps one frame per action: ``contactguard-train-predictor`` trains the predictor so and saves the
+            model with 1; until then only a forecaster reads the model. Default 1 (the paper).
         latent_dim: D, size of the latent z_t (features). Default 192.
         encoder_name: timm backbone name, built with ``pretrained=False``. Default ``vit_tiny_patch16_224``.
         image_size: side of the square image the encoder sees (pixels); inputs are resized to it. Default 224.
@@ -79,6 +84,7 @@ class ContactGuardWMConfig(PreTrainedConfig):
 
     n_context: int = 3
     n_targets: int = 5
+    frame_stride: int = 1
     latent_dim: int = 192
 
     encoder_name: str = "vit_tiny_patch16_224"
@@ -131,6 +137,7 @@ class ContactGuardWMConfig(PreTrainedConfig):
         positive = {
             "n_context": self.n_context,
             "n_targets": self.n_targets,
+            "frame_stride": self.frame_stride,
             "latent_dim": self.latent_dim,
             "image_size": self.image_size,
             "depth": self.depth,
@@ -190,13 +197,15 @@ class ContactGuardWMConfig(PreTrainedConfig):
     # ----- lerobot's data contract -------------------------------------------------------------------
     @property
     def observation_delta_indices(self) -> list[int]:
-        """C context frames then L targets: frames t+1-C ... t+L."""
-        return list(range(1 - self.n_context, self.n_targets + 1))
+        """C context frames then L targets, s frames apart: frames t+s(1-C) ... t+sL."""
+        return [self.frame_stride * i for i in range(1 - self.n_context, self.n_targets + 1)]
 
     @property
     def action_delta_indices(self) -> list[int]:
-        """Actions t ... t+L-1; action t+i drives frame t+i -> t+i+1."""
-        return list(range(self.n_targets))
+        """The last action of each step: t+s-1 ... t+sL-1; action t+si+s-1 ends the step from frame t+si to
+        t+s(i+1)."""
+        s = self.frame_stride
+        return [s * i + s - 1 for i in range(self.n_targets)]
 
     @property
     def reward_delta_indices(self) -> None:

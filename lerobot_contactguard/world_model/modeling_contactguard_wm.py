@@ -53,6 +53,7 @@ _LATER_FIELDS = {
     "forecast_landmarks": 0,
     "forecast_plan_residual": False,
     "forecast_segments": 1,
+    "frame_stride": 1,
 }
 _NORM_EPS = 1e-8  # lerobot's NormalizerProcessorStep epsilon: (x - mean) / (std + eps)
 
@@ -327,6 +328,12 @@ class ContactGuardWMPolicy(PreTrainedPolicy):
         if self.forecaster is not None:
             self._check_context(context, actions, action_axes=3)
             return self.forecaster(context[:, -1], actions)
+        if self.config.frame_stride != 1:
+            raise ValueError(
+                f"this world model's predictor steps frame_stride={self.config.frame_stride} frames per action "
+                "(lerobot-train's sampling), a rollout of the chunk one: run contactguard-train-predictor on it, "
+                "which trains the predictor at one frame per action."
+            )
         rollout = self.rollout if rollout is None else rollout
         return (rollout(context, actions) if state is None else rollout(context, actions, state))[:, -1]
 

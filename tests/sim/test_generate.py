@@ -111,6 +111,34 @@ def test_same_seed_same_dataset_with_two_workers(benchmark_root: Path, tmp_path:
     _assert_same_split(benchmark_root, tmp_path / "two_workers")
 
 
+@pytest.mark.slow
+def test_video_holds_the_image_runs_frames_and_resumes_only_with_its_codec(
+    benchmark_root: Path, tmp_path: Path
+):
+    """video=true writes the same episodes as MP4 (h264 at CRF 18), within a few levels of the PNG frames."""
+    out = tmp_path / "video"
+    video = {**vars(_small_config(out, workers=1)), "video": True}
+    generate(GenerationConfig(**video))
+    images, videos = load_split(benchmark_root, "world_model"), load_split(out, "world_model")
+    for key in ("action", "observation.state", "episode_success"):
+        assert torch.equal(
+            torch.stack(list(images.hf_dataset[key])), torch.stack(list(videos.hf_dataset[key]))
+        )
+    info = videos.meta.features[f"observation.images.{CAMERA_NAMES[0]}"]
+    assert (info["dtype"], info["info"]["video.codec"], info["info"]["video.crf"]) == ("video", "h264", 18)
+    for idx in (1, len(images) // 2, len(images) - 1):
+        for cam in CAMERA_NAMES:
+            key = f"observation.images.{cam}"
+            error = [
+                (images[i][key] - videos[idx][key]).abs().mean().item() for i in (idx - 1, idx)
+            ]  # [0, 1]
+            assert error[1] < 8 / 255, (idx, cam, error)  # 32 px frames; about 1 level at the demo's 96 px
+            if idx == 1:  # the arm moves between frames 0 and 1: the video's frame 1 is the image run's
+                assert error[1] < error[0], (cam, error)
+    with pytest.raises(ValueError, match="different config"):
+        generate(GenerationConfig(**{**video, "video_codec": "libsvtav1", "resume": True}))
+
+
 def test_refuses_to_overwrite_existing_output(benchmark_root: Path):
     info = benchmark_root / "world_model" / "meta" / "info.json"
     before = (info.stat().st_mtime_ns, info.read_bytes())
@@ -167,6 +195,10 @@ def test_generation_config_rejects_bad_values(tmp_path: Path):
         GenerationConfig(output_dir=tmp_path, probe_val_episodes=-1)
     with pytest.raises(ValueError, match="workers=0"):
         GenerationConfig(output_dir=tmp_path, workers=0)
+    with pytest.raises(ValueError, match=r"video_codec='av1' is not one of \('h264', 'hevc', 'libsvtav1'\)"):
+        GenerationConfig(output_dir=tmp_path, video_codec="av1")
+    with pytest.raises(ValueError, match="video_crf=60 is out of range"):
+        GenerationConfig(output_dir=tmp_path, video_crf=60)
     with pytest.raises(ValueError, match="contradict"):
         GenerationConfig(output_dir=tmp_path, overwrite=True, resume=True)
     with pytest.raises(FileNotFoundError, match="nothing to resume"):

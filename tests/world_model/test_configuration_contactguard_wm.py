@@ -32,11 +32,19 @@ def test_delta_indices_give_context_then_targets():
     assert cfg.reward_delta_indices is None
 
 
+def test_frame_stride_spaces_the_frames_and_takes_each_steps_last_action():
+    cfg = ContactGuardWMConfig(device="cpu", n_context=3, n_targets=5, frame_stride=3)
+    assert cfg.observation_delta_indices == [-6, -3, 0, 3, 6, 9, 12, 15]
+    assert cfg.action_delta_indices == [2, 5, 8, 11, 14]
+    assert cfg.n_frames == 8  # the stride costs no frames
+
+
 @pytest.mark.parametrize(
     ("field", "value", "message"),
     [
         ("n_context", 0, "`n_context` must be a positive integer, got 0"),
         ("latent_dim", -4, "`latent_dim` must be a positive integer, got -4"),
+        ("frame_stride", 0, "`frame_stride` must be a positive integer, got 0"),
         ("sigreg_knots", 1, "`sigreg_knots` must be >= 2 (trapezoid rule), got 1"),
         ("sigreg_weight", -0.1, "`sigreg_weight` must be >= 0, got -0.1"),
         ("optimizer_lr", 0.0, "`optimizer_lr` must be > 0, got 0.0"),

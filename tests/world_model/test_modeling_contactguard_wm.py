@@ -101,6 +101,20 @@ def test_padded_targets_and_actions_carry_no_loss(built, tiny_dataset_root):
         assert policy(unmasked)[1]["loss_pred"] != pytest.approx(masked["loss_pred"], rel=1e-4)
 
 
+def test_a_strided_sample_holds_frames_s_apart_and_the_last_action_of_each_step(built, tiny_dataset_root):
+    _, _, plain = built
+    _, _, strided = build_world_model(tiny_dataset_root, **TINY_POLICY, frame_stride=2)
+    sample, key = strided[8], "observation.images.left_wrist"  # frame 8 of episode 0: frames 4, 6, ..., 18
+    frames = [plain[i][key][C - 1] for i in range(4, 19, 2)]  # each plain sample's frame t
+    torch.testing.assert_close(sample[key], torch.stack(frames))
+    torch.testing.assert_close(
+        sample["action"], torch.stack([plain[i]["action"][0] for i in (9, 11, 13, 15, 17)])
+    )
+    late = strided[20]  # frames 16 .. 30 of a 24-frame episode: targets at 24, 26, 28, 30 padded
+    assert late[f"{key}_is_pad"].tolist() == [False] * 4 + [True] * 4
+    assert late["action_is_pad"].tolist() == [False, False, True, True, True]  # actions 21, 23 of 0..23
+
+
 def test_short_training_lowers_prediction_loss_and_keeps_the_latent_spread(tiny_dataset_root):
     """SIGReg's statistic scales with the batch (N * integral): at batch 16 instead of the paper's 64 its
     weight is raised so that collapsing costs what it costs in the paper's setting."""
