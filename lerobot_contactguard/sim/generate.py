@@ -268,10 +268,14 @@ class SplitWriter:
 
     def _video_writer(self) -> dict:
         """LeRobotDataset.create / resume arguments of the configured video encoder (none for images)."""
+        import av
         from lerobot.configs.video import RGBEncoderConfig
 
         if not self.cfg.video:
             return {}
+        # lerobot's encoder threads hand FFmpeg back its default log callback, which prints every episode's
+        # encoder banner (libx264 at INFO level) to stderr; warnings and errors still print
+        av.logging.set_libav_level(av.logging.WARNING)
         encoder = RGBEncoderConfig(vcodec=self.cfg.video_codec, crf=self.cfg.video_crf)
         return {"rgb_encoder": encoder, "streaming_encoding": True}
 

@@ -113,12 +113,14 @@ def test_same_seed_same_dataset_with_two_workers(benchmark_root: Path, tmp_path:
 
 @pytest.mark.slow
 def test_video_holds_the_image_runs_frames_and_resumes_only_with_its_codec(
-    benchmark_root: Path, tmp_path: Path
+    benchmark_root: Path, tmp_path: Path, capfd: pytest.CaptureFixture
 ):
-    """video=true writes the same episodes as MP4 (h264 at CRF 18), within a few levels of the PNG frames."""
+    """video=true writes the same episodes as MP4 (h264 at CRF 18), within a few levels of the PNG frames,
+    without FFmpeg's per-episode encoder banner on stderr."""
     out = tmp_path / "video"
     video = {**vars(_small_config(out, workers=1)), "video": True}
     generate(GenerationConfig(**video))
+    assert "libx264" not in capfd.readouterr().err
     images, videos = load_split(benchmark_root, "world_model"), load_split(out, "world_model")
     for key in ("action", "observation.state", "episode_success"):
         assert torch.equal(
