@@ -22,18 +22,17 @@ def test_every_config_is_found_through_importlib_resources():
         assert '"type": "contactguard_wm"' in config_path(name).read_text()
 
 
-def test_the_48_px_config_is_the_cpu_one_at_48_px_and_800_steps():
-    """The CPU config moved from 48 to 64 px, then from 800 to 400 first-stage steps (docs/results.md, "The CPU
-    default at 64 px", "400 first-stage steps"), and nothing else: the 48 px file reproduces the results quoted
-    before the first, ``--steps=800`` on the CPU file those between the two (its cosine schedule of 800 steps is
-    lerobot's to shorten to a 400-step run)."""
+def test_the_48_px_config_is_the_cpu_one_at_48_px():
+    """The CPU config moved from 48 to 64 px (docs/results.md, "The CPU default at 64 px") and nothing else since:
+    the 48 px file reproduces the results quoted before. The 64 px file's steps went from 800 to 400 and back to
+    800 once the benchmark's frames loaded from video ("400 first-stage steps", "A video benchmark and an 800-step
+    first stage"); its cosine schedule spans the 800 steps, which a shorter ``--steps`` run shortens."""
     cpu, cpu48 = (
         json.loads(config_path(n).read_text()) for n in ("contactguard_wm_cpu", "contactguard_wm_cpu48")
     )
     assert (cpu["policy"]["image_size"], cpu48["policy"]["image_size"]) == (64, 48)
-    assert (cpu["steps"], cpu48["steps"]) == (400, 800)
-    assert cpu["policy"]["scheduler_decay_steps"] == 800
-    cpu48["policy"]["image_size"], cpu48["steps"] = 64, 400
+    assert cpu["steps"] == cpu48["steps"] == cpu["policy"]["scheduler_decay_steps"] == 800
+    cpu48["policy"]["image_size"] = 64
     assert cpu48 == cpu
 
 

@@ -1,9 +1,10 @@
 """The ``lerobot-train --config_path`` files of the world model, shipped inside the package (package data):
-``contactguard_wm_paper`` (the paper's settings), ``contactguard_wm_cpu`` (a CPU budget: 64 px, 400 steps of a
-cosine schedule of 800 that lerobot shortens to the run; what ``contactguard-demo`` trains) and
-``contactguard_wm_cpu48`` (48 px and 800 steps, the CPU default until 2026-12-22 14:40). The 64 px file ran 800
-steps until 2026-12-22 evening (``--steps=800`` reproduces it). The sizes are compared on three benchmark seeds in
-docs/results.md, "The CPU default at 64 px", the step counts in "400 first-stage steps".
+``contactguard_wm_paper`` (the paper's settings), ``contactguard_wm_cpu`` (a CPU budget: 64 px, 800 steps of
+an 800-step cosine schedule; what ``contactguard-demo`` trains) and ``contactguard_wm_cpu48`` (the same at 48 px,
+the CPU default until 2026-12-22 14:40). The 64 px file ran 400 steps from 2026-12-22 evening until 2026-12-24,
+while the benchmark's frames were PNG images (``--steps=400`` reproduces it). The sizes are compared on three
+benchmark seeds in docs/results.md, "The CPU default at 64 px", the step counts in "400 first-stage steps" and
+"A video benchmark and an 800-step first stage".
 
     from lerobot_contactguard.configs import config_path
     config_path("contactguard_wm_cpu")   # a Path: lerobot-train --config_path=<it>

@@ -16,7 +16,7 @@ def measure_generation_throughput(
     n_episodes: int = 8,
     workers: int = 2,
     image_size: int = 96,
-    video: bool = False,
+    video: bool = True,
     seed: int = 0,
 ) -> dict:
     """Generate ``n_episodes`` (one split, in a temporary folder) and time it end to end.

@@ -63,8 +63,10 @@ class GenerationConfig:
         probe_test_episodes: labelled probe test episodes. Default 60.
         seed: base seed; every episode seed derives from (seed, split, episode index). Default 0.
         workers: simulation processes (1 = simulate in this process). Default 2.
-        video: store cameras as MP4 video, encoded as the frames arrive (lerobot's streaming encoder), instead
-            of PNG images in parquet. Default False.
+        video: store cameras as MP4 video, as lerobot-record does, encoded as the frames arrive (lerobot's
+            streaming encoder); ``false`` stores PNG images in the parquet files. Default True (False until
+            2026-12-24: lerobot-train loads a batch of this benchmark's frames from video in about a fifth of
+            the time, docs/results.md, "A video benchmark and an 800-step first stage").
         video_codec: the codec of ``video``: one of ``VIDEO_CODECS``; ``libsvtav1`` is lerobot-record's
             default. Default ``h264``.
         video_crf: the constant-rate factor of ``video`` (lower is closer to the rendered frames). Default 18.
@@ -82,7 +84,7 @@ class GenerationConfig:
     probe_test_episodes: int = 60
     seed: int = 0
     workers: int = 2
-    video: bool = False
+    video: bool = True
     video_codec: str = "h264"
     video_crf: int = 18
     overwrite: bool = False

@@ -41,7 +41,7 @@ def test_split_schema_and_frames(benchmark_root: Path, split: str):
     assert dataset.meta.robot_type == "contactguard_aloha_sim"
     features = dataset.meta.features
     for cam in CAMERA_NAMES:
-        assert features[f"observation.images.{cam}"]["dtype"] == "image"
+        assert features[f"observation.images.{cam}"]["dtype"] == "video"  # the default, as lerobot-record's
         assert tuple(features[f"observation.images.{cam}"]["shape"]) == (TINY_PX, TINY_PX, 3)
     for key in ("observation.state", "action"):
         assert features[key]["names"] == list(JOINT_NAMES)
@@ -113,21 +113,26 @@ def test_same_seed_same_dataset_with_two_workers(benchmark_root: Path, tmp_path:
 
 @pytest.mark.slow
 def test_video_holds_the_image_runs_frames_and_resumes_only_with_its_codec(
-    benchmark_root: Path, tmp_path: Path, capfd: pytest.CaptureFixture
+    tmp_path: Path, capfd: pytest.CaptureFixture
 ):
-    """video=true writes the same episodes as MP4 (h264 at CRF 18), within a few levels of the PNG frames,
-    without FFmpeg's per-episode encoder banner on stderr."""
-    out = tmp_path / "video"
-    video = {**vars(_small_config(out, workers=1)), "video": True}
+    """video (the default) writes the same episodes as video=false does as PNGs, as MP4 (h264 at CRF 18) within a
+    few levels of the PNG frames, without FFmpeg's per-episode encoder banner on stderr."""
+    generate(GenerationConfig(**{**vars(_small_config(tmp_path / "images", workers=1)), "video": False}))
+    video = vars(_small_config(tmp_path / "video", workers=1))
+    capfd.readouterr()
     generate(GenerationConfig(**video))
     assert "libx264" not in capfd.readouterr().err
-    images, videos = load_split(benchmark_root, "world_model"), load_split(out, "world_model")
+    images, videos = (
+        load_split(tmp_path / "images", "world_model"),
+        load_split(tmp_path / "video", "world_model"),
+    )
     for key in ("action", "observation.state", "episode_success"):
         assert torch.equal(
             torch.stack(list(images.hf_dataset[key])), torch.stack(list(videos.hf_dataset[key]))
         )
     info = videos.meta.features[f"observation.images.{CAMERA_NAMES[0]}"]
     assert (info["dtype"], info["info"]["video.codec"], info["info"]["video.crf"]) == ("video", "h264", 18)
+    assert images.meta.features[f"observation.images.{CAMERA_NAMES[0]}"]["dtype"] == "image"
     for idx in (1, len(images) // 2, len(images) - 1):
         for cam in CAMERA_NAMES:
             key = f"observation.images.{cam}"
