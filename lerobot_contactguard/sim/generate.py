@@ -270,16 +270,19 @@ class SplitWriter:
 
     def _video_writer(self) -> dict:
         """LeRobotDataset.create / resume arguments of the configured video encoder (none for images)."""
+        if not self.cfg.video:
+            return {}
         import av
         from lerobot.configs.video import RGBEncoderConfig
 
-        if not self.cfg.video:
-            return {}
         # lerobot's encoder threads hand FFmpeg back its default log callback, which prints every episode's
         # encoder banner (libx264 at INFO level) to stderr; warnings and errors still print
         av.logging.set_libav_level(av.logging.WARNING)
         encoder = RGBEncoderConfig(vcodec=self.cfg.video_codec, crf=self.cfg.video_crf)
-        return {"rgb_encoder": encoder, "streaming_encoding": True}
+        # a recorder drops a frame its encoder cannot take within 0.1 s (lerobot's queue holds 30); this writer
+        # hands over one finished episode at a time, so an unbounded queue (0) holds at most one episode and
+        # loses no frame
+        return {"rgb_encoder": encoder, "streaming_encoding": True, "encoder_queue_maxsize": 0}
 
     def _read_rows(self) -> list[dict]:
         path = self.root / ATTEMPTS_FILE

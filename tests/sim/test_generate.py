@@ -111,6 +111,13 @@ def test_same_seed_same_dataset_with_two_workers(benchmark_root: Path, tmp_path:
     _assert_same_split(benchmark_root, tmp_path / "two_workers")
 
 
+def _decoded_frames(path: Path) -> int:
+    import av
+
+    with av.open(str(path)) as container:
+        return sum(1 for _ in container.decode(video=0))
+
+
 @pytest.mark.slow
 def test_video_holds_the_image_runs_frames_and_resumes_only_with_its_codec(
     tmp_path: Path, capfd: pytest.CaptureFixture
@@ -132,6 +139,11 @@ def test_video_holds_the_image_runs_frames_and_resumes_only_with_its_codec(
         )
     info = videos.meta.features[f"observation.images.{CAMERA_NAMES[0]}"]
     assert (info["dtype"], info["info"]["video.codec"], info["info"]["video.crf"]) == ("video", "h264", 18)
+    for cam in CAMERA_NAMES:  # every recorded frame is in the video: none dropped by the encoder's queue
+        files = sorted(
+            (tmp_path / "video" / "world_model" / "videos" / f"observation.images.{cam}").rglob("*.mp4")
+        )
+        assert sum(_decoded_frames(f) for f in files) == len(videos), cam
     assert images.meta.features[f"observation.images.{CAMERA_NAMES[0]}"]["dtype"] == "image"
     for idx in (1, len(images) // 2, len(images) - 1):
         for cam in CAMERA_NAMES:
