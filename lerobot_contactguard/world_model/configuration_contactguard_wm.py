@@ -67,6 +67,16 @@ class ContactGuardWMConfig(PreTrainedConfig):
         forecast_segments: S, the consecutive parts of the chunk whose mean actions that forecaster reads
             (``contactguard-train-predictor --forecaster.segments``; 1: the whole chunk's mean, what every
             model saved before 2026-12-23 has). Default 1.
+        contact_weight: weight of the next-latent loss of a *contact window*, a sample whose L driving
+            actions move a gripper (``contact_action_names``) by more than ``contact_min_change``, against 1 for
+            every other sample (unitless); the few frames where a grasp is decided then weigh as much as the
+            many where the arm only travels. 1 weighs every sample alike (the paper). Default 1.0: on the
+            benchmark 5 made the guard read less (docs/results.md, "Contact-weighted first stage").
+        contact_action_names: the gripper action names whose change marks a contact window; None: every
+            action name that contains "gripper" (case-insensitive). Used only when ``contact_weight`` != 1.
+            Default None.
+        contact_min_change: how far (max - min over the window, in normalised action units, i.e. dataset
+            standard deviations) a gripper action must move for a contact window. Default 0.5.
         sigreg_weight: lambda, weight of SIGReg in the loss (unitless). Default 0.09.
         sigreg_directions: M, random unit directions per SIGReg call. Default 512.
         sigreg_knots: trapezoid knots over t in [0, sigreg_t_max]. Default 17.
@@ -107,6 +117,10 @@ class ContactGuardWMConfig(PreTrainedConfig):
     forecast_landmarks: int = 0
     forecast_plan_residual: bool = False
     forecast_segments: int = 1
+
+    contact_weight: float = 1.0
+    contact_action_names: list[str] | None = None
+    contact_min_change: float = 0.5
 
     sigreg_weight: float = 0.09
     sigreg_directions: int = 512
@@ -169,6 +183,20 @@ class ContactGuardWMConfig(PreTrainedConfig):
                 "`forecast_segments` must be an integer >= 1 (parts of the forecaster's chunk), got "
                 f"{self.forecast_segments!r}."
             )
+        if not self.contact_weight > 0:
+            raise ValueError(
+                f"`contact_weight` must be > 0 (1: every sample weighs alike), got {self.contact_weight!r}."
+            )
+        if not self.contact_min_change > 0:
+            raise ValueError(
+                "`contact_min_change` must be > 0 (normalised action units), got "
+                f"{self.contact_min_change!r}."
+            )
+        if self.contact_action_names is not None and len(self.contact_action_names) == 0:
+            raise ValueError(
+                "`contact_action_names` must name at least one gripper action, or be None for every action "
+                "name containing 'gripper'; got []."
+            )
         if self.sigreg_knots < 2:
             raise ValueError(f"`sigreg_knots` must be >= 2 (trapezoid rule), got {self.sigreg_knots}.")
         nonneg = {
@@ -193,6 +221,30 @@ class ContactGuardWMConfig(PreTrainedConfig):
             raise ValueError(f"`view_fusion` must be one of {VIEW_FUSIONS}, got {self.view_fusion!r}.")
         if not isinstance(self.encoder_kwargs, dict):
             raise ValueError(f"`encoder_kwargs` must be a dict, got {self.encoder_kwargs!r}.")
+
+    def contact_action_indices(self) -> list[int]:
+        """Indices into the action of the gripper dimensions that mark a contact window (see
+        ``contact_weight``); raises if the action names are unknown or none matches."""
+        names = self.action_feature_names
+        if not names:
+            raise ValueError(
+                f"contact_weight={self.contact_weight} needs the action names (`action_feature_names`, filled "
+                "from the dataset by lerobot's make_policy) to find the gripper; none are set."
+            )
+        if self.contact_action_names is None:
+            indices = [i for i, name in enumerate(names) if "gripper" in name.lower()]
+            if not indices:
+                raise ValueError(
+                    f"contact_weight={self.contact_weight}: no action name contains 'gripper' ({list(names)}); "
+                    "name the gripper actions with --policy.contact_action_names."
+                )
+            return indices
+        unknown = [name for name in self.contact_action_names if name not in names]
+        if unknown:
+            raise ValueError(
+                f"contact_action_names {unknown} are not action names; the action names are {list(names)}."
+            )
+        return [names.index(name) for name in self.contact_action_names]
 
     # ----- lerobot's data contract -------------------------------------------------------------------
     @property

@@ -54,6 +54,9 @@ _LATER_FIELDS = {
     "forecast_plan_residual": False,
     "forecast_segments": 1,
     "frame_stride": 1,
+    "contact_weight": 1.0,
+    "contact_action_names": None,
+    "contact_min_change": 0.5,
 }
 _NORM_EPS = 1e-8  # lerobot's NormalizerProcessorStep epsilon: (x - mean) / (std + eps)
 
@@ -125,6 +128,9 @@ class ContactGuardWMPolicy(PreTrainedPolicy):
             )
             if config.forecast_horizon
             else None
+        )
+        self.contact_index: list[int] | None = (
+            config.contact_action_indices() if config.contact_weight != 1.0 else None
         )
         if config.use_state:
             self.state_embedder = nn.Linear(self.state_dim, dim)
@@ -436,9 +442,15 @@ class ContactGuardWMPolicy(PreTrainedPolicy):
             valid &= ~batch[f"{ACTION}_is_pad"].bool()
         return valid
 
+    def contact_windows(self, actions: Tensor) -> Tensor:
+        """actions (B, L, A), normalised -> (B,) bool: samples whose gripper actions move by more than
+        ``contact_min_change`` (max - min over the L steps) in any gripper dimension."""
+        grip = actions[..., self.contact_index]  # (B, L, G)
+        return (grip.amax(1) - grip.amin(1)).amax(-1) > self.config.contact_min_change
+
     def forward(self, batch: dict[str, Tensor]) -> tuple[Tensor, dict[str, float]]:
-        """Next-latent MSE over L targets (teacher-forced, or open-loop with ``open_loop_training``) +
-        sigreg_weight * SIGReg (+ next-state MSE)."""
+        """Next-latent MSE over L targets (teacher-forced, or open-loop with ``open_loop_training``; contact
+        windows weighted by ``contact_weight``) + sigreg_weight * SIGReg (+ next-state MSE)."""
         self._check_batch(batch)
         c = self.config.n_context
         z = self.encode(self.stack_views(batch))  # (B, C+L, D)
@@ -447,7 +459,13 @@ class ContactGuardWMPolicy(PreTrainedPolicy):
 
         valid = self._target_mask(batch).to(z.dtype)  # (B, L)
         n_valid = valid.sum().clamp(min=1.0)
-        loss_pred = (F.mse_loss(pred, z[:, c:], reduction="none").mean(-1) * valid).sum() / n_valid
+        weight = valid
+        if self.contact_index is not None:
+            contact = self.contact_windows(batch[ACTION])  # (B,)
+            weight = valid * (1.0 + (self.config.contact_weight - 1.0) * contact.to(z.dtype))[:, None]
+        loss_pred = (
+            F.mse_loss(pred, z[:, c:], reduction="none").mean(-1) * weight
+        ).sum() / weight.sum().clamp(min=1.0)
         loss_sigreg = self.sigreg(rearrange(z, "b t d -> t b d"))
         loss = loss_pred + self.config.sigreg_weight * loss_sigreg
         info = {
@@ -456,6 +474,8 @@ class ContactGuardWMPolicy(PreTrainedPolicy):
             "latent_std": z.detach().flatten(0, 1).std(dim=0).mean().item(),
             "valid_targets": valid.mean().item(),
         }
+        if self.contact_index is not None:
+            info["contact_windows"] = contact.float().mean().item()
         if pred_state is not None:
             target_state = batch[OBS_STATE][:, c:]  # (B, L, S)
             loss_state = (

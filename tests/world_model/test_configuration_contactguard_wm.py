@@ -17,6 +17,7 @@ def test_defaults_are_the_papers_settings():
     assert (cfg.depth, cfg.heads, cfg.head_dim, cfg.ffn_dim, cfg.head_hidden_mult) == (4, 8, 64, 1024, 4)
     assert not cfg.residual and not cfg.open_loop_training  # the paper: direct, teacher-forced
     assert (cfg.sigreg_weight, cfg.sigreg_directions, cfg.sigreg_knots) == (0.09, 512, 17)
+    assert cfg.contact_weight == 1.0  # the paper weighs every sample alike
     optimizer = cfg.get_optimizer_preset()
     assert isinstance(optimizer, AdamWConfig)
     assert (optimizer.lr, optimizer.weight_decay, optimizer.grad_clip_norm) == (5e-5, 1e-3, 1.0)
@@ -60,6 +61,9 @@ def test_frame_stride_spaces_the_frames_and_takes_each_steps_last_action():
             0,
             "`forecast_segments` must be an integer >= 1 (parts of the forecaster's chunk), got 0",
         ),
+        ("contact_weight", 0.0, "`contact_weight` must be > 0 (1: every sample weighs alike), got 0.0"),
+        ("contact_min_change", -1.0, "`contact_min_change` must be > 0 (normalised action units), got -1.0"),
+        ("contact_action_names", [], "`contact_action_names` must name at least one gripper action"),
     ],
 )
 def test_bad_values_are_rejected_by_name(field, value, message):
@@ -114,3 +118,29 @@ def test_configs_parse_as_lerobot_train_configs(name):
         assert cfg.num_workers == 1 and cfg.policy.image_size < 224  # one loader process beside the update
         assert cfg.policy.residual and cfg.policy.open_loop_training
         assert cfg.policy.view_fusion == "concat"  # the wrist view's contact must not be averaged away
+
+
+def test_contact_actions_are_the_gripper_names_or_the_named_ones():
+    names = ["waist.pos", "left_gripper.pos", "elbow.pos", "Right_Gripper.pos"]
+    cfg = ContactGuardWMConfig(device="cpu", contact_weight=4.0, action_feature_names=names)
+    assert cfg.contact_action_indices() == [1, 3]
+    named = ContactGuardWMConfig(
+        device="cpu", contact_weight=4.0, action_feature_names=names, contact_action_names=["elbow.pos"]
+    )
+    assert named.contact_action_indices() == [2]
+
+
+@pytest.mark.parametrize(
+    ("names", "contact_names", "message"),
+    [
+        (None, None, "needs the action names"),
+        (["joint_0.pos", "joint_1.pos"], None, r"no action name contains 'gripper' \(\['joint_0.pos'"),
+        (["joint_0.pos"], ["claw.pos"], r"contact_action_names \['claw.pos'\] are not action names"),
+    ],
+)
+def test_contact_actions_that_cannot_be_found_are_named(names, contact_names, message):
+    cfg = ContactGuardWMConfig(
+        device="cpu", contact_weight=4.0, action_feature_names=names, contact_action_names=contact_names
+    )
+    with pytest.raises(ValueError, match=message):
+        cfg.contact_action_indices()

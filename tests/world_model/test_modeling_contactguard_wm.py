@@ -290,6 +290,35 @@ def test_open_loop_training_loss_is_the_rollout_error(residual_open_loop, batch)
     assert info["loss_pred"] != pytest.approx(masked_mse(teacher), rel=1e-3)
 
 
+def test_contact_windows_weigh_contact_weight_times_the_others(tiny_dataset_root):
+    torch.manual_seed(0)
+    policy, preprocessor, dataset = build_world_model(
+        tiny_dataset_root, contact_weight=5.0, contact_action_names=["joint_3.pos"], **TINY_POLICY
+    )
+    policy.eval()
+    batch = batch_of(dataset, preprocessor, [2, 6, 30, 50])  # no padded target
+    batch["action"][:, :, 3] = 0.0  # joint 3 still: no contact window ...
+    batch["action"][1, 3:, 3] = 0.6  # ... but sample 1 (moves 0.6 > 0.5) and sample 3 (by 2.0)
+    batch["action"][3, 2:, 3] = -2.0
+    for key in policy.camera_keys:  # sample 1's targets unlike its context: its error stands out
+        batch[key][1, C:] = torch.rand_like(batch[key][1, C:])
+    assert policy.contact_windows(batch["action"]).tolist() == [False, True, False, True]
+    with torch.no_grad():
+        _, info = policy(batch)
+        z = policy.encode(policy.stack_views(batch))
+        pred, _ = policy.predict_teacher_forced(z, batch["action"])
+    per_sample = ((pred - z[:, C:]) ** 2).mean((-1, -2))  # (B,)
+    weights = torch.tensor([1.0, 5.0, 1.0, 5.0])
+    assert info["loss_pred"] == pytest.approx(((per_sample * weights).sum() / weights.sum()).item(), rel=1e-5)
+    assert info["loss_pred"] != pytest.approx(per_sample.mean().item(), rel=1e-2)  # not the uniform mean
+    assert info["contact_windows"] == pytest.approx(0.5)
+
+
+def test_a_contact_weight_without_a_gripper_action_is_refused_naming_the_actions(tiny_dataset_root):
+    with pytest.raises(ValueError, match=r"no action name contains 'gripper' \(\['joint_0.pos'"):
+        build_world_model(tiny_dataset_root, contact_weight=5.0, **TINY_POLICY)
+
+
 # ----- rollout fast path -------------------------------------------------------------------------------------
 def _module_rollout(policy, context, actions, state=None):
     """The rollout through the modules (``predict_open_loop``, i.e. ``_step``): the float32 reference."""
@@ -409,6 +438,27 @@ def test_a_config_json_without_view_fusion_loads_as_mean_with_the_same_fingerpri
     old = load_world_model(tmp_path / "old")
     assert old.config.view_fusion == "mean" and old.fingerprint() == model.fingerprint()
     old.config.view_fusion = "concat"  # a field that changes what the model computes changes the fingerprint
+    assert old.fingerprint() != model.fingerprint()
+
+
+def test_a_config_json_from_before_contact_weighting_keeps_its_fingerprint(tmp_path):
+    """A world model saved before the contact_* fields existed keeps the fingerprint its stage-2 output and
+    guards recorded (they refuse a world model whose fingerprint differs)."""
+    import json
+
+    from helpers.tiny_guard import tiny_world_model
+
+    from lerobot_contactguard.world_model import load_world_model, save_world_model
+
+    model = tiny_world_model()
+    save_world_model(model, tmp_path / "old")
+    config = json.loads((tmp_path / "old" / "config.json").read_text())
+    popped = [config.pop(key) for key in ("contact_weight", "contact_action_names", "contact_min_change")]
+    assert popped == [1.0, None, 0.5]
+    (tmp_path / "old" / "config.json").write_text(json.dumps(config))
+    old = load_world_model(tmp_path / "old")
+    assert old.config.contact_weight == 1.0 and old.fingerprint() == model.fingerprint()
+    old.config.contact_weight = 4.0  # trained otherwise: another model
     assert old.fingerprint() != model.fingerprint()
 
 

@@ -2,6 +2,7 @@
 
 import json
 import os
+import re
 import shutil
 import subprocess
 import sys
@@ -115,8 +116,11 @@ def test_lerobot_train_on_the_real_piper_recording(tmp_path):
     dataset = tmp_path / "piper_pick_pen"
     shutil.copytree(PIPER_DATASET, dataset)  # lerobot may write beside a dataset: keep ../shared untouched
     out = tmp_path / "run"
-    lerobot_train(dataset, out, 2)
+    log = lerobot_train(dataset, out, 2, "--policy.contact_weight=4")  # its gripper: "gripper.pos"
+    contact = [float(v) for v in re.findall(r"contact_windows:([0-9.]+)", log)]
+    assert len(contact) == 2 and all(0.0 <= v <= 1.0 for v in contact)
     policy = load_world_model(out)
+    assert policy.contact_index == [6] and policy.config.contact_weight == 4.0
     assert policy.camera_keys == ["observation.images.top", "observation.images.wrist"]
     assert policy.action_dim == 7
     assert policy.config.action_feature_names[-1] == "gripper.pos"
