@@ -465,7 +465,7 @@ class ContactGuardWMPolicy(PreTrainedPolicy):
             weight = valid * (1.0 + (self.config.contact_weight - 1.0) * contact.to(z.dtype))[:, None]
         loss_pred = (
             F.mse_loss(pred, z[:, c:], reduction="none").mean(-1) * weight
-        ).sum() / weight.sum().clamp(min=1.0)
+        ).sum() / weight.sum().clamp(min=1e-6)  # every target padded: 0
         loss_sigreg = self.sigreg(rearrange(z, "b t d -> t b d"))
         loss = loss_pred + self.config.sigreg_weight * loss_sigreg
         info = {
