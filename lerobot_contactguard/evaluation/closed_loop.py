@@ -348,26 +348,35 @@ def first_decision_tradeoff(
                 "fewest_false_aborts": None, "meets_targets": None}  # fmt: skip
 
     def point(threshold: float) -> dict:
-        veto = p > threshold
-        prevented, false_aborts = int((veto & y).sum()), int((veto & ~y).sum())
-        return {
-            "tau": float(threshold),
-            "prevented": prevented,
-            "false_aborts": false_aborts,
-            "prevention_rate": prevented / int(y.sum()),
-            "false_abort_rate": false_aborts / int((~y).sum()),
-        }
+        return {"tau": float(threshold), **operating_point(p > threshold, y)}
 
     points = [point(t) for t in [0.0, *np.unique(p)]]
-    # never empty: the highest threshold vetoes nothing (no false abort), 0.0 vetoes every grasp
-    within = [q for q in points if q["false_abort_rate"] <= targets.false_abort_rate]
+    return {**result, "points": points, "at_tau": point(tau), **operating_picks(points, targets)}
+
+
+def operating_point(veto: np.ndarray, failed: np.ndarray) -> dict:
+    """Prevented and false aborts (counts and rates) of vetoing the grasps ``veto`` (N,) bool, against the
+    unguarded outcomes ``failed`` (N,) bool, which hold both outcomes."""
+    prevented, false_aborts = int((veto & failed).sum()), int((veto & ~failed).sum())
+    return {
+        "prevented": prevented,
+        "false_aborts": false_aborts,
+        "prevention_rate": prevented / int(failed.sum()),
+        "false_abort_rate": false_aborts / int((~failed).sum()),
+    }
+
+
+def operating_picks(points: list[dict], targets: OperatingTargets) -> dict:
+    """Of a trade-off's ``points`` (each an ``operating_point`` with its thresholds, among them one that vetoes
+    nothing and one that vetoes every grasp): ``best_within_false_aborts`` (the most prevention within
+    ``targets.false_abort_rate``; ties: the point listed last, i.e. the highest thresholds),
+    ``fewest_false_aborts`` (the fewest false aborts that prevent at least ``targets.prevention``) and
+    ``meets_targets`` (some point does both)."""
+    within = [(i, q) for i, q in enumerate(points) if q["false_abort_rate"] <= targets.false_abort_rate]
     enough = [q for q in points if q["prevention_rate"] >= targets.prevention]
-    best = max(within, key=lambda q: (q["prevention_rate"], q["tau"]))
+    best = max(within, key=lambda iq: (iq[1]["prevention_rate"], iq[0]))[1]
     fewest = min(enough, key=lambda q: (q["false_abort_rate"], -q["prevention_rate"]))
     return {
-        **result,
-        "points": points,
-        "at_tau": point(tau),
         "best_within_false_aborts": best,
         "fewest_false_aborts": fewest,
         "meets_targets": best["prevention_rate"] >= targets.prevention,

@@ -7,15 +7,27 @@ demo's guard); a demo's ``closed_loop/closed_loop.json`` and its benchmark's ``s
 read when present. A bootstrap difference *replicates* when its 95 % interval excludes 0 with the same sign in every
 run. For a closed loop it also reads, from the episodes of its report, what any tau would have given on the
 guard's first decisions against one set of ``OperatingTargets`` for every run (``mode_metrics`` on its episode
-rows).
+rows), and, for two closed loops of the same episodes whose guards decide at different anchors (``k_pre``), what a
+guard that decided at both would have given (``two_anchor_tradeoff``).
 """
 
 from __future__ import annotations
 
 import json
+from dataclasses import asdict
+from itertools import combinations
 from pathlib import Path
 
-from lerobot_contactguard.evaluation.closed_loop import EpisodeResult, OperatingTargets, mode_metrics
+import numpy as np
+
+from lerobot_contactguard.evaluation.closed_loop import (
+    EpisodeResult,
+    OperatingTargets,
+    first_decision_tradeoff,
+    mode_metrics,
+    operating_picks,
+    operating_point,
+)
 from lerobot_contactguard.sim.report import PLAN_KEYS
 
 METRICS = ("evaluate/metrics.json", "metrics.json")
@@ -53,6 +65,17 @@ def read_run(run: Path, targets: OperatingTargets | None = None) -> dict:
                 "first_decision_auc": m["first_decision_auc"]["auc"],
                 "tradeoff": m["first_decision_tradeoff"],
                 "by_perturbation_mode": m["by_perturbation_mode"],
+            }
+        # any mode's first decisions: until its first decision every mode's episode is the unguarded one
+        if report["metrics"]:
+            unguarded, guarded = _paired_episodes(report, next(iter(report["metrics"])))
+            summary["first_decisions"] = {
+                "k_pre": report["guard"]["k_pre"],
+                "tau": report["guard"]["tau"],
+                "episodes": [
+                    {"episode_seed": u.episode_seed, "failed": not u.success, "first_p_fail": g.first_p_fail}
+                    for u, g in zip(unguarded, guarded, strict=True)
+                ],
             }
     sim = run / SIM_REPORT
     if sim.is_file():
@@ -116,7 +139,78 @@ def compare_runs(runs: list[Path], targets: OperatingTargets | None = None) -> d
         signs = {(b["difference"] > 0) for b in boots}
         replicates[name] = all(b["excludes_zero"] for b in boots) and len(signs) == 1
     reference = references.pop() if references else None
-    return {"reference": reference, "methods": methods, "runs": summaries, "replicates": replicates}
+    return {
+        "reference": reference,
+        "methods": methods,
+        "runs": summaries,
+        "replicates": replicates,
+        "two_anchors": two_anchor_pairs(summaries, targets),
+    }
+
+
+def two_anchor_tradeoff(
+    failed: list[bool],
+    early: list[float | None],
+    late: list[float | None],
+    taus: tuple[float, float],
+    targets: OperatingTargets,
+) -> dict:
+    """What a guard that decides twice on each grasp would have given: vetoed when its earlier first P(fail)
+    (``early[i]``, e.g. 15 frames before the closure) exceeds tau_early or its later one (``late[i]``, e.g. 5
+    frames before) exceeds tau_late, against the unguarded outcomes ``failed[i]`` of the same episodes.
+
+    A pass changes nothing, so until its later decision a guarded episode is the unguarded one, and each pair of
+    thresholds follows from the two runs' first decisions alone; episodes without both are left out. Every pair
+    is read off the outcomes: what two thresholds *can* reach, never which to choose. Returns ``episodes``,
+    ``failures``; ``early`` and ``late`` (``first_decision_tradeoff`` of each anchor alone on the same episodes,
+    its ``points`` dropped); ``both``: ``at_taus`` (the two runs' own taus, ``taus``), ``points`` (every pair:
+    tau_early, tau_late and ``operating_point``) and ``operating_picks`` of them; all None with one outcome only.
+    """
+    kept = [
+        (f, e, lt) for f, e, lt in zip(failed, early, late, strict=True) if e is not None and lt is not None
+    ]
+    y = np.array([f for f, _, _ in kept], dtype=bool)  # (N,)
+    p_early, p_late = (np.array([k[i] for k in kept], dtype=np.float64) for i in (1, 2))  # (N,) each
+    result = {"episodes": len(y), "failures": int(y.sum()), "targets": asdict(targets)}
+    if y.all() or not y.any():
+        return {**result, "early": None, "late": None, "both": None}
+    alone = {
+        name: {k: v for k, v in first_decision_tradeoff(y, p, tau, targets).items() if k != "points"}
+        for name, p, tau in (("early", p_early, taus[0]), ("late", p_late, taus[1]))
+    }
+
+    def point(tau_early: float, tau_late: float) -> dict:
+        veto = (p_early > tau_early) | (p_late > tau_late)
+        return {"tau_early": float(tau_early), "tau_late": float(tau_late), **operating_point(veto, y)}
+
+    # ascending in both; the highest of each vetoes nothing there, so each anchor alone is among the pairs
+    points = [point(a, b) for a in [0.0, *np.unique(p_early)] for b in [0.0, *np.unique(p_late)]]
+    both = {"at_taus": point(*taus), "points": points, **operating_picks(points, targets)}
+    return {**result, **alone, "both": both}
+
+
+def two_anchor_pairs(summaries: list[dict], targets: OperatingTargets | None = None) -> list[dict]:
+    """``two_anchor_tradeoff`` for every two runs whose closed loops ran the same episodes (episode seeds and
+    unguarded outcomes) with guards that decide at different anchors, the earlier anchor (larger ``k_pre``)
+    first; ``runs``: their indices in ``summaries``."""
+    pairs = []
+    for i, j in combinations(range(len(summaries)), 2):
+        a, b = (summaries[k].get("first_decisions") for k in (i, j))
+        if a is None or b is None or a["k_pre"] == b["k_pre"]:
+            continue
+        same = [(e["episode_seed"], e["failed"]) for e in a["episodes"]]
+        if same != [(e["episode_seed"], e["failed"]) for e in b["episodes"]]:
+            continue
+        (ie, early), (il, late) = sorted(((i, a), (j, b)), key=lambda x: -x[1]["k_pre"])
+        tradeoff = two_anchor_tradeoff(
+            [e["failed"] for e in early["episodes"]],
+            [e["first_p_fail"] for e in early["episodes"]],
+            [e["first_p_fail"] for e in late["episodes"]],
+            (early["tau"], late["tau"]),
+            targets or OperatingTargets(),
+        )
+        pairs.append({"runs": [ie, il], "k_pre": [early["k_pre"], late["k_pre"]], **tradeoff})
+    return pairs
 
 
 def run_labels(runs: list[str]) -> list[str]:
@@ -173,10 +267,46 @@ def render_markdown(comparison: dict) -> str:
                     ]
                 lines.append(f"| {n} | `{mode}` | " + " | ".join([*map(_f, vals), *picks]) + " |")
         lines += _by_mode_markdown(closed)
+    if comparison.get("two_anchors"):
+        lines += _two_anchor_markdown(comparison["two_anchors"], names)
     plans = [(n, r["plan"]) for n, r in zip(names, runs, strict=True) if "plan" in r]
     if plans:
         lines += _plan_markdown(plans)
     return "\n".join(lines) + "\n"
+
+
+def _two_anchor_markdown(pairs: list[dict], names: list[str]) -> list[str]:
+    """One row per pair of closed loops of the same episodes at two anchors: the fewest false aborts at the
+    prevention floor and the most prevention within the false-abort budget, of each anchor alone and of both."""
+    targets = pairs[0]["targets"]
+    budget, floor = (f"{100 * targets[k]:.0f} %" for k in ("false_abort_rate", "prevention"))
+    lines = [
+        "",
+        "Deciding twice: two closed loops of the same episodes whose guards decide at different anchors (frames "
+        "before the closure), read as one guard that vetoes when either first decision exceeds its own tau; every "
+        "pair of taus read off the outcomes (what two thresholds can reach, not a way to choose them). Counts of "
+        "episodes; at the runs' taus: both guards as they were fit.",
+        "",
+        f"| runs (earlier / later) | k_pre | failures / episodes | fewest false aborts, prevented >= {floor}: "
+        f"earlier / later / both | most prevented, false aborts <= {budget}: earlier / later / both | both at "
+        "the runs' taus: prevented / false aborts | two taus meet both |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for pair in pairs:
+        label = " / ".join(names[i] for i in pair["runs"])
+        head = (
+            f"| {label} | {pair['k_pre'][0]} / {pair['k_pre'][1]} | {pair['failures']} / {pair['episodes']} |"
+        )
+        if pair["both"] is None:
+            lines.append(head + " n/a | n/a | n/a | n/a |")
+            continue
+        picks = [pair["early"], pair["late"], pair["both"]]
+        fewest = " / ".join(f"{q['fewest_false_aborts']['false_aborts']}" for q in picks)
+        best = " / ".join(f"{q['best_within_false_aborts']['prevented']}" for q in picks)
+        at = pair["both"]["at_taus"]
+        meets = "yes" if pair["both"]["meets_targets"] else "no"
+        lines.append(f"{head} {fewest} | {best} | {at['prevented']} / {at['false_aborts']} | {meets} |")
+    return lines
 
 
 def _plan_markdown(plans: list[tuple[str, dict]]) -> list[str]:

@@ -2,10 +2,13 @@
 
     contactguard-compare --runs='[outputs/demo,outputs/demo4242]' --output_dir=outputs/compare
     contactguard-compare --runs='[outputs/demo,outputs/closed_loop_80]' --output_dir=outputs/compare_80
+    contactguard-compare --runs='[outputs/demo,outputs/demo_k5]' --output_dir=outputs/compare_k5  # two anchors
 
 Writes ``compare.json`` and ``compare.md`` (CV and test AUC, the bootstrap difference against the reference and
 whether it replicates, the closed loop with what any tau would have given on its first decisions against
 ``--targets.prevention`` / ``--targets.false_abort_rate``, and what the benchmark's perturbations decide, per run).
+Two closed loops of the same episodes whose guards decide at different ``k_pre`` are also read as one guard that
+decides twice: what any pair of taus would have given it.
 """
 
 import logging

@@ -229,23 +229,24 @@ def test_a_used_output_dir_is_refused_before_anything_is_written(guard_and_data,
     assert [p.name for p in out.iterdir()] == ["ablations.png"]
 
 
-def _write_closed_loop(folder, first_p_fail):
-    """A closed-loop report as contactguard-closed-loop writes it: the first two episodes fail unguarded, the
-    guard (tau 0.5, ``hold``) scores each grasp's first decision at ``first_p_fail``."""
+def _write_closed_loop(folder, first_p_fail, k_pre=15, first_seed=100):
+    """A closed-loop report as contactguard-closed-loop writes it: the first two episodes (episode seeds
+    ``first_seed`` on) fail unguarded, the guard (tau 0.5, ``k_pre`` frames before the closure, ``hold``) scores
+    each grasp's first decision at ``first_p_fail``."""
     failed = [True, True, False, False]
     unguarded = [
-        EpisodeResult(i, i, 100 + i, "nominal", None, not f, "miss" if f else None, True, 80)
+        EpisodeResult(i, i, first_seed + i, "nominal", None, not f, "miss" if f else None, True, 80)
         for i, f in enumerate(failed)
     ]
     guarded = [
-        EpisodeResult(i, i, 100 + i, "nominal", "hold", False, NO_CLOSURE, False, 150, verdict="abort",
+        EpisodeResult(i, i, first_seed + i, "nominal", "hold", False, NO_CLOSURE, False, 150, verdict="abort",
                       first_p_fail=p) if p > 0.5 else replace(unguarded[i], abort_mode="hold", verdict="pass",
                       first_p_fail=p)
         for i, p in enumerate(first_p_fail)
     ]  # fmt: skip
     report = ClosedLoopReport(
         config={"n_episodes": 4, "seed": 0},
-        guard={"dir": "guard", "tau": 0.5, "k_pre": 15, "horizon": 30, "fps": 25},
+        guard={"dir": "guard", "tau": 0.5, "k_pre": k_pre, "horizon": 30, "fps": 25},
         metrics={"hold": mode_metrics(unguarded, guarded, tau=0.5)},
         episodes=[asdict(r) for r in unguarded + guarded],
         runs={},
@@ -299,6 +300,36 @@ def test_compare_reads_each_benchmark_reports_signed_and_labelled_plan_auc(tmp_p
     table = (out / "compare.md").read_text()
     assert f"| seed_a | {plan['auc']:.3f} / {plan['auc_signed']:.3f} (120) | " in table
     assert "| seed_b | 0.750 / n/a (120) | n/a |" in table
+
+
+def test_compare_reads_two_anchors_of_the_same_episodes_as_one_guard_that_decides_twice(tmp_path):
+    """Closed loops of the same episodes at k_pre 15 and 5: neither anchor alone prevents both failures without
+    a false abort, vetoing when either exceeds its own tau does; runs of other episodes or of the same anchor
+    are not paired."""
+    from lerobot_contactguard.scripts import contactguard_compare
+
+    _write_closed_loop(tmp_path / "at15", [0.9, 0.3, 0.6, 0.1], k_pre=15)  # reads failure 0, not failure 1
+    _write_closed_loop(tmp_path / "at5", [0.2, 0.8, 0.1, 0.7], k_pre=5)  # reads failure 1, not failure 0
+    _write_closed_loop(tmp_path / "other", [0.9, 0.8, 0.1, 0.1], k_pre=5, first_seed=200)  # other episodes
+    _write_closed_loop(tmp_path / "again15", [0.9, 0.8, 0.1, 0.1], k_pre=15)  # the same anchor as at15
+    runs = [tmp_path / n for n in ("at5", "at15", "other", "again15")]
+    out = tmp_path / "compare"
+    contactguard_compare.main([f"--runs=[{','.join(map(str, runs))}]", f"--output_dir={out}"])
+    pairs = json.loads((out / "compare.json").read_text())["two_anchors"]
+    assert [(p["runs"], p["k_pre"]) for p in pairs] == [([1, 0], [15, 5]), ([3, 0], [15, 5])]
+    pair = pairs[0]
+    assert (pair["episodes"], pair["failures"]) == (4, 2)
+    # preventing both failures: one false abort for either anchor alone, none for both (tau 0.6 and 0.7)
+    assert [pair[k]["fewest_false_aborts"]["false_aborts"] for k in ("early", "late", "both")] == [1, 1, 0]
+    assert [pair[k]["best_within_false_aborts"]["prevented"] for k in ("early", "late", "both")] == [1, 1, 2]
+    assert pair["both"]["meets_targets"] and not pair["early"]["meets_targets"]
+    best = pair["both"]["best_within_false_aborts"]
+    assert 0.6 <= best["tau_early"] < 0.9 and 0.7 <= best["tau_late"] < 0.8
+    # both guards at their own tau 0.5: each vetoes one failure and one success
+    assert (pair["both"]["at_taus"]["prevented"], pair["both"]["at_taus"]["false_aborts"]) == (2, 2)
+    assert pairs[1]["early"]["meets_targets"]  # again15 alone separates the outcomes
+    table = (out / "compare.md").read_text()
+    assert "| at15 / at5 | 15 / 5 | 2 / 4 | 1 / 1 / 0 | 1 / 1 / 2 | 2 / 2 | yes |" in table
 
 
 def test_compare_labels_two_clones_demo_folders_apart(tmp_path):

@@ -5,6 +5,8 @@ import torch
 from helpers.datasets import make_dataset
 from helpers.world_model import TINY_POLICY, batch_of, build_world_model
 
+from lerobot_contactguard.world_model.modeling_contactguard_wm import _LATER_FIELDS
+
 C, L = 3, 5
 
 
@@ -422,8 +424,69 @@ def test_bfloat16_weights_are_recast_when_the_parameters_change():
         policy.rollout(context, actions, dtype=torch.float64)
 
 
-def test_a_config_json_without_view_fusion_loads_as_mean_with_the_same_fingerprint(tmp_path):
-    """Its config.json has no view_fusion; it loads as "mean" with the fingerprint its guards recorded."""
+# the config fields the first saved world models had, runtime fields aside: every fingerprint covers them
+FIRST_FIELDS = frozenset(
+    [
+        "action_feature_names",
+        "camera_keys",
+        "depth",
+        "encoder_kwargs",
+        "encoder_name",
+        "ffn_dim",
+        "head_dim",
+        "head_hidden_mult",
+        "heads",
+        "image_size",
+        "input_features",
+        "latent_dim",
+        "n_context",
+        "n_obs_steps",
+        "n_targets",
+        "normalization_mapping",
+        "open_loop_training",
+        "optimizer_betas",
+        "optimizer_grad_clip_norm",
+        "optimizer_lr",
+        "optimizer_weight_decay",
+        "output_features",
+        "residual",
+        "scheduler_decay_lr",
+        "scheduler_decay_steps",
+        "scheduler_warmup_steps",
+        "sigreg_directions",
+        "sigreg_knots",
+        "sigreg_seed",
+        "sigreg_t_max",
+        "sigreg_weight",
+        "state_loss_weight",
+        "type",
+        "use_peft",
+        "use_state",
+    ]
+)
+
+
+def test_every_config_field_added_since_the_first_models_is_kept_out_of_their_fingerprint():
+    """A field added to the config (here or in lerobot's PreTrainedConfig) enters the fingerprint of every world
+    model saved before it, so their stage-2 outputs and guards would refuse them: each must be a runtime field
+    or a later one in ``_LATER_FIELDS``, with the value every earlier model had."""
+    import draccus
+    from lerobot.configs.policies import PreTrainedConfig
+
+    from lerobot_contactguard.world_model import ContactGuardWMConfig
+    from lerobot_contactguard.world_model.modeling_contactguard_wm import _RUNTIME_FIELDS
+
+    encoded = draccus.encode(ContactGuardWMConfig(), PreTrainedConfig)
+    covered = {k for k in encoded if k not in _RUNTIME_FIELDS and k not in _LATER_FIELDS}
+    assert covered - FIRST_FIELDS == set(), "new config fields: add them to _LATER_FIELDS or _RUNTIME_FIELDS"
+    assert set(_LATER_FIELDS) <= set(encoded)
+
+
+@pytest.mark.parametrize("key", sorted(_LATER_FIELDS))
+def test_a_config_json_from_before_a_later_field_keeps_its_fingerprint(tmp_path, key):
+    """A world model saved before a config field existed (its config.json lacks it) loads with the value every
+    such model had and the fingerprint its stage-2 outputs and guards recorded (they refuse a world model whose
+    fingerprint differs); a field that changes what the model computes or trains changes the fingerprint."""
     import json
 
     from helpers.tiny_guard import tiny_world_model
@@ -433,31 +496,10 @@ def test_a_config_json_without_view_fusion_loads_as_mean_with_the_same_fingerpri
     model = tiny_world_model()
     save_world_model(model, tmp_path / "old")
     config = json.loads((tmp_path / "old" / "config.json").read_text())
-    assert config.pop("view_fusion") == "mean"
+    assert config.pop(key) == _LATER_FIELDS[key]
     (tmp_path / "old" / "config.json").write_text(json.dumps(config))
     old = load_world_model(tmp_path / "old")
-    assert old.config.view_fusion == "mean" and old.fingerprint() == model.fingerprint()
-    old.config.view_fusion = "concat"  # a field that changes what the model computes changes the fingerprint
-    assert old.fingerprint() != model.fingerprint()
-
-
-def test_a_config_json_from_before_contact_weighting_keeps_its_fingerprint(tmp_path):
-    """A world model saved before the contact_* fields existed keeps the fingerprint its stage-2 output and
-    guards recorded (they refuse a world model whose fingerprint differs)."""
-    import json
-
-    from helpers.tiny_guard import tiny_world_model
-
-    from lerobot_contactguard.world_model import load_world_model, save_world_model
-
-    model = tiny_world_model()
-    save_world_model(model, tmp_path / "old")
-    config = json.loads((tmp_path / "old" / "config.json").read_text())
-    popped = [config.pop(key) for key in ("contact_weight", "contact_action_names", "contact_min_change")]
-    assert popped == [1.0, None, 0.5]
-    (tmp_path / "old" / "config.json").write_text(json.dumps(config))
-    old = load_world_model(tmp_path / "old")
-    assert old.config.contact_weight == 1.0 and old.fingerprint() == model.fingerprint()
+    assert getattr(old.config, key) == _LATER_FIELDS[key] and old.fingerprint() == model.fingerprint()
     old.config.contact_weight = 4.0  # trained otherwise: another model
     assert old.fingerprint() != model.fingerprint()
 
