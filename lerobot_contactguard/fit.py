@@ -248,10 +248,16 @@ def fit_guard(cfg: FitConfig) -> ContactGuard:
     action_range, frame_shapes = training_ranges(*labelled)
     probe = FailureProbe(cfg.probe, metadata=metadata).fit(*training_latents(train, world_model, cfg.fit_on))
     if cfg.tau_from == "val":
-        probe.choose_threshold(val.predicted_latent(world_model), val.labels, interval=True)
+        x_val = val.predicted_latent(world_model)  # (N_val, D)
+        probe.choose_threshold(x_val, val.labels, interval=True)
+        held_out = (val.labels, probe.predict_proba(x_val)[None])  # (N_val,), (1, N_val)
     else:
-        probe.threshold_on_scores(
-            *out_of_fold_p_fail(labelled, world_model, cfg), interval=True, out_of_fold=True
+        held_out = out_of_fold_p_fail(labelled, world_model, cfg)  # (N,), (S, N)
+        probe.threshold_on_scores(*held_out, interval=True, out_of_fold=True)
+    if probe.calibrate(*held_out) is None:
+        logger.warning(
+            "P(fail) left uncalibrated: on the %s scores a higher P(fail) does not mean more failures",
+            cfg.tau_from,
         )
     guard_meta = GuardMetadata(
         task=cfg.task,
@@ -263,6 +269,7 @@ def fit_guard(cfg: FitConfig) -> ContactGuard:
             **({"cross_fit": str(cfg.cross_fit)} if cfg.cross_fit is not None else {}),
             "threshold": probe.threshold_method,
             "tau_resamples": probe.val_metrics["tau_resamples"],
+            "calibration": probe.calibration,
             "C": probe.C,
             "train_root": str(cfg.train.root),
             "val_root": None if cfg.val.root is None else str(cfg.val.root),

@@ -1,4 +1,5 @@
-"""FailureProbe: per-dimension standardisation + L2 logistic regression + a frozen threshold tau.
+"""FailureProbe: per-dimension standardisation + L2 logistic regression + a frozen threshold tau, and a Platt map
+that makes its P(fail) a probability on attempts it did not see.
 
 The probe knows latents, not images: ``X`` is (N, D) features (z_hat_{t+K} for the guard), ``y`` (N,) with
 1 = failure. Saved as ``probe.safetensors`` (mean, scale, coef, intercept) + ``probe.json``.
@@ -21,7 +22,7 @@ from sklearn.preprocessing import StandardScaler
 PROBE_WEIGHTS = "probe.safetensors"
 PROBE_META = "probe.json"
 THRESHOLD_METHODS = ("youden", "far")
-META_KEYS = ("config", "C", "cv_auc", "tau", "threshold_method", "val_metrics")
+META_KEYS = ("config", "C", "cv_auc", "tau", "threshold_method", "val_metrics", "calibration")
 """The keys of probe.json the probe reads back itself; every other key is its ``metadata``."""
 
 
@@ -99,6 +100,9 @@ class FailureProbe:
     """The C the fit used: ``config.C``, or the one ``config.C_grid``'s cross-validation chose."""
     cv_auc: dict[float, float] = field(default_factory=dict)
     """That cross-validation's mean ROC AUC per C of the grid (empty without a grid)."""
+    calibration: dict[str, float] | None = None
+    """The Platt map on the logit, ``slope`` and ``offset`` (P(fail) = sigmoid(slope * logit + offset)), fit by
+    :meth:`calibrate` on held-out scores; None: the logistic regression's own P(fail) (probes saved before it)."""
 
     # ----- fitting -----------------------------------------------------------------------------------
     def fit(self, X: np.ndarray, y: np.ndarray) -> "FailureProbe":
@@ -114,13 +118,16 @@ class FailureProbe:
         return self
 
     def decision_function(self, X: np.ndarray) -> np.ndarray:
-        """Logits (N,) of P(fail) for features (N, D)."""
+        """Logits (N,) of P(fail) for features (N, D), through the calibration when there is one."""
         if self.coef is None:
             raise RuntimeError("FailureProbe is not fitted: call fit(X, y) or load(dir) first.")
         X = np.asarray(X, dtype=np.float64)
         if X.ndim != 2 or X.shape[1] != len(self.coef):
             raise ValueError(f"Probe expects features of shape (N, {len(self.coef)}), got {X.shape}.")
-        return (X - self.mean) / self.scale @ self.coef + self.intercept
+        logit = (X - self.mean) / self.scale @ self.coef + self.intercept  # (N,)
+        if self.calibration is None:
+            return logit
+        return self.calibration["slope"] * logit + self.calibration["offset"]
 
     def predict_proba(self, X: np.ndarray) -> np.ndarray:
         """P(fail) (N,) for features (N, D)."""
@@ -193,6 +200,40 @@ class FailureProbe:
             self.val_metrics.update(tau_low=low, tau_high=high)
         return self.tau
 
+    def calibrate(self, y: np.ndarray, p_fail: np.ndarray) -> dict[str, float] | None:
+        """Fits the Platt map on held-out P(fail) (S, N) of N labelled attempts (y (N,)) that this probe's own
+        logistic regression, uncalibrated, gave (a validation split, or ``fit.out_of_fold_p_fail``'s rows,
+        pooled), and maps tau and its interval through it; returns the map.
+
+        A probe fit class-balanced on near-separable latents (the real z_{t+K}) and applied to forecasts is
+        overconfident; the map, an unregularised logistic regression on the logits, makes P(fail) the failure
+        rate of held-out attempts scored alike. It is increasing, so every
+        decision ``P(fail) > tau`` and every AUC stays as it was. A map that would not increase (scores that
+        rank the held-out attempts backwards) is not applied: the probe stays uncalibrated and None is
+        returned."""
+        if self.calibration is not None:
+            raise RuntimeError("The probe is calibrated already: calibrate a freshly fit probe.")
+        p_fail = np.asarray(p_fail, dtype=np.float64)
+        y = np.asarray(y)
+        if p_fail.ndim != 2 or p_fail.shape[1] != len(y):
+            raise ValueError(f"P(fail) must be (S, N) for labels (N,) = {y.shape}, got {p_fail.shape}.")
+        logit = _logit(p_fail.ravel())[:, None]  # (S * N, 1)
+        platt = LogisticRegression(**_l2_strength(1e6), max_iter=1000).fit(logit, np.tile(y, len(p_fail)))
+        slope, offset = float(platt.coef_[0, 0]), float(platt.intercept_[0])
+        if not slope > 0:
+            return None
+        self.calibration = {"slope": slope, "offset": offset}
+        self.tau = self._calibrated(self.tau)
+        for key in ("tau_low", "tau_high"):
+            if key in self.val_metrics:
+                self.val_metrics[key] = self._calibrated(self.val_metrics[key])
+        return self.calibration
+
+    def _calibrated(self, p_fail: float) -> float:
+        """An uncalibrated P(fail) through the calibration."""
+        z = self.calibration["slope"] * _logit(np.array([p_fail]))[0] + self.calibration["offset"]
+        return float(1.0 / (1.0 + np.exp(-z)))
+
     # ----- I/O ---------------------------------------------------------------------------------------
     def save(self, directory: str | Path) -> Path:
         """Writes probe.safetensors + probe.json into ``directory`` (created if needed)."""
@@ -219,6 +260,7 @@ class FailureProbe:
             "tau": self.tau,
             "threshold_method": self.threshold_method,
             "val_metrics": self.val_metrics,
+            "calibration": self.calibration,
             **self.metadata,
         }
 
@@ -250,6 +292,7 @@ class FailureProbe:
             intercept=float(tensors["intercept"][0]),
             C=meta.get("C"),
             cv_auc={float(c): auc for c, auc in meta.get("cv_auc", {}).items()},
+            calibration=meta.get("calibration"),
         )
 
 
@@ -361,6 +404,12 @@ def metrics_at(y: np.ndarray, p_fail: np.ndarray, tau: float) -> dict:
         "fn": fn,
         "n": len(y),
     }
+
+
+def _logit(p_fail: np.ndarray) -> np.ndarray:
+    """log(p / (1 - p)) of probabilities (N,), clipped 1e-12 from 0 and 1 (a saturated score stays finite)."""
+    p = np.clip(p_fail, 1e-12, 1 - 1e-12)
+    return np.log(p) - np.log1p(-p)
 
 
 def _logistic(config: ProbeConfig, C: float) -> LogisticRegression:

@@ -48,6 +48,7 @@ def test_fit_guard_records_what_it_was_fit_on_and_never_refits_into_its_director
         "tau_from": "val",  # the paper's: tau on the validation attempts
         "threshold": "youden",
         "tau_resamples": 300,  # the median of Youden's tau on 300 resamples of the validation split
+        "calibration": guard.probe.calibration,  # P(fail) calibrated on the validation scores
         "C": 1.0,  # the paper's, fixed
         "train_root": str(setup / "train"),
         "val_root": str(setup / "val"),
@@ -113,7 +114,15 @@ def test_tau_from_out_of_fold_keeps_the_probe_and_chooses_tau_on_held_out_folds(
                 FailureProbe(ProbeConfig()).fit(x[fit_rows], y[fit_rows]).predict_proba(x[held_out])
             )
     expected = FailureProbe(ProbeConfig())
-    assert pooled.tau == pytest.approx(expected.threshold_on_scores(y, oof, interval=True, out_of_fold=True))
+    raw_tau = expected.threshold_on_scores(y, oof, interval=True, out_of_fold=True)
+    expected.calibrate(y, oof)  # the Platt map on the same out-of-fold scores, tau mapped through it
+    assert (
+        pooled.probe.calibration == pytest.approx(expected.calibration) and expected.calibration["slope"] > 0
+    )
+    assert pooled.tau == pytest.approx(expected.tau) and expected.tau != pytest.approx(raw_tau)
+    # the same vetoes as the uncalibrated probe at its tau
+    raw = FailureProbe(ProbeConfig()).fit(train.predicted_latent(wm), train.labels)
+    np.testing.assert_array_equal(pooled.probe.predict_proba(x) > pooled.tau, raw.predict_proba(x) > raw_tau)
     m = pooled.probe.val_metrics
     assert (m["attempts"], m["fold_assignments"], m["n"]) == (10, 2, 20)
     assert (m["tau_low"], m["tau_high"]) == pytest.approx(
@@ -132,6 +141,7 @@ def test_tau_from_out_of_fold_keeps_the_probe_and_chooses_tau_on_held_out_folds(
         "On the out-of-fold scores that chose tau (10 attempts under 2 fold assignments, 20 scores pooled)"
         in card
     )
+    assert "P(fail) is calibrated on these scores (Platt: sigmoid(" in card
 
 
 def test_tau_from_out_of_fold_needs_no_validation_split(setup):

@@ -221,3 +221,63 @@ def test_a_bagged_tau_moves_less_between_validation_splits_than_the_point_rule()
     assert (probe.val_metrics["tau_low"], probe.val_metrics["tau_high"]) == central_interval(draws)
     assert probe.val_metrics["tau_low"] <= probe.tau <= probe.val_metrics["tau_high"]
     assert select_threshold(y_val, p_fail, "youden", resamples=0) == taus[0][-1]
+
+
+def test_calibration_makes_an_overconfident_probe_s_p_fail_the_held_out_failure_rate_and_keeps_its_decisions(
+    tmp_path,
+):
+    """A probe fit on nearly separable training features, scoring held-out features where the classes overlap,
+    says P(fail) near 0 or 1 of attempts that often end the other way; calibrated on held-out scores its P(fail)
+    matches their failure rate (lower Brier score on other held-out attempts), while tau moves with it so every
+    decision and the AUC stay as they were. It saves and loads with the probe; a fresh load of a probe saved
+    before calibration existed is uncalibrated."""
+    rng = np.random.default_rng(0)
+
+    def attempts(n, noise):
+        y = rng.integers(0, 2, n)
+        X = rng.normal(size=(n, 4)) * noise
+        X[:, 0] += 4.0 * y  # the outcome, along one direction; ``noise`` blurs it
+        return X, y
+
+    probe = FailureProbe().fit(*attempts(200, 0.3))  # nearly separable: a steep logistic regression
+    (x_cal, y_cal), (x_new, y_new) = attempts(400, 3.0), attempts(400, 3.0)
+    probe.choose_threshold(x_cal, y_cal, interval=True)
+    raw_tau, raw_new = probe.tau, probe.predict_proba(x_new)
+    raw_interval = (probe.val_metrics["tau_low"], probe.val_metrics["tau_high"])
+    calibration = probe.calibrate(y_cal, probe.predict_proba(x_cal)[None])
+    assert calibration is probe.calibration and 0 < calibration["slope"] < 1  # it flattens the logits
+    p_new = probe.predict_proba(x_new)
+
+    def brier(p):
+        return float(np.mean((p - y_new) ** 2))
+
+    assert brier(p_new) < brier(raw_new) - 0.02, (brier(p_new), brier(raw_new))
+    assert np.array_equal(p_new > probe.tau, raw_new > raw_tau) and probe.tau != raw_tau
+    assert roc_auc_score(y_new, p_new) == pytest.approx(roc_auc_score(y_new, raw_new))
+    assert probe.val_metrics["tau_low"] <= probe.tau <= probe.val_metrics["tau_high"]
+    assert (probe.val_metrics["tau_low"], probe.val_metrics["tau_high"]) != raw_interval
+    with pytest.raises(RuntimeError, match="calibrated already"):
+        probe.calibrate(y_cal, probe.predict_proba(x_cal)[None])
+    with pytest.raises(ValueError, match=r"\(S, N\)"):
+        FailureProbe().fit(x_cal, y_cal).calibrate(y_cal, np.zeros(len(y_cal)))
+
+    probe.save(tmp_path / "p")
+    loaded = FailureProbe.load(tmp_path / "p")
+    np.testing.assert_allclose(loaded.predict_proba(x_new), p_new, rtol=1e-5)
+    assert loaded.calibration == calibration
+    meta = json.loads((tmp_path / "p" / PROBE_META).read_text())
+    del meta["calibration"]  # as probe.json was written before calibration existed
+    (tmp_path / "p" / PROBE_META).write_text(json.dumps(meta))
+    old = FailureProbe.load(tmp_path / "p")
+    assert old.calibration is None
+    np.testing.assert_allclose(old.predict_proba(x_new), raw_new, atol=1e-5)  # the logistic regression's own
+
+
+def test_scores_that_rank_held_out_attempts_backwards_leave_the_probe_uncalibrated():
+    X, y = separable()
+    probe = FailureProbe().fit(X, y)
+    probe.choose_threshold(X, y)
+    tau = probe.tau
+    backwards = 1.0 - probe.predict_proba(X)[None]  # (1, N): failures scored as the likeliest successes
+    assert probe.calibrate(y, backwards) is None
+    assert probe.calibration is None and probe.tau == tau

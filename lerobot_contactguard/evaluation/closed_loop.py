@@ -32,7 +32,7 @@ from pathlib import Path
 import numpy as np
 from matplotlib.figure import Figure
 
-from lerobot_contactguard.evaluation.metrics import roc_auc
+from lerobot_contactguard.evaluation.metrics import brier_score, roc_auc
 from lerobot_contactguard.evaluation.timeline import (
     EpisodeTimeline,
     eval_successes,
@@ -296,11 +296,12 @@ def _scored_first_decisions(
 
 def first_decision_auc(failed: Sequence[bool], first_p_fail: Sequence[float | None]) -> dict:
     """How well the guard's first P(fail) on each episode's grasp (None: not scored, left out) separates the
-    unguarded outcomes of the same episodes (``failed``): ROC AUC (None with one outcome only) over the
-    ``episodes`` that had a scored decision."""
+    unguarded outcomes of the same episodes (``failed``): ROC AUC (None with one outcome only) and the Brier
+    score of those P(fail) (None without any) over the ``episodes`` that had a scored decision."""
     y, p = _scored_first_decisions(failed, first_p_fail)
     auc = roc_auc(y.astype(np.int64), p) if 0 < y.sum() < len(y) else None
-    return {"auc": auc, "episodes": len(y), "failures": int(y.sum())}
+    brier = brier_score(y.astype(np.int64), p) if len(y) else None
+    return {"auc": auc, "brier": brier, "episodes": len(y), "failures": int(y.sum())}
 
 
 @dataclass
@@ -445,11 +446,12 @@ class ClosedLoopReport:
         for mode, m in self.metrics.items():
             first = m["first_decision_auc"]
             auc = "n/a" if first["auc"] is None else f"{first['auc']:.3f}"
+            brier = "n/a" if first.get("brier") is None else f"{first['brier']:.3f}"
             lines.append(
                 f"- `{mode}`: outcomes guarded {m['outcomes_guarded']}, after an abort "
                 f"{m['outcomes_after_abort']}; unchecked closures {m['unchecked_closures']}. The first P(fail) "
                 f"on each grasp against the unguarded outcome of the same episode: AUC "
-                f"{auc} ({first['episodes']} episodes, {first['failures']} failures)."
+                f"{auc}, Brier score {brier} ({first['episodes']} episodes, {first['failures']} failures)."
             )
             lines.append(f"  {tradeoff_sentence(m['first_decision_tradeoff'])}")
             if "failures_prevented_resumed" in m:

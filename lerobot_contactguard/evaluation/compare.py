@@ -63,6 +63,7 @@ def read_run(run: Path, targets: OperatingTargets | None = None) -> dict:
             summary["closed_loop"][mode] = {
                 **{k: m[k] for k in keys},
                 "first_decision_auc": m["first_decision_auc"]["auc"],
+                "first_decision_brier": m["first_decision_auc"]["brier"],
                 "tradeoff": m["first_decision_tradeoff"],
                 "by_perturbation_mode": m["by_perturbation_mode"],
             }
@@ -248,14 +249,15 @@ def render_markdown(comparison: dict) -> str:
             "outcomes: what a threshold can reach, not a way to choose it).",
             "",
             "| run | abort mode | prevented | false aborts | success unguarded | success guarded | first-decision "
-            f"AUC | most prevented, false aborts <= {budget} | fewest false aborts, prevented >= {floor} "
-            "| a tau meets both |",
-            "|---|---|---|---|---|---|---|---|---|---|",
+            f"AUC | first-decision Brier | most prevented, false aborts <= {budget} | fewest false aborts, "
+            f"prevented >= {floor} | a tau meets both |",
+            "|---|---|---|---|---|---|---|---|---|---|---|",
         ]
         for n, modes in closed:
             for mode, m in modes.items():
                 vals = [m["prevention_rate"], m["false_abort_rate"]]
                 vals += [m["success_rate_unguarded"], m["success_rate_guarded"], m["first_decision_auc"]]
+                vals.append(m["first_decision_brier"])
                 t = m["tradeoff"]
                 picks = ["n/a", "n/a", "n/a"]
                 if t["at_tau"] is not None:

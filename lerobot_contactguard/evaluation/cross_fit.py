@@ -83,6 +83,13 @@ class CrossFitter:
                 f"{summary['fingerprint'][:12]}, the guard's is {world_model.fingerprint()[:12]})."
             )
         roots = [Path(d) for d in summary["datasets"]] if roots is None else [Path(r) for r in roots]
+        missing = [str(r) for r in roots if not (r / "meta" / "info.json").is_file()]
+        if missing:  # checked before lerobot opens one, which would create the folder
+            raise FileNotFoundError(
+                f"{needed_by}: {stage2} was fit on the LeRobot datasets {missing}, which are not there (a relative "
+                "path is read from the current directory): run from the directory it was written from, or put "
+                "the datasets back at those paths."
+            )
         caches = [
             read_latents(stage2 / LATENTS_DIR / f"{i}_{r.name}.safetensors") for i, r in enumerate(roots)
         ]

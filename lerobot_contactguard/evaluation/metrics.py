@@ -12,6 +12,7 @@ from dataclasses import asdict, dataclass
 import numpy as np
 from sklearn.metrics import (
     balanced_accuracy_score,
+    brier_score_loss,
     confusion_matrix,
     precision_score,
     recall_score,
@@ -112,8 +113,11 @@ class BinaryMetrics:
     fn: int
     n_failures: int
     n_successes: int
+    brier: float | None = None
+    """Mean squared error of the scores read as P(fail) (how well they are calibrated, not only ranked);
+    None for scores that are not probabilities (outside [0, 1])."""
 
-    def to_dict(self) -> dict[str, float | int]:
+    def to_dict(self) -> dict[str, float | int | None]:
         return asdict(self)
 
 
@@ -137,4 +141,14 @@ def binary_metrics(
         fn=fn,
         n_failures=int(labels.sum()),
         n_successes=int((1 - labels).sum()),
+        brier=brier_score(labels, scores),
     )
+
+
+def brier_score(labels: np.ndarray, scores: np.ndarray) -> float | None:
+    """sklearn's Brier score of P(fail) ``scores`` (N,) against ``labels`` (N,); None unless every score lies
+    in [0, 1]."""
+    scores = np.asarray(scores, dtype=np.float64)
+    if not (np.isfinite(scores).all() and (scores >= 0).all() and (scores <= 1).all()):
+        return None
+    return float(brier_score_loss(labels, scores))

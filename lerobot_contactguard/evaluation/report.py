@@ -152,17 +152,18 @@ def _f(value: float) -> str:
 
 def held_out_table(res: EvaluationResults) -> list[str]:
     lines = [
-        "| Method | N+/N- | tau | TP/FP/TN/FN | Recall | FAR | bal-acc | Precision | AUC |",
-        "|---|---|---|---|---|---|---|---|---|",
+        "| Method | N+/N- | tau | TP/FP/TN/FN | Recall | FAR | bal-acc | Precision | AUC | Brier |",
+        "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in res.held_out:
         if isinstance(r, NotRun):
-            lines.append(f"| {r.name} | not run: {r.reason} |  |  |  |  |  |  |  |")
+            lines.append(f"| {r.name} | not run: {r.reason} |  |  |  |  |  |  |  |  |")
             continue
         m = r.metrics
         lines.append(
             f"| {r.name} | {m.n_failures}/{m.n_successes} | {m.tau:.3f} | {m.tp}/{m.fp}/{m.tn}/{m.fn} | "
-            f"{_f(m.recall)} | {_f(m.false_abort_rate)} | {_f(m.balanced_accuracy)} | {_f(m.precision)} | {_f(m.auc)} |"
+            f"{_f(m.recall)} | {_f(m.false_abort_rate)} | {_f(m.balanced_accuracy)} | {_f(m.precision)} | "
+            f"{_f(m.auc)} | {_f(m.brier)} |"
         )
     return lines
 

@@ -6,6 +6,7 @@
 
 ``--tau_from=out_of_fold`` chooses tau on out-of-fold scores of the training and validation attempts instead
 (``--val.root`` then optional; ``--cross_fit=<train_predictor dir>`` when the forecaster saw those episodes).
+The scores that choose tau also calibrate P(fail) (a Platt map; tau is mapped with it, so every decision stays).
 """
 
 import draccus
@@ -30,6 +31,15 @@ def format_summary(probe: FailureProbe, counts: dict) -> str:
         (f"{chose} false-abort rate", f"{m['far']:.3f}"),
         (f"{chose} TP / FP / TN / FN", f"{m['tp']} / {m['fp']} / {m['tn']} / {m['fn']}"),
     ]
+    calibration = probe.calibration
+    rows.append(
+        (
+            f"P(fail) calibrated on {chose}",
+            "no (the scores rank backwards)"
+            if calibration is None
+            else f"sigmoid({calibration['slope']:.3g} x logit {calibration['offset']:+.3g})",
+        )
+    )
     if "fold_assignments" in m:
         rows.append(
             ("out-of-fold scores", f"{m['attempts']} attempts x {m['fold_assignments']} fold assignments")

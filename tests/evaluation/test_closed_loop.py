@@ -155,7 +155,8 @@ def test_the_first_decision_of_each_grasp_is_scored_against_the_unguarded_outcom
     for episode, p in zip(guarded, [0.9, 0.2, 0.4, 0.5, None], strict=True):
         episode.first_p_fail = p
     first = mode_metrics(unguarded, guarded, tau=0.5)["first_decision_auc"]
-    assert first == {"auc": 0.75, "episodes": 4, "failures": 2}  # failures 0.9, 0.4 vs successes 0.2, 0.5
+    # failures 0.9, 0.4 vs successes 0.2, 0.5; Brier ((0.1)^2 + (0.6)^2 + (0.2)^2 + (0.5)^2) / 4
+    assert first == {"auc": 0.75, "brier": pytest.approx(0.165), "episodes": 4, "failures": 2}
     guarded[2].first_p_fail = 0.6
     assert mode_metrics(unguarded, guarded, tau=0.5)["first_decision_auc"]["auc"] == 1.0
     all_fail = [_episode(i, False, None, None) for i in range(5)]

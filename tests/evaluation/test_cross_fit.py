@@ -244,6 +244,16 @@ def test_cross_fitting_a_world_model_its_folder_did_not_write_is_refused(demo_fo
         CrossFitter.from_stage2(world_model, demo_folder / "simulate")
 
 
+def test_a_stage2_whose_datasets_moved_is_named_and_nothing_is_created_at_their_paths(demo_folder, tmp_path):
+    from lerobot_contactguard.evaluation.cross_fit import CrossFitter
+
+    world_model = load_world_model(demo_folder / "train_predictor")
+    gone = tmp_path / "outputs" / "demo" / "simulate" / "world_model"  # as recorded by a run elsewhere
+    with pytest.raises(FileNotFoundError, match=r"which are not there") as error:
+        CrossFitter.from_stage2(world_model, demo_folder / "train_predictor", roots=[gone])
+    assert str(gone) in str(error.value) and not (tmp_path / "outputs").exists()
+
+
 def test_each_form_is_judged_on_the_training_and_validation_attempts(demo_folder, tmp_path):
     rows = _study(demo_folder, tmp_path, "--forecaster_gamma_scales=[1.0,4.0]", "--forecaster_landmarks=64")
     assert [(r["form"], r["gamma_scale"], r.get("plan_residual")) for r in rows] == [

@@ -32,6 +32,9 @@ def test_metrics_match_scikit_learn_on_fixed_vectors():
     assert m.recall == pytest.approx(recall_score(LABELS, aborts))
     assert m.false_abort_rate == pytest.approx(3 / 7)
     assert (m.n_failures, m.n_successes) == (5, 7)
+    assert m.brier == pytest.approx(np.mean((SCORES - LABELS) ** 2))
+    # a score that is not a probability (a novelty score, a logit) has no Brier score
+    assert binary_metrics(LABELS, SCORES * 2 - 0.5, tau).brier is None
 
 
 def test_abort_is_strictly_above_tau():

@@ -434,4 +434,5 @@ def test_compare_reads_a_closed_loop_folder_beside_a_run_with_metrics(guard_and_
     assert comparison["methods"] == [] and comparison["reference"] is None
     b = comparison["runs"][1]["closed_loop"]["hold"]
     assert (b["prevention_rate"], b["false_abort_rate"]) == (0.5, 0.5)
+    assert b["first_decision_brier"] == pytest.approx((0.1**2 + 0.9**2 + 0.8**2 + 0.2**2) / 4)
     assert "| method |" not in (tmp_path / "cl" / "compare.md").read_text()

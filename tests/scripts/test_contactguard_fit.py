@@ -68,6 +68,14 @@ def test_fit_writes_a_guard_directory_the_guard_loads(setup):
     assert guard.frame_shapes == {f"observation.images.{cam}": [24, 32] for cam in ("top", "wrist")}
     probe = FailureProbe.load(out, expected_fingerprint=guard.world_model.fingerprint())
     assert 0.0 <= probe.tau <= 1.0 and np.isfinite(probe.coef).all()
+    # the validation scores calibrated P(fail); the summary and guard.json say with which map
+    assert probe.calibration == info["metadata"]["probe_training"]["calibration"]
+    summary = re.search(r"P\(fail\) calibrated on val +(.*)", result.stdout).group(1)
+    assert summary == (
+        "no (the scores rank backwards)"
+        if probe.calibration is None
+        else f"sigmoid({probe.calibration['slope']:.3g} x logit {probe.calibration['offset']:+.3g})"
+    )
 
     other = fit_world_model(LeRobotDataset("local/grasps", root=setup / "train").meta, seed=1)
     with pytest.raises(ValueError, match="was fit on world model"):
