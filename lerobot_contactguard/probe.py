@@ -230,7 +230,9 @@ class FailureProbe:
         return self.calibration
 
     def _calibrated(self, p_fail: float) -> float:
-        """An uncalibrated P(fail) through the calibration."""
+        """An uncalibrated P(fail) through the calibration; 0 and 1 stay (a tau of 1 vetoes nothing either way)."""
+        if p_fail <= 0 or p_fail >= 1:
+            return float(p_fail)
         z = self.calibration["slope"] * _logit(np.array([p_fail]))[0] + self.calibration["offset"]
         return float(1.0 / (1.0 + np.exp(-z)))
 

@@ -256,6 +256,8 @@ def test_calibration_makes_an_overconfident_probe_s_p_fail_the_held_out_failure_
     assert roc_auc_score(y_new, p_new) == pytest.approx(roc_auc_score(y_new, raw_new))
     assert probe.val_metrics["tau_low"] <= probe.tau <= probe.val_metrics["tau_high"]
     assert (probe.val_metrics["tau_low"], probe.val_metrics["tau_high"]) != raw_interval
+    # a tau of 1 (veto nothing) or 0 (veto every grasp) keeps its decisions
+    assert probe._calibrated(1.0) == 1.0 and probe._calibrated(0.0) == 0.0
     with pytest.raises(RuntimeError, match="calibrated already"):
         probe.calibrate(y_cal, probe.predict_proba(x_cal)[None])
     with pytest.raises(ValueError, match=r"\(S, N\)"):
