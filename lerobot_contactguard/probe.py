@@ -124,14 +124,17 @@ class FailureProbe:
         X = np.asarray(X, dtype=np.float64)
         if X.ndim != 2 or X.shape[1] != len(self.coef):
             raise ValueError(f"Probe expects features of shape (N, {len(self.coef)}), got {X.shape}.")
-        logit = (X - self.mean) / self.scale @ self.coef + self.intercept  # (N,)
+        return self._through_calibration((X - self.mean) / self.scale @ self.coef + self.intercept)  # (N,)
+
+    def _through_calibration(self, logit: np.ndarray) -> np.ndarray:
+        """The logistic regression's logits (N,) through the Platt map; unchanged without one."""
         if self.calibration is None:
             return logit
         return self.calibration["slope"] * logit + self.calibration["offset"]
 
     def predict_proba(self, X: np.ndarray) -> np.ndarray:
         """P(fail) (N,) for features (N, D)."""
-        return 1.0 / (1.0 + np.exp(-self.decision_function(X)))
+        return _sigmoid(self.decision_function(X))
 
     def predict(self, X: np.ndarray) -> np.ndarray:
         """Abort decisions (N,) int: 1 where P(fail) > tau."""
@@ -233,8 +236,7 @@ class FailureProbe:
         """An uncalibrated P(fail) through the calibration; 0 and 1 stay (a tau of 1 vetoes nothing either way)."""
         if p_fail <= 0 or p_fail >= 1:
             return float(p_fail)
-        z = self.calibration["slope"] * _logit(np.array([p_fail]))[0] + self.calibration["offset"]
-        return float(1.0 / (1.0 + np.exp(-z)))
+        return float(_sigmoid(self._through_calibration(_logit(np.array([p_fail]))))[0])
 
     # ----- I/O ---------------------------------------------------------------------------------------
     def save(self, directory: str | Path) -> Path:
@@ -406,6 +408,11 @@ def metrics_at(y: np.ndarray, p_fail: np.ndarray, tau: float) -> dict:
         "fn": fn,
         "n": len(y),
     }
+
+
+def _sigmoid(logit: np.ndarray) -> np.ndarray:
+    """P(fail) (N,) of logits (N,)."""
+    return 1.0 / (1.0 + np.exp(-logit))
 
 
 def _logit(p_fail: np.ndarray) -> np.ndarray:

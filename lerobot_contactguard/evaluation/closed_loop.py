@@ -446,7 +446,7 @@ class ClosedLoopReport:
         for mode, m in self.metrics.items():
             first = m["first_decision_auc"]
             auc = "n/a" if first["auc"] is None else f"{first['auc']:.3f}"
-            brier = "n/a" if first.get("brier") is None else f"{first['brier']:.3f}"
+            brier = "n/a" if first["brier"] is None else f"{first['brier']:.3f}"
             lines.append(
                 f"- `{mode}`: outcomes guarded {m['outcomes_guarded']}, after an abort "
                 f"{m['outcomes_after_abort']}; unchecked closures {m['unchecked_closures']}. The first P(fail) "

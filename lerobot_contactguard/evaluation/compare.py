@@ -58,8 +58,9 @@ def read_run(run: Path, targets: OperatingTargets | None = None) -> dict:
         report = json.loads(closed_file.read_text())
         summary["closed_loop"] = {}
         # each abort mode scored again from its episode rows, so an older report gets every column too
-        for mode in report["metrics"]:
-            m = mode_metrics(*_paired_episodes(report, mode), report["guard"]["tau"], targets)
+        paired = {mode: _paired_episodes(report, mode) for mode in report["metrics"]}
+        for mode, (unguarded, guarded) in paired.items():
+            m = mode_metrics(unguarded, guarded, report["guard"]["tau"], targets)
             summary["closed_loop"][mode] = {
                 **{k: m[k] for k in keys},
                 "first_decision_auc": m["first_decision_auc"]["auc"],
@@ -68,8 +69,8 @@ def read_run(run: Path, targets: OperatingTargets | None = None) -> dict:
                 "by_perturbation_mode": m["by_perturbation_mode"],
             }
         # any mode's first decisions: until its first decision every mode's episode is the unguarded one
-        if report["metrics"]:
-            unguarded, guarded = _paired_episodes(report, next(iter(report["metrics"])))
+        if paired:
+            unguarded, guarded = next(iter(paired.values()))
             summary["first_decisions"] = {
                 "k_pre": report["guard"]["k_pre"],
                 "tau": report["guard"]["tau"],
