@@ -31,6 +31,7 @@ from safetensors.torch import load_file, save_file
 from torch import Tensor
 from tqdm.auto import tqdm
 
+from lerobot_contactguard.attempts.dataset_files import missing_datasets
 from lerobot_contactguard.attempts.extract import episode_columns
 from lerobot_contactguard.attempts.find import check_dataset_actions
 from lerobot_contactguard.features import encode_episodes
@@ -123,9 +124,9 @@ class TrainPredictorConfig:
             raise ValueError("--world_model, --datasets='[ROOT,...]' and --output_dir are required.")
         self.world_model, self.output_dir = Path(self.world_model), Path(self.output_dir)
         self.datasets = [Path(d) for d in self.datasets]
-        for root in self.datasets:
-            if not (root / "meta" / "info.json").is_file():
-                raise FileNotFoundError(f"--datasets: {root} is not a LeRobot dataset (no meta/info.json).")
+        missing = missing_datasets(self.datasets)
+        if missing:
+            raise FileNotFoundError(f"--datasets: not a LeRobot dataset (no meta/info.json): {missing}.")
         unknown = sorted(set(self.predictor) - set(PREDICTOR_SIZES))
         if unknown:
             raise ValueError(

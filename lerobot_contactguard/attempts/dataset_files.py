@@ -13,12 +13,18 @@ from pathlib import Path
 import pyarrow.parquet as pq
 
 
+def missing_datasets(roots) -> list[str]:
+    """The ``roots`` that hold no LeRobot dataset (no ``meta/info.json``), in order; checked before lerobot
+    opens a root, which would create the folder at a path that is not there."""
+    return [str(r) for r in roots if not (Path(r) / "meta" / "info.json").is_file()]
+
+
 def check_local_dataset(root: Path, episodes: list[int] | None = None) -> None:
     """Raises if the dataset at ``root`` cannot be read as it stands: a broken info.json, an unreadable
     parquet file, ``episodes`` it does not have, or a missing video file of those episodes."""
     root = Path(root)
     info_path = root / "meta" / "info.json"
-    if not info_path.is_file():
+    if missing_datasets([root]):
         raise FileNotFoundError(f"No LeRobot dataset at root={root} (expected meta/info.json).")
     try:
         info = json.loads(info_path.read_text())

@@ -18,6 +18,7 @@ from pathlib import Path
 import numpy as np
 from torch import Tensor
 
+from lerobot_contactguard.attempts.dataset_files import missing_datasets
 from lerobot_contactguard.features import AttemptFeatures
 from lerobot_contactguard.robots.trigger import TriggerConfig
 from lerobot_contactguard.train_predictor import (
@@ -83,8 +84,8 @@ class CrossFitter:
                 f"{summary['fingerprint'][:12]}, the guard's is {world_model.fingerprint()[:12]})."
             )
         roots = [Path(d) for d in summary["datasets"]] if roots is None else [Path(r) for r in roots]
-        missing = [str(r) for r in roots if not (r / "meta" / "info.json").is_file()]
-        if missing:  # checked before lerobot opens one, which would create the folder
+        missing = missing_datasets(roots)
+        if missing:
             raise FileNotFoundError(
                 f"{needed_by}: {stage2} was fit on the LeRobot datasets {missing}, which are not there (a relative "
                 "path is read from the current directory): run from the directory it was written from, or put "

@@ -16,6 +16,7 @@ from pathlib import Path
 
 import draccus
 
+from lerobot_contactguard.attempts.dataset_files import missing_datasets
 from lerobot_contactguard.attempts.labels import LabelConfig
 from lerobot_contactguard.evaluation.ablations import AblationConfig
 from lerobot_contactguard.evaluation.baselines import SINGLE_VIEW, WITH_STATE, BaselineConfig
@@ -75,9 +76,9 @@ class EvalConfig:
             raise ValueError(
                 f"pass both --train and --val or neither; got train={self.train}, val={self.val}"
             )
-        for root in [*self.test, *self.train, *self.val]:
-            if not (Path(root) / "meta" / "info.json").is_file():
-                raise FileNotFoundError(f"{root} is not a LeRobot dataset (no meta/info.json)")
+        missing = missing_datasets([*self.test, *self.train, *self.val])
+        if missing:
+            raise FileNotFoundError(f"not a LeRobot dataset (no meta/info.json): {missing}")
         if self.cross_fit is not None:
             read_summary(self.cross_fit, "--cross_fit")  # before any attempt is encoded
         out = Path(self.output_dir)
