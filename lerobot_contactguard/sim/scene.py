@@ -149,10 +149,6 @@ class AlohaScene:
         """(3,) cube centre in world coordinates (m)."""
         return self.physics.named.data.xpos["box"].copy()
 
-    def cube_up_axis(self) -> np.ndarray:
-        """(3,) the cube's local z axis in world coordinates (tilt indicator)."""
-        return self.physics.named.data.xmat["box"].reshape(3, 3)[:, 2].copy()
-
     def contacts(self) -> CubeContacts:
         """The cube's active contacts with the right arm's finger pads and with the table."""
         ids = self._geom_ids
