@@ -225,13 +225,11 @@ def _resolve_grippers(
                 raise ValueError(
                     f"Gripper {g!r} is given by name, but no action names are known to resolve it."
                 )
-            if g not in action_names:
-                raise ValueError(
-                    f"Gripper {g!r} is not among the action names {list(action_names)}: choose the "
-                    f"--trigger.preset of this robot (one of {sorted(TRIGGER_PRESETS)}) or name its gripper "
-                    "actions with --trigger.grippers."
-                )
-            indices.append(list(action_names).index(g))
+            fix = (
+                f"choose the --trigger.preset of this robot (one of {sorted(TRIGGER_PRESETS)}) or name its "
+                "gripper actions with --trigger.grippers."
+            )
+            indices += action_indices([g], action_names, "Gripper", fix)
         else:
             idx = int(g)
             if action_names is not None and not 0 <= idx < len(action_names):
@@ -241,6 +239,19 @@ def _resolve_grippers(
             indices.append(idx)
     names = None if action_names is None else tuple(action_names[i] for i in indices)
     return tuple(indices), names
+
+
+def action_indices(names: Sequence[str], action_names: Sequence[str], what: str, fix: str) -> list[int]:
+    """The indices of ``names`` in ``action_names``, in order; names that are not among them are an error
+    that calls them ``what`` (e.g. the flag they came from), lists the action names and ends with ``fix``."""
+    unknown = [n for n in names if n not in action_names]
+    if unknown:
+        verb = "is" if len(unknown) == 1 else "are"
+        raise ValueError(
+            f"{what} {', '.join(map(repr, unknown))} {verb} not among the action names {list(action_names)}: "
+            f"{fix}"
+        )
+    return [list(action_names).index(n) for n in names]
 
 
 def _as_numpy(actions: np.ndarray | torch.Tensor) -> np.ndarray:

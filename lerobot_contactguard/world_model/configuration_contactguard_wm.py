@@ -10,6 +10,8 @@ from lerobot.configs import NormalizationMode, PreTrainedConfig
 from lerobot.optim import AdamWConfig, CosineDecayWithWarmupSchedulerConfig
 from lerobot.utils.constants import ACTION, OBS_STATE
 
+from lerobot_contactguard.robots.trigger import action_indices
+
 VIEW_FUSIONS = ("mean", "concat")
 """How ``view_fusion`` may combine the per-view embeddings."""
 
@@ -239,12 +241,8 @@ class ContactGuardWMConfig(PreTrainedConfig):
                     "name the gripper actions with --policy.contact_action_names."
                 )
             return indices
-        unknown = [name for name in self.contact_action_names if name not in names]
-        if unknown:
-            raise ValueError(
-                f"contact_action_names {unknown} are not action names; the action names are {list(names)}."
-            )
-        return [names.index(name) for name in self.contact_action_names]
+        fix = "name the gripper actions with --policy.contact_action_names."
+        return action_indices(self.contact_action_names, names, "contact_action_names", fix)
 
     # ----- lerobot's data contract -------------------------------------------------------------------
     @property

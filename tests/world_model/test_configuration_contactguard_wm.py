@@ -135,7 +135,11 @@ def test_contact_actions_are_the_gripper_names_or_the_named_ones():
     [
         (None, None, "needs the action names"),
         (["joint_0.pos", "joint_1.pos"], None, r"no action name contains 'gripper' \(\['joint_0.pos'"),
-        (["joint_0.pos"], ["claw.pos"], r"contact_action_names \['claw.pos'\] are not action names"),
+        (
+            ["joint_0.pos"],
+            ["claw.pos"],
+            r"contact_action_names 'claw.pos' is not among the action names \['joint_0.pos'\]: name the gripper",
+        ),
     ],
 )
 def test_contact_actions_that_cannot_be_found_are_named(names, contact_names, message):
