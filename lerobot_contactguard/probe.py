@@ -180,10 +180,7 @@ class FailureProbe:
         target_far = self.config.target_far if target_far is None else target_far
         resamples = self.config.tau_resamples if resamples is None else resamples
         check_threshold_method(method)
-        p_fail = np.asarray(p_fail, dtype=np.float64)
-        y = np.asarray(y)
-        if p_fail.ndim != 2 or p_fail.shape[1] != len(y):
-            raise ValueError(f"P(fail) must be (S, N) for labels (N,) = {y.shape}, got {p_fail.shape}.")
+        y, p_fail = _check_scores(y, p_fail)
         draws = resamples or (TAU_BOOTSTRAP if interval else 0)
         taus = (
             np.concatenate([resampled_taus(y, p, method, target_far, draws) for p in p_fail])
@@ -216,10 +213,7 @@ class FailureProbe:
         returned."""
         if self.calibration is not None:
             raise RuntimeError("The probe is calibrated already: calibrate a freshly fit probe.")
-        p_fail = np.asarray(p_fail, dtype=np.float64)
-        y = np.asarray(y)
-        if p_fail.ndim != 2 or p_fail.shape[1] != len(y):
-            raise ValueError(f"P(fail) must be (S, N) for labels (N,) = {y.shape}, got {p_fail.shape}.")
+        y, p_fail = _check_scores(y, p_fail)
         logit = _logit(p_fail.ravel())[:, None]  # (S * N, 1)
         platt = LogisticRegression(**_l2_strength(1e6), max_iter=1000).fit(logit, np.tile(y, len(p_fail)))
         slope, offset = float(platt.coef_[0, 0]), float(platt.intercept_[0])
@@ -430,6 +424,15 @@ def _logistic(config: ProbeConfig, C: float) -> LogisticRegression:
 def _l2_strength(C: float) -> dict:
     """scikit-learn >= 1.10 names the L2 strength ``alpha = 1 / C``; older releases take ``C``."""
     return {"alpha": 1.0 / C} if "alpha" in inspect.signature(LogisticRegression).parameters else {"C": C}
+
+
+def _check_scores(y: np.ndarray, p_fail: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Labels (N,) and P(fail) (S, N) of the same N attempts as arrays; other shapes are an error."""
+    p_fail = np.asarray(p_fail, dtype=np.float64)
+    y = np.asarray(y)
+    if p_fail.ndim != 2 or p_fail.shape[1] != len(y):
+        raise ValueError(f"P(fail) must be (S, N) for labels (N,) = {y.shape}, got {p_fail.shape}.")
+    return y, p_fail
 
 
 def _check_xy(X: np.ndarray, y: np.ndarray, split: str) -> tuple[np.ndarray, np.ndarray]:

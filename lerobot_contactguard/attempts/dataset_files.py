@@ -24,7 +24,7 @@ def check_local_dataset(root: Path, episodes: list[int] | None = None) -> None:
     parquet file, ``episodes`` it does not have, or a missing video file of those episodes."""
     root = Path(root)
     info_path = root / "meta" / "info.json"
-    if missing_datasets([root]):
+    if not info_path.is_file():
         raise FileNotFoundError(f"No LeRobot dataset at root={root} (expected meta/info.json).")
     try:
         info = json.loads(info_path.read_text())
