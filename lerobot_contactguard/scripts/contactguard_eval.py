@@ -76,9 +76,11 @@ class EvalConfig:
             raise ValueError(
                 f"pass both --train and --val or neither; got train={self.train}, val={self.val}"
             )
-        missing = missing_datasets([*self.test, *self.train, *self.val])
-        if missing:
-            raise FileNotFoundError(f"not a LeRobot dataset (no meta/info.json): {missing}")
+        flags = {"--test": self.test, "--train": self.train, "--val": self.val}
+        missing = {flag: missing_datasets(roots) for flag, roots in flags.items()}
+        if any(missing.values()):
+            named = "; ".join(f"{flag} {roots}" for flag, roots in missing.items() if roots)
+            raise FileNotFoundError(f"not a LeRobot dataset (no meta/info.json): {named}")
         if self.cross_fit is not None:
             read_summary(self.cross_fit, "--cross_fit")  # before any attempt is encoded
         out = Path(self.output_dir)

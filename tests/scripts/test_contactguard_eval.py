@@ -190,7 +190,10 @@ def test_train_without_val_is_refused(guard_and_data, tmp_path):
 def test_every_root_that_is_not_a_dataset_is_named_and_none_is_created(guard_and_data, tmp_path):
     guard, roots, _ = guard_and_data
     moved = [tmp_path / "moved_train", tmp_path / "moved_val"]
-    with pytest.raises(FileNotFoundError, match=r"not a LeRobot dataset .*moved_train.*moved_val"):
+    with pytest.raises(
+        FileNotFoundError,
+        match=r"not a LeRobot dataset .*: --train \['.*moved_train'\]; --val \['.*moved_val'\]",
+    ):
         contactguard_eval.EvalConfig(guard=guard, test=[roots["test"]], train=[moved[0]], val=[moved[1]])
     assert not any(p.exists() for p in moved)
 
