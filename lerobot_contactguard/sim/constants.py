@@ -4,10 +4,11 @@ The robot's own facts (the 14 action names, gripper indices, open / closed value
 live in ``lerobot_contactguard.robots.aloha_sim``.
 """
 
-BENCHMARK_REVISION = 2
+BENCHMARK_REVISION = 3
 """Revision of what a seed generates, kept in every split's manifest (a resume of another revision is refused).
 2: a re-plan follows the plan (1 blended every re-plan from the measured arm, feeding the contact into the
-recorded actions)."""
+recorded actions). 3: video encoded without the encoder's macroblock-tree rate control, so it repeats run to run
+(2's h264 frames varied at a few frames of some episodes)."""
 
 SIM_FPS = 50
 """Control rate of gym-aloha's physics (Hz): one control step is 0.02 s of simulated time."""

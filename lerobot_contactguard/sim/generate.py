@@ -39,6 +39,14 @@ logger = logging.getLogger(__name__)
 
 ROBOT_TYPE = "contactguard_aloha_sim"
 VIDEO_CODECS = ("h264", "hevc", "libsvtav1")  # what lerobot's RGBEncoderConfig encodes in software
+REPEATABLE_ENCODER_OPTIONS = {
+    "h264": {"x264-params": "mbtree=0"},
+    "hevc": {"x265-params": "cutree=0"},
+    "libsvtav1": {},
+}
+"""Codec options under which a seed's video repeats run to run. With x264's macroblock-tree rate control on (its
+default), the same rendered frames encoded twice decoded differently at a few frames of some episodes, so two runs
+of one seed trained different world models (docs/results.md, "Run to run"); x265's cutree is the same mechanism."""
 
 TASK_TEXT = {"transfer_cube": "Pick up the red cube with the right arm and hold it."}
 
@@ -68,7 +76,8 @@ class GenerationConfig:
             2026-12-24: lerobot-train loads a batch of this benchmark's frames from video in about a fifth of
             the time, docs/results.md, "A video benchmark and an 800-step first stage").
         video_codec: the codec of ``video``: one of ``VIDEO_CODECS``; ``libsvtav1`` is lerobot-record's
-            default. Default ``h264``.
+            default. Each is run with ``REPEATABLE_ENCODER_OPTIONS``, so a seed's video repeats run to run.
+            Default ``h264``.
         video_crf: the constant-rate factor of ``video`` (lower is closer to the rendered frames). Default 18.
         overwrite: delete an existing ``output_dir`` first. Default False.
         resume: continue an interrupted run in ``output_dir`` with the same config. Default False.
@@ -278,7 +287,11 @@ class SplitWriter:
         # lerobot's encoder threads hand FFmpeg back its default log callback, which prints every episode's
         # encoder banner (libx264 at INFO level) to stderr; warnings and errors still print
         av.logging.set_libav_level(av.logging.WARNING)
-        encoder = RGBEncoderConfig(vcodec=self.cfg.video_codec, crf=self.cfg.video_crf)
+        encoder = RGBEncoderConfig(
+            vcodec=self.cfg.video_codec,
+            crf=self.cfg.video_crf,
+            extra_options=REPEATABLE_ENCODER_OPTIONS[self.cfg.video_codec],
+        )
         # a recorder drops a frame its encoder cannot take within 0.1 s (lerobot's queue holds 30); this writer
         # hands over one finished episode at a time, so an unbounded queue (0) holds at most one episode and
         # loses no frame

@@ -12,7 +12,7 @@ import torch
 from helpers.sim import BENCHMARK_EPISODES, BENCHMARK_SEED, TINY_PX, assert_same_split, load_split
 
 from lerobot_contactguard.robots.aloha_sim import GRIPPER_ACTION_INDICES, GRIPPER_CLOSE_THRESHOLD, JOINT_NAMES
-from lerobot_contactguard.sim.constants import CAMERA_NAMES, FAILURE_KINDS, MANIFEST_FILE
+from lerobot_contactguard.sim.constants import BENCHMARK_REVISION, CAMERA_NAMES, FAILURE_KINDS, MANIFEST_FILE
 from lerobot_contactguard.sim.generate import (
     SPLITS,
     GenerationConfig,
@@ -158,6 +158,38 @@ def test_video_holds_the_image_runs_frames_and_resumes_only_with_its_codec(
         generate(GenerationConfig(**{**video, "video_codec": "libsvtav1", "resume": True}))
 
 
+def _decoded_videos(root: Path) -> dict[str, list]:
+    """Every MP4 under ``root`` (relative path) -> its decoded frames, (H, W, 3) uint8 arrays."""
+    import av
+
+    decoded = {}
+    for path in sorted(root.rglob("*.mp4")):
+        with av.open(str(path)) as container:
+            decoded[str(path.relative_to(root))] = [
+                f.to_ndarray(format="rgb24") for f in container.decode(video=0)
+            ]
+    return decoded
+
+
+@pytest.mark.slow
+def test_a_seeds_video_repeats_frame_for_frame(tmp_path: Path):
+    """Two runs of one seed at the demo's 96 px write the same video, every frame of every camera. With x264's
+    default macroblock-tree rate control, frames 2-3 of some episodes differed from run to run (docs/results.md,
+    "Run to run"), and so did the world models trained on them."""
+    runs = []
+    for run in ("a", "b"):
+        config = vars(_small_config(tmp_path / run, workers=2))
+        generate(GenerationConfig(**{**config, "world_model_episodes": 8, "scene": SceneConfig()}))
+        runs.append(_decoded_videos(tmp_path / run))
+    assert sorted(runs[0]) == sorted(runs[1]) and len(runs[0]) == len(CAMERA_NAMES)
+    for name, frames in runs[0].items():
+        assert len(frames) == len(runs[1][name]) > 8 * 50, name
+        differing = [
+            i for i, (a, b) in enumerate(zip(frames, runs[1][name], strict=True)) if not (a == b).all()
+        ]
+        assert not differing, (name, differing)
+
+
 def test_refuses_to_overwrite_existing_output(benchmark_root: Path):
     info = benchmark_root / "world_model" / "meta" / "info.json"
     before = (info.stat().st_mtime_ns, info.read_bytes())
@@ -193,7 +225,9 @@ def test_interrupt_keeps_finished_episodes_and_resume_completes(
     older = json.loads(written)
     del older["content"]["revision"]
     manifest.write_text(json.dumps(older))
-    with pytest.raises(ValueError, match="generated with benchmark revision 1, this is revision 2"):
+    with pytest.raises(
+        ValueError, match=f"generated with benchmark revision 1, this is revision {BENCHMARK_REVISION}"
+    ):
         generate(GenerationConfig(**{**vars(_small_config(out, workers=1)), "resume": True}))
     manifest.write_text(written)
     generate(GenerationConfig(**{**vars(_small_config(out, workers=1)), "resume": True}))
