@@ -273,8 +273,10 @@ def test_each_form_is_judged_on_the_training_and_validation_attempts(demo_folder
         if row["form"] != "z_t":  # the probe fit on the real z_{t+K}, scoring the same cross-fitted forecasts
             readouts = ("_future_fit", CONCAT, MEAN)  # the forecast alone, beside z_t in one probe, in two
             keys += [f"{split}_auc_crossfit{r}" for split in ("val", "cv") for r in readouts]
-            assert row["cv_auc_crossfit_future_fit"] != row["cv_auc_crossfit"]
-            assert len({row[f"cv_auc_crossfit{r}"] for r in readouts}) == 3
+            # a CV's mean and spread over its 25 folds: on 18 attempts two probes can tie on the mean alone
+            cv = {r: (row[f"cv_auc_crossfit{r}"], row[f"cv_auc_std_crossfit{r}"]) for r in ("", *readouts)}
+            assert cv["_future_fit"] != cv[""]
+            assert len(set(cv[r] for r in readouts)) == 3
         for key in keys:
             assert 0.0 <= row[key] <= 1.0, (row["form"], key)
     assert rows[0]["cv_auc_crossfit"] == rows[0]["cv_auc"]  # z_t has no forecaster to cross-fit
