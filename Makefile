@@ -8,10 +8,15 @@ PYTHON312 ?= $(shell for p in "$$(pyenv prefix 3.12.1 2>/dev/null)/bin/python" $
 DEMO_DIR ?= outputs/demo
 # pytest-xdist workers of `make test` (tests are grouped by file; 0 runs the suite in this one process).
 TEST_WORKERS ?= 2
+# Free disk a new environment needs (GiB): torch with its CUDA wheels makes .venv about 7 GiB, and pip unpacks
+# its downloads beside it. A full disk otherwise fails minutes into pip with "No space left on device".
+MIN_FREE_GB ?= 10
 
 .PHONY: setup test demo lint bench clean-venv
 
 $(VENV)/.installed: pyproject.toml
+	@test -x $(PY) || { mkdir -p $(dir $(VENV)); free=$$(df -Pk $(dir $(VENV)) | awk 'NR == 2 {print int($$4 / 1048576)}'); \
+	  test "$$free" -ge $(MIN_FREE_GB) || { echo "error: $(abspath $(dir $(VENV))) has $$free GiB free; a new $(VENV) needs about $(MIN_FREE_GB) GiB (torch with its CUDA wheels is about 7 GiB). Free some space, or set MIN_FREE_GB=<GiB> to try anyway."; exit 1; }; }
 	@command -v ffmpeg >/dev/null || { echo "Installing system FFmpeg (video decoding)"; \
 	  (apt-get update -qq && apt-get install -y -qq --no-install-recommends ffmpeg) >/dev/null || \
 	  echo "warning: could not install ffmpeg; lerobot will fall back to PyAV"; }
