@@ -4,7 +4,7 @@ replicate and which belong to one split.
 A run is a folder with ``evaluate/metrics.json`` (a demo output) or ``metrics.json`` (a ``contactguard-eval``
 output), or with ``closed_loop.json`` alone (a ``contactguard-closed-loop`` output, e.g. a longer closed loop of a
 demo's guard); a demo's ``closed_loop/closed_loop.json`` and its benchmark's ``simulate/report/report.json`` are
-read when present. A bootstrap difference *replicates* when its 95 % interval excludes 0 with the same sign in every
+read when present, and a digest of its benchmark's and its two stages' files tells which runs hold the same bytes. A bootstrap difference *replicates* when its 95 % interval excludes 0 with the same sign in every
 run. For a closed loop it also reads, from the episodes of its report, what any tau would have given on the
 guard's first decisions against one set of ``OperatingTargets`` for every run (``mode_metrics`` on its episode
 rows), and, for two closed loops of the same episodes whose guards decide at different anchors (``k_pre``), what a
@@ -13,6 +13,7 @@ guard that decided at both would have given (``two_anchor_tradeoff``).
 
 from __future__ import annotations
 
+import hashlib
 import json
 from dataclasses import asdict
 from itertools import combinations
@@ -28,11 +29,38 @@ from lerobot_contactguard.evaluation.closed_loop import (
     operating_picks,
     operating_point,
 )
+from lerobot_contactguard.sim.constants import SPLITS
 from lerobot_contactguard.sim.report import PLAN_KEYS
 
 METRICS = ("evaluate/metrics.json", "metrics.json")
 CLOSED_LOOPS = ("closed_loop/closed_loop.json", "closed_loop.json")
 SIM_REPORT = "simulate/report/report.json"
+
+CONTENT = {
+    **{split: f"simulate/{split}" for split in SPLITS},
+    "first stage": "train_world_model/checkpoints/last/pretrained_model/model.safetensors",
+    "second stage": "train_predictor/model.safetensors",
+}
+"""The parts of a demo run whose bytes ``content_digests`` reads: each benchmark split, then each stage's weights."""
+CONTENT_SUFFIXES = (".parquet", ".mp4", ".png", ".jsonl")
+"""The files of a benchmark split that hold what it recorded: data, frames and attempt rows (not ``info.json`` and
+``stats.json``, which lerobot writes with their keys in no fixed order)."""
+
+
+def content_digests(run: Path) -> dict[str, str | None]:
+    """SHA-256 of each part of ``CONTENT`` under a demo run (a split: the relative paths and bytes of its
+    ``CONTENT_SUFFIXES`` files; a stage: its weights file), None where the run has no such part. Two runs with
+    one digest hold the same bytes there."""
+    digests = {}
+    for part, relative in CONTENT.items():
+        path = Path(run) / relative
+        files = sorted(f for f in path.rglob("*") if f.suffix in CONTENT_SUFFIXES) if path.is_dir() else []
+        files = [path] if path.is_file() else files
+        digest = hashlib.sha256()
+        for f in files:
+            digest.update(str(f.relative_to(path.parent)).encode() + b"\0" + f.read_bytes())
+        digests[part] = digest.hexdigest() if files else None
+    return digests
 
 
 def _first_file(run: Path, names: tuple[str, ...]) -> Path | None:
@@ -79,6 +107,9 @@ def read_run(run: Path, targets: OperatingTargets | None = None) -> dict:
                     for u, g in zip(unguarded, guarded, strict=True)
                 ],
             }
+    content = content_digests(run)
+    if any(content.values()):
+        summary["content"] = content
     sim = run / SIM_REPORT
     if sim.is_file():
         report = json.loads(sim.read_text())
@@ -275,7 +306,29 @@ def render_markdown(comparison: dict) -> str:
     plans = [(n, r["plan"]) for n, r in zip(names, runs, strict=True) if "plan" in r]
     if plans:
         lines += _plan_markdown(plans)
+    contents = [(n, r["content"]) for n, r in zip(names, runs, strict=True) if "content" in r]
+    if contents:
+        lines += _content_markdown(contents)
     return "\n".join(lines) + "\n"
+
+
+def _content_markdown(contents: list[tuple[str, dict]]) -> list[str]:
+    """Each run's ``content_digests``, 12 hex digits each, with the runs that share a part's bytes marked."""
+    lines = [
+        "",
+        "Content: SHA-256 of each benchmark split's data, frames and attempt rows and of each stage's weights (12 "
+        "hex digits; the same digits, the same bytes; = marks a part that every run holds alike).",
+        "",
+        "| run | " + " | ".join(CONTENT) + " |",
+        "|---|" + "---|" * len(CONTENT),
+    ]
+    alike = {p for p in CONTENT if len({c[p] for _, c in contents}) == 1 and contents[0][1][p] is not None}
+    for n, content in contents:
+        cells = [
+            "n/a" if content[p] is None else content[p][:12] + (" =" if p in alike else "") for p in CONTENT
+        ]
+        lines.append(f"| {n} | " + " | ".join(cells) + " |")
+    return lines
 
 
 def _two_anchor_markdown(pairs: list[dict], names: list[str]) -> list[str]:

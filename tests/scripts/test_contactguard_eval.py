@@ -24,6 +24,7 @@ from lerobot_contactguard.features import AttemptFeatures
 from lerobot_contactguard.probe import FailureProbe
 from lerobot_contactguard.robots.trigger import GripperTrigger
 from lerobot_contactguard.scripts import contactguard_eval
+from lerobot_contactguard.sim.constants import SPLITS
 
 K_PRE, HORIZON, FPS = 15, 30, 15
 LABELS = LabelConfig(source="episode_field")
@@ -341,6 +342,40 @@ def test_compare_reads_two_anchors_of_the_same_episodes_as_one_guard_that_decide
     assert pairs[1]["early"]["meets_targets"]  # again15 alone separates the outcomes
     table = (out / "compare.md").read_text()
     assert "| at15 / at5 | 15 / 5 | 2 / 4 | 1 / 1 / 0 | 1 / 1 / 2 | 2 / 2 | yes |" in table
+
+
+@pytest.mark.slow
+def test_compare_tells_which_runs_hold_the_same_benchmark_and_first_stage(tmp_path):
+    """Two contactguard-sim runs of one seed hold the same bytes in every split, a third seed in none; the same
+    first-stage weights read alike and retrained ones do not; a run without a part reads n/a there."""
+    import torch
+    from helpers.sim import benchmark_flags
+
+    from lerobot_contactguard.scripts import contactguard_compare
+    from lerobot_contactguard.scripts.contactguard_sim import main as simulate
+    from lerobot_contactguard.world_model import save_world_model
+
+    world_model = tiny_world_model()
+    runs = {name: tmp_path / name for name in ("seed0", "seed0_again", "seed1")}
+    for name, run in runs.items():
+        simulate(benchmark_flags(run / "simulate", seed=1 if name == "seed1" else 0))
+        if name == "seed1":  # another first stage: one weight moved
+            with torch.no_grad():
+                next(world_model.parameters()).add_(1e-3)
+        save_world_model(world_model, run / "train_world_model" / "checkpoints" / "last" / "pretrained_model")
+        _write_closed_loop(run / "closed_loop", [0.9, 0.7, 0.2, 0.1])
+    out = tmp_path / "compare"
+    contactguard_compare.main([f"--runs=[{','.join(map(str, runs.values()))}]", f"--output_dir={out}"])
+    a, again, other = (r["content"] for r in json.loads((out / "compare.json").read_text())["runs"])
+    assert a == again and a["second stage"] is None
+    assert all(a[split] != other[split] for split in SPLITS) and a["first stage"] != other["first stage"]
+    parts = [a[part][:12] for part in (*SPLITS, "first stage")]
+    assert f"| seed0 | {' | '.join(parts)} | n/a |\n" in (out / "compare.md").read_text()
+    contactguard_compare.main(
+        [f"--runs=[{runs['seed0']},{runs['seed0_again']}]", f"--output_dir={out / 'two'}"]
+    )
+    alike = " | ".join(f"{part} =" for part in parts)  # each part the same in every run compared
+    assert f"| seed0_again | {alike} | n/a |\n" in (out / "two" / "compare.md").read_text()
 
 
 def test_compare_labels_two_clones_demo_folders_apart(tmp_path):
