@@ -259,6 +259,11 @@ def run_labels(runs: list[str]) -> list[str]:
     return labels
 
 
+def _table(caption: str, columns: list[str]) -> list[str]:
+    """A markdown table's caption paragraph, header row and rule, after a blank line."""
+    return ["", caption, "", "| " + " | ".join(columns) + " |", "|" + "---|" * len(columns)]
+
+
 def _f(value: float | None) -> str:
     return "n/a" if value is None else f"{value:.3f}"
 
@@ -314,14 +319,11 @@ def render_markdown(comparison: dict) -> str:
 
 def _content_markdown(contents: list[tuple[str, dict]]) -> list[str]:
     """Each run's ``content_digests``, 12 hex digits each, with the runs that share a part's bytes marked."""
-    lines = [
-        "",
+    lines = _table(
         "Content: SHA-256 of each benchmark split's data, frames and attempt rows and of each stage's weights (12 "
         "hex digits; the same digits, the same bytes; = marks a part that every run holds alike).",
-        "",
-        "| run | " + " | ".join(CONTENT) + " |",
-        "|---|" + "---|" * len(CONTENT),
-    ]
+        ["run", *CONTENT],
+    )
     alike = {p for p in CONTENT if len({c[p] for _, c in contents}) == 1 and contents[0][1][p] is not None}
     for n, content in contents:
         cells = [
@@ -367,15 +369,12 @@ def _two_anchor_markdown(pairs: list[dict], names: list[str]) -> list[str]:
 
 def _plan_markdown(plans: list[tuple[str, dict]]) -> list[str]:
     """The benchmark reports' plan AUCs, absolute / signed, of every attempt and of the labelled splits."""
-    lines = [
-        "",
+    lines = _table(
         "What the drawn perturbation decides (each benchmark report's CV AUC of a monitor that knew the plan's "
         "deviation, on its absolute / signed values; labelled: the guard's training and validation attempts "
         "alone, as many as its probe and tau learn from).",
-        "",
-        "| run | every attempt: absolute / signed | labelled attempts: absolute / signed |",
-        "|---|---|---|",
-    ]
+        ["run", "every attempt: absolute / signed", "labelled attempts: absolute / signed"],
+    )
     for n, plan in plans:
         cells = []
         for name in PLAN_KEYS:
@@ -390,14 +389,11 @@ def _by_mode_markdown(closed: list[tuple[str, dict]]) -> list[str]:
     modes = sorted({name for _, ms in closed for m in ms.values() for name in m["by_perturbation_mode"]})
     if not modes:
         return []
-    lines = [
-        "",
+    lines = _table(
         "First-decision AUC within each perturbation mode (its episodes; n/a: one outcome only): a run rich in "
         "a mode its guard reads poorly reads lower as a whole.",
-        "",
-        "| run | abort mode | " + " | ".join(modes) + " |",
-        "|---|---|" + "---|" * len(modes),
-    ]
+        ["run", "abort mode", *modes],
+    )
     for n, ms in closed:
         for mode, m in ms.items():
             rows = m["by_perturbation_mode"]
