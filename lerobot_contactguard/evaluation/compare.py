@@ -48,9 +48,9 @@ CONTENT_SUFFIXES = (".parquet", ".mp4", ".png", ".jsonl")
 
 
 def content_digests(run: Path) -> dict[str, str | None]:
-    """SHA-256 of each part of ``CONTENT`` under a demo run (a split: the relative paths and bytes of its
+    """SHA-256 of each part of ``CONTENT`` under a demo run (a split: the relative paths and contents of its
     ``CONTENT_SUFFIXES`` files; a stage: its weights file), None where the run has no such part. Two runs with
-    one digest hold the same bytes there."""
+    one digest hold the same contents there."""
     digests = {}
     for part, relative in CONTENT.items():
         path = Path(run) / relative
@@ -58,9 +58,24 @@ def content_digests(run: Path) -> dict[str, str | None]:
         files = [path] if path.is_file() else files
         digest = hashlib.sha256()
         for f in files:
-            digest.update(str(f.relative_to(path.parent)).encode() + b"\0" + f.read_bytes())
+            digest.update(str(f.relative_to(path.parent)).encode() + b"\0" + _file_content(f))
         digests[part] = digest.hexdigest() if files else None
     return digests
+
+
+def _file_content(path: Path) -> bytes:
+    """A file's bytes; a parquet file's table as Arrow IPC, without its schema metadata: the same rows written by
+    another pyarrow (whose version the file and its pandas metadata record) or in other row groups read alike."""
+    if path.suffix != ".parquet":
+        return path.read_bytes()
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    table = pq.read_table(path).replace_schema_metadata(None).combine_chunks()
+    sink = pa.BufferOutputStream()
+    with pa.ipc.new_stream(sink, table.schema) as writer:
+        writer.write_table(table)
+    return sink.getvalue().to_pybytes()
 
 
 def _first_file(run: Path, names: tuple[str, ...]) -> Path | None:
@@ -320,8 +335,9 @@ def render_markdown(comparison: dict) -> str:
 def _content_markdown(contents: list[tuple[str, dict]]) -> list[str]:
     """Each run's ``content_digests``, 12 hex digits each, with the runs that share a part's bytes marked."""
     lines = _table(
-        "Content: SHA-256 of each benchmark split's data, frames and attempt rows and of each stage's weights (12 "
-        "hex digits; the same digits, the same bytes; = marks a part that every run holds alike).",
+        "Content: SHA-256 of each benchmark split's data (its parquet tables' rows), frames and attempt rows and of "
+        "each stage's weights (12 hex digits; the same digits, the same contents; = marks a part that every run "
+        "holds alike).",
         ["run", *CONTENT],
     )
     alike = {p for p in CONTENT if len({c[p] for _, c in contents}) == 1 and contents[0][1][p] is not None}

@@ -346,8 +346,10 @@ def test_compare_reads_two_anchors_of_the_same_episodes_as_one_guard_that_decide
 
 @pytest.mark.slow
 def test_compare_tells_which_runs_hold_the_same_benchmark_and_first_stage(tmp_path):
-    """Two contactguard-sim runs of one seed hold the same bytes in every split, a third seed in none; the same
-    first-stage weights read alike and retrained ones do not; a run without a part reads n/a there."""
+    """Two contactguard-sim runs of one seed hold the same contents in every split, a third seed in none, even
+    where one run's parquet files were written otherwise (another pyarrow, other row groups); the same first-stage
+    weights read alike and retrained ones do not; a run without a part reads n/a there."""
+    import pyarrow.parquet as pq
     import torch
     from helpers.sim import benchmark_flags
 
@@ -364,6 +366,10 @@ def test_compare_tells_which_runs_hold_the_same_benchmark_and_first_stage(tmp_pa
                 next(world_model.parameters()).add_(1e-3)
         save_world_model(world_model, run / "train_world_model" / "checkpoints" / "last" / "pretrained_model")
         _write_closed_loop(run / "closed_loop", [0.9, 0.7, 0.2, 0.1])
+    data = next((runs["seed0_again"] / "simulate" / "world_model" / "data").rglob("*.parquet"))
+    before = data.read_bytes()
+    pq.write_table(pq.read_table(data), data, row_group_size=7, compression="gzip")  # the same rows
+    assert data.read_bytes() != before
     out = tmp_path / "compare"
     contactguard_compare.main([f"--runs=[{','.join(map(str, runs.values()))}]", f"--output_dir={out}"])
     a, again, other = (r["content"] for r in json.loads((out / "compare.json").read_text())["runs"])
