@@ -9,7 +9,7 @@ DEMO_DIR ?= outputs/demo
 # pytest-xdist workers of `make test` (tests are grouped by file; 0 runs the suite in this one process).
 TEST_WORKERS ?= 2
 # Free disk a new environment needs (GiB): torch with its CUDA wheels makes .venv about 7 GiB, and pip unpacks
-# its downloads beside it. A full disk otherwise fails minutes into pip with "No space left on device".
+# its downloads beside it. A full disk otherwise fails part way through pip with "No space left on device".
 MIN_FREE_GB ?= 10
 
 .PHONY: setup test demo lint bench clean-venv

@@ -4,8 +4,8 @@ replicate and which belong to one split.
 A run is a folder with ``evaluate/metrics.json`` (a demo output) or ``metrics.json`` (a ``contactguard-eval``
 output), or with ``closed_loop.json`` alone (a ``contactguard-closed-loop`` output, e.g. a longer closed loop of a
 demo's guard); a demo's ``closed_loop/closed_loop.json`` and its benchmark's ``simulate/report/report.json`` are
-read when present, and a digest of its benchmark's and its two stages' files tells which runs hold the same bytes. A bootstrap difference *replicates* when its 95 % interval excludes 0 with the same sign in every
-run. For a closed loop it also reads, from the episodes of its report, what any tau would have given on the
+read when present, and a digest of its benchmark's and its two stages' files tells which runs hold the same
+contents. A bootstrap difference *replicates* when its 95 % interval excludes 0 with the same sign in every run. For a closed loop it also reads, from the episodes of its report, what any tau would have given on the
 guard's first decisions against one set of ``OperatingTargets`` for every run (``mode_metrics`` on its episode
 rows), and, for two closed loops of the same episodes whose guards decide at different anchors (``k_pre``), what a
 guard that decided at both would have given (``two_anchor_tradeoff``).
@@ -41,7 +41,8 @@ CONTENT = {
     "first stage": "train_world_model/checkpoints/last/pretrained_model/model.safetensors",
     "second stage": "train_predictor/model.safetensors",
 }
-"""The parts of a demo run whose bytes ``content_digests`` reads: each benchmark split, then each stage's weights."""
+"""The parts of a demo run whose contents ``content_digests`` reads: each benchmark split, then each stage's
+weights."""
 CONTENT_SUFFIXES = (".parquet", ".mp4", ".png", ".jsonl")
 """The files of a benchmark split that hold what it recorded: data, frames and attempt rows (not ``info.json`` and
 ``stats.json``, which lerobot writes with their keys in no fixed order)."""
@@ -333,7 +334,7 @@ def render_markdown(comparison: dict) -> str:
 
 
 def _content_markdown(contents: list[tuple[str, dict]]) -> list[str]:
-    """Each run's ``content_digests``, 12 hex digits each, with the runs that share a part's bytes marked."""
+    """Each run's ``content_digests``, 12 hex digits each, with the parts that every run holds alike marked."""
     lines = _table(
         "Content: SHA-256 of each benchmark split's data (its parquet tables' rows), frames and attempt rows and of "
         "each stage's weights (12 hex digits; the same digits, the same contents; = marks a part that every run "

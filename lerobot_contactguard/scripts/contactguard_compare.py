@@ -7,7 +7,7 @@
 Writes ``compare.json`` and ``compare.md`` (CV and test AUC, the bootstrap difference against the reference and
 whether it replicates, the closed loop with what any tau would have given on its first decisions against
 ``--targets.prevention`` / ``--targets.false_abort_rate``, what the benchmark's perturbations decide, and a SHA-256
-of each benchmark split's and each stage's files, so two runs that hold the same bytes read alike, per run).
+of each benchmark split's and each stage's files, so two runs that hold the same contents read alike, per run).
 Two closed loops of the same episodes whose guards decide at different ``k_pre`` are also read as one guard that
 decides twice: what any pair of taus would have given it.
 """

@@ -38,7 +38,6 @@ from lerobot_contactguard.sim.scripted_policy import ScriptedPickConfig
 logger = logging.getLogger(__name__)
 
 ROBOT_TYPE = "contactguard_aloha_sim"
-VIDEO_CODECS = ("h264", "hevc", "libsvtav1")  # what lerobot's RGBEncoderConfig encodes in software
 REPEATABLE_ENCODER_OPTIONS = {
     "h264": {"x264-params": "mbtree=0"},
     "hevc": {"x265-params": "cutree=0"},
@@ -47,6 +46,7 @@ REPEATABLE_ENCODER_OPTIONS = {
 """Codec options under which a seed's video repeats run to run. With x264's macroblock-tree rate control on (its
 default), the same rendered frames encoded twice decoded differently at a few frames of some episodes, so two runs
 of one seed trained different world models (docs/results.md, "Run to run"); x265's cutree is the same mechanism."""
+VIDEO_CODECS = tuple(REPEATABLE_ENCODER_OPTIONS)  # what lerobot's RGBEncoderConfig encodes in software
 
 TASK_TEXT = {"transfer_cube": "Pick up the red cube with the right arm and hold it."}
 
