@@ -248,9 +248,9 @@ def fit_guard(cfg: FitConfig) -> ContactGuard:
     action_range, frame_shapes = training_ranges(*labelled)
     probe = FailureProbe(cfg.probe, metadata=metadata).fit(*training_latents(train, world_model, cfg.fit_on))
     if cfg.tau_from == "val":
-        x_val = val.predicted_latent(world_model)  # (N_val, D)
-        probe.choose_threshold(x_val, val.labels, interval=True)
-        held_out = (val.labels, probe.predict_proba(x_val)[None])  # (N_val,), (1, N_val)
+        p_val = probe.predict_proba(val.predicted_latent(world_model))[None]  # (1, N_val)
+        held_out = (val.labels, p_val)
+        probe.threshold_on_scores(*held_out, interval=True)
     else:
         held_out = out_of_fold_p_fail(labelled, world_model, cfg)  # (N,), (S, N)
         probe.threshold_on_scores(*held_out, interval=True, out_of_fold=True)

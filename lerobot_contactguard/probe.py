@@ -180,7 +180,7 @@ class FailureProbe:
         target_far = self.config.target_far if target_far is None else target_far
         resamples = self.config.tau_resamples if resamples is None else resamples
         check_threshold_method(method)
-        y, p_fail = _check_scores(y, p_fail)
+        y, p_fail = _check_scores(y, p_fail, "out-of-fold" if out_of_fold else "validation")
         draws = resamples or (TAU_BOOTSTRAP if interval else 0)
         taus = (
             np.concatenate([resampled_taus(y, p, method, target_far, draws) for p in p_fail])
@@ -213,7 +213,7 @@ class FailureProbe:
         returned."""
         if self.calibration is not None:
             raise RuntimeError("The probe is calibrated already: calibrate a freshly fit probe.")
-        y, p_fail = _check_scores(y, p_fail)
+        y, p_fail = _check_scores(y, p_fail, "held-out")
         logit = _logit(p_fail.ravel())[:, None]  # (S * N, 1)
         platt = LogisticRegression(**_l2_strength(1e6), max_iter=1000).fit(logit, np.tile(y, len(p_fail)))
         slope, offset = float(platt.coef_[0, 0]), float(platt.intercept_[0])
@@ -426,13 +426,13 @@ def _l2_strength(C: float) -> dict:
     return {"alpha": 1.0 / C} if "alpha" in inspect.signature(LogisticRegression).parameters else {"C": C}
 
 
-def _check_scores(y: np.ndarray, p_fail: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Labels (N,) and P(fail) (S, N) of the same N attempts as arrays; other shapes are an error."""
+def _check_scores(y: np.ndarray, p_fail: np.ndarray, split: str) -> tuple[np.ndarray, np.ndarray]:
+    """Labels (N,) of both classes and P(fail) (S, N) of the same N attempts as arrays; else an error."""
     p_fail = np.asarray(p_fail, dtype=np.float64)
     y = np.asarray(y)
-    if p_fail.ndim != 2 or p_fail.shape[1] != len(y):
+    if y.ndim != 1 or p_fail.ndim != 2 or p_fail.shape[1] != len(y):
         raise ValueError(f"P(fail) must be (S, N) for labels (N,) = {y.shape}, got {p_fail.shape}.")
-    return y, p_fail
+    return _check_labels(y, split), p_fail
 
 
 def _check_xy(X: np.ndarray, y: np.ndarray, split: str) -> tuple[np.ndarray, np.ndarray]:
@@ -440,7 +440,12 @@ def _check_xy(X: np.ndarray, y: np.ndarray, split: str) -> tuple[np.ndarray, np.
     y = np.asarray(y)
     if X.ndim != 2 or y.shape != (len(X),):
         raise ValueError(f"{split} features must be (N, D) with labels (N,); got {X.shape} and {y.shape}.")
-    if len(X) == 0:
+    return X, _check_labels(y, split)
+
+
+def _check_labels(y: np.ndarray, split: str) -> np.ndarray:
+    """Labels (N,) as int64: 0 (success) or 1 (failure), both present; else an error naming ``split``."""
+    if len(y) == 0:
         raise ValueError(f"The {split} split has no labelled attempts.")
     classes = set(np.unique(y).tolist())
     if not classes <= {0, 1}:
@@ -450,4 +455,4 @@ def _check_xy(X: np.ndarray, y: np.ndarray, split: str) -> tuple[np.ndarray, np.
         raise ValueError(
             f"The {split} split has a single class ({len(y)} attempts, all {name}); the probe needs both."
         )
-    return X, y.astype(np.int64)
+    return y.astype(np.int64)

@@ -121,6 +121,21 @@ def test_bad_inputs():
         FailureProbe.load("/nonexistent")
 
 
+def test_held_out_scores_of_one_class_are_refused():
+    X, y = separable()
+    probe = FailureProbe().fit(X, y)
+    p_fail = probe.predict_proba(X)[None]  # (1, N)
+    with pytest.raises(ValueError, match=r"validation split has a single class .*all success"):
+        probe.threshold_on_scores(np.zeros_like(y), p_fail)
+    with pytest.raises(ValueError, match=r"out-of-fold split has a single class .*all failure"):
+        probe.threshold_on_scores(np.ones_like(y), np.repeat(p_fail, 3, axis=0), out_of_fold=True)
+    with pytest.raises(ValueError, match="held-out split has no labelled attempts"):
+        probe.calibrate(y[:0], p_fail[:, :0])
+    with pytest.raises(ValueError, match=r"\(S, N\)"):
+        probe.calibrate(y, p_fail[:, :5])
+    assert probe.calibration is None and probe.threshold_on_scores(y, p_fail) == probe.tau
+
+
 def nuisance(n, seed=0):
     """The outcome lies in the difference of two dimensions that share a large nuisance, among 8 of noise: a
     probe needs weak regularisation to find it (strong shrinkage leans on each dimension alone)."""
