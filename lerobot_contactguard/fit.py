@@ -250,10 +250,9 @@ def fit_guard(cfg: FitConfig) -> ContactGuard:
     if cfg.tau_from == "val":
         p_val = probe.predict_proba(val.predicted_latent(world_model))[None]  # (1, N_val)
         held_out = (val.labels, p_val)
-        probe.threshold_on_scores(*held_out, interval=True)
     else:
         held_out = out_of_fold_p_fail(labelled, world_model, cfg)  # (N,), (S, N)
-        probe.threshold_on_scores(*held_out, interval=True, out_of_fold=True)
+    probe.threshold_on_scores(*held_out, interval=True, out_of_fold=cfg.tau_from != "val")
     if probe.calibrate(*held_out) is None:
         logger.warning(
             "P(fail) left uncalibrated: on the %s scores a higher P(fail) does not mean more failures",

@@ -125,6 +125,7 @@ def test_held_out_scores_of_one_class_are_refused():
     X, y = separable()
     probe = FailureProbe().fit(X, y)
     p_fail = probe.predict_proba(X)[None]  # (1, N)
+    tau = probe.tau
     with pytest.raises(ValueError, match=r"validation split has a single class .*all success"):
         probe.threshold_on_scores(np.zeros_like(y), p_fail)
     with pytest.raises(ValueError, match=r"out-of-fold split has a single class .*all failure"):
@@ -133,7 +134,7 @@ def test_held_out_scores_of_one_class_are_refused():
         probe.calibrate(y[:0], p_fail[:, :0])
     with pytest.raises(ValueError, match=r"\(S, N\)"):
         probe.calibrate(y, p_fail[:, :5])
-    assert probe.calibration is None and probe.threshold_on_scores(y, p_fail) == probe.tau
+    assert probe.tau == tau and probe.calibration is None  # a refused call changes nothing
 
 
 def nuisance(n, seed=0):
