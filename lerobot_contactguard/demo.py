@@ -177,7 +177,10 @@ class DemoConfig:
             scores").
         variants: also train the single-view and with-state world models for those two baselines (each as
             long as the main one). Default False: without them their rows say "not run".
-        closed_loop_episodes: seeded episodes of the closed-loop comparison. Default 40.
+        closed_loop_episodes: seeded episodes of the closed-loop comparison (lerobot-eval seeds 0 ..
+            n - 1). Default 80: the first 40 hold 15 failures, so there one failure is 6.7 points of the
+            prevented share and one false abort 4 of the false-abort rate; 80 about halve both, for about
+            2 minutes more (docs/results.md, "The closed loop on 80 episodes").
         closed_loop_modes: abort modes the closed loop runs (each on every episode, next to the unguarded
             run). Default ``["hold", "replan"]``: ``hold`` scores the vetoes (prevented failures, false aborts
             against the unguarded outcome), ``replan`` what they buy: a vetoed chunk is replaced by a re-sample
@@ -207,7 +210,7 @@ class DemoConfig:
     fit_on: str = "future"
     tau_from: str = "out_of_fold"
     variants: bool = False
-    closed_loop_episodes: int = 40
+    closed_loop_episodes: int = 80
     closed_loop_modes: list[str] = field(default_factory=lambda: ["hold", "replan"])
     closed_loop_max_episode_s: float = 10.0
     sim_args: list[str] = field(default_factory=list)
