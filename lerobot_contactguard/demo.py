@@ -180,8 +180,8 @@ class DemoConfig:
         closed_loop_episodes: seeded episodes of the closed-loop comparison (lerobot-eval seeds 0 ..
             n - 1). Default 80: the first 40 hold 15 failures, so there one failure is 6.7 points of the
             prevented share and one false abort 4 of the false-abort rate; seeds 0 .. 79 hold 30 and 50,
-            halving both, for 2-4 minutes more on 2 cores (docs/results.md, "The closed loop on 80 episodes by
-            default").
+            halving both, for about 2 minutes more on 2 cores (an 80-episode closed loop took 252 s, 40 took
+            120-143 s; docs/results.md, "The closed loop on 80 episodes by default").
         closed_loop_modes: abort modes the closed loop runs (each on every episode, next to the unguarded
             run). Default ``["hold", "replan"]``: ``hold`` scores the vetoes (prevented failures, false aborts
             against the unguarded outcome), ``replan`` what they buy: a vetoed chunk is replaced by a re-sample
