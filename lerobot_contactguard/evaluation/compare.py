@@ -5,10 +5,13 @@ A run is a folder with ``evaluate/metrics.json`` (a demo output) or ``metrics.js
 output), or with ``closed_loop.json`` alone (a ``contactguard-closed-loop`` output, e.g. a longer closed loop of a
 demo's guard); a demo's ``closed_loop/closed_loop.json`` and its benchmark's ``simulate/report/report.json`` are
 read when present, and a digest of its benchmark's and its two stages' files tells which runs hold the same
-contents. A bootstrap difference *replicates* when its 95 % interval excludes 0 with the same sign in every run. For a closed loop it also reads, from the episodes of its report, what any tau would have given on the
-guard's first decisions against one set of ``OperatingTargets`` for every run (``mode_metrics`` on its episode
-rows), and, for two closed loops of the same episodes whose guards decide at different anchors (``k_pre``), what a
-guard that decided at both would have given (``two_anchor_tradeoff``).
+contents. For a run with metrics it also reads the guard's own test rows: its operating point at tau, its AUC with
+every chunk shuffled or replaced by a constant one, and the counterfactual swap. A bootstrap difference
+*replicates* when its 95 % interval excludes 0 with the same sign in every run. For a closed loop it also reads,
+from the episodes of its report, what any tau would have given on the guard's first decisions against one set of
+``OperatingTargets`` for every run (``mode_metrics`` on its episode rows), and, for two closed loops of the same
+episodes whose guards decide at different anchors (``k_pre``), what a guard that decided at both would have given
+(``two_anchor_tradeoff``).
 """
 
 from __future__ import annotations
@@ -144,7 +147,8 @@ def _plan_aucs(plan: dict | None, every: int) -> dict | None:
 
 
 def _offline(metrics: dict) -> dict:
-    """CV AUC, test AUC, bootstrap per method and the bootstrap's reference, from a ``metrics.json``."""
+    """CV AUC, test AUC, bootstrap per method and the bootstrap's reference, from a ``metrics.json``; and the
+    guard's own test rows (``_guard_test``)."""
     references = {b.get("reference") for b in metrics["bootstrap_vs_reference"].values()}
     return {
         "cv": {r["name"]: {"mean": r["mean"], "std": r["std"]} for r in metrics["cross_validation"]},
@@ -154,6 +158,23 @@ def _offline(metrics: dict) -> dict:
             for name, b in metrics["bootstrap_vs_reference"].items()
         },
         "reference": next(iter(references), None),
+        "guard_test": _guard_test(metrics),
+    }
+
+
+def _guard_test(metrics: dict) -> dict:
+    """The guard (``name``) on the test split: its ``auc`` and, at its tau, ``recall`` and ``false_abort_rate``
+    (None where its row has no score), its AUC with each chunk ablation (``ablations``: name -> AUC, e.g. ``shuffled``, ``zero``,
+    ``mean``) and the share of successes whose P(fail) a failure's chunk raises (``swap_raised``), each None
+    where an older ``metrics.json`` lacks it."""
+    guard = metrics.get("guard")
+    row = next((r for r in metrics["held_out"] if r["name"] == guard and r.get("status") == "ok"), None)
+    swap = metrics.get("counterfactual_swap", {}).get(guard)
+    return {
+        "name": guard,
+        **{k: None if row is None else row.get(k) for k in ("auc", "tau", "recall", "false_abort_rate")},
+        "ablations": {name: a.get("auc") for name, a in metrics.get("ablations", {}).items()},
+        "swap_raised": None if swap is None else swap.get("fraction_raised"),
     }
 
 
@@ -446,6 +467,33 @@ def _offline_markdown(comparison: dict, labels: list[str]) -> list[str]:
         rep = comparison["replicates"].get(name)
         cells = [*cv, *test, *boot, "" if rep is None else ("yes" if rep else "no")]
         lines.append(f"| {name} | " + " | ".join(cells) + " |")
+    return lines + _guard_test_markdown(names, runs)
+
+
+def _guard_test_markdown(names: list[str], runs: list[dict]) -> list[str]:
+    """One row per run with metrics: the guard on the test split at its tau, with its chunk ablated, and the
+    counterfactual swap."""
+    ablations = list(dict.fromkeys(a for r in runs for a in r["guard_test"]["ablations"]))  # first-seen order
+    lines = _table(
+        "The guard on the test split: at its tau; its AUC with every attempt's chunk replaced (shuffled: another "
+        "attempt's; zero, mean: a constant chunk, so the forecast reads z_t alone); swap: the share of successes "
+        "whose P(fail) rises when given a failure's chunk.",
+        [
+            "run",
+            "test AUC",
+            "tau",
+            "recall",
+            "false-abort rate",
+            *(f"AUC, {a} chunks" for a in ablations),
+            "swap",
+        ],
+    )
+    for n, r in zip(names, runs, strict=True):
+        g = r["guard_test"]
+        cells = [g["auc"], g["tau"], g["recall"], g["false_abort_rate"]]
+        cells += [g["ablations"].get(a) for a in ablations]
+        swap = "n/a" if g["swap_raised"] is None else f"{100 * g['swap_raised']:.0f} %"
+        lines.append(f"| {n} | " + " | ".join([*map(_f, cells), swap]) + " |")
     return lines
 
 

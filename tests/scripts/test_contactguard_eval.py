@@ -436,10 +436,24 @@ def test_two_eval_runs_side_by_side_through_contactguard_compare(guard_and_data,
         assert {n: v["mean"] for n, v in summary["cv"].items()} == cv
         ci = metrics["bootstrap_vs_reference"]["ContactGuard"]
         assert summary["bootstrap"]["ContactGuard"]["difference"] == ci["difference"]
+        # the guard's own test rows: its operating point, its chunk ablations and the swap, as eval wrote them
+        guard_row = next(r for r in metrics["held_out"] if r["name"] == "ContactGuard")
+        test = summary["guard_test"]
+        assert (test["name"], test["tau"], test["recall"]) == (
+            "ContactGuard",
+            guard_row["tau"],
+            guard_row["recall"],
+        )
+        assert test["ablations"] == {k: a["auc"] for k, a in metrics["ablations"].items()}
+        assert set(test["ablations"]) >= {"shuffled", "zero"}
+        assert test["swap_raised"] == metrics["counterfactual_swap"]["ContactGuard"]["fraction_raised"]
     both = [r["bootstrap"]["ContactGuard"] for r in comparison["runs"]]
     expected = all(b["excludes_zero"] for b in both) and len({b["difference"] > 0 for b in both}) == 1
     assert comparison["replicates"]["ContactGuard"] is expected
     table = (out / "compare.md").read_text()
+    a = comparison["runs"][0]["guard_test"]
+    assert f"| seed_a | {a['auc']:.3f} | {a['tau']:.3f} | {a['recall']:.3f} |" in table
+    assert f"| {a['ablations']['shuffled']:.3f} |" in table and f"| {100 * a['swap_raised']:.0f} % |" in table
     assert (
         "| CV seed_a | CV seed_b |" in table
         and f"{comparison['runs'][1]['cv']['ContactGuard']['mean']:.3f}" in table
