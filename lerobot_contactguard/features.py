@@ -4,12 +4,15 @@ For attempt i with anchor t: ``context[i]`` (C, D) are the latents of frames t-C
 model's camera views), ``actions[i]`` (K, A) the recorded actions t .. t+K-1 normalised by the world model.
 ``current_latent()`` is z_t, ``predicted_latent(wm)`` is z_hat_{t+K} (the guard's feature). With
 ``future=True`` the real latents of frames t+1 .. t+K are encoded too (``future[i]`` (K, D)): what the rollout
-is meant to predict, for diagnostics and the oracle upper bound (``future_latent()`` is z_{t+K}).
+is meant to predict, for diagnostics and the oracle upper bound (``future_latent()`` is z_{t+K}). With
+``future="last"`` only frame t+K is (``future[i]`` (1, D)): all that a probe fit on z_{t+K} reads, for a K-th of
+the encoding.
 """
 
 import json
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Literal
 
 import numpy as np
 import torch
@@ -54,7 +57,8 @@ class AttemptFeatures:
         weak: (N,) bool, True for weak (gripper-inferred) labels.
         failure_kind: (N,) object array of str, "" where none.
         state: (N, C, S) float32 normalised ``observation.state`` when the world model uses state, else None.
-        future: (N, K, D) float32 real latents of frames t+1 .. t+K (NaN past the episode end), or None.
+        future: (N, K, D) float32 real latents of frames t+1 .. t+K (NaN past the episode end); (N, 1, D), frame
+            t+K alone, when encoded with ``future="last"``; or None.
         cause: (N,) object array of str ("" where none), what each attempt was set up to test (its
             ``GraspAttempt.cause``), or None when no attempt has one.
         metadata: JSON (world_model_fingerprint, camera_keys, n_context, horizon, dataset root, ...).
@@ -99,14 +103,17 @@ class AttemptFeatures:
         batch_size: int = 16,
         device: str | torch.device | None = None,
         horizon: int = 30,
-        future: bool = False,
+        future: bool | Literal["last"] = False,
     ) -> "AttemptFeatures":
         """Encodes the C-frame histories of ``attempts`` once and gathers their K actions.
 
         Frames are read by ``dataset[row]`` (only the needed frames are decoded); each batch of
         ``batch_size`` attempts is encoded in one call on ``device`` (default: the world model's).
-        ``future`` also encodes the K frames after each anchor (``future``, for diagnostics).
+        ``future`` also encodes the K frames after each anchor (``future``, for diagnostics); ``"last"`` only
+        the K-th (z_{t+K}, for a probe fit on it).
         """
+        if future not in (False, True, "last"):
+            raise ValueError(f"future must be False, True or 'last', got {future!r}.")
         if not attempts:
             raise ValueError(f"No grasp attempts to encode in {dataset.root}: check the trigger and k_pre.")
         device = torch.device(device) if device is not None else next(world_model.parameters()).device
@@ -122,7 +129,7 @@ class AttemptFeatures:
         future_latents = None
         if future:
             future_latents = _encode_future(
-                world_model, dataset, attempts, columns, horizon, batch_size, device
+                world_model, dataset, attempts, columns, horizon, batch_size, device, last=future == "last"
             )
         raw_actions = np.stack(
             [columns[a.episode_index]["action"][a.anchor_frame : a.anchor_frame + horizon] for a in attempts]
@@ -259,7 +266,7 @@ def encode_labelled_attempts(
     horizon: int,
     batch_size: int = 16,
     device: str | torch.device | None = None,
-    future: bool = False,
+    future: bool | Literal["last"] = False,
 ) -> AttemptFeatures:
     """The labelled attempts of one dataset (``find_attempts`` at the world model's C, with its action names),
     encoded by ``world_model`` (``AttemptFeatures.from_dataset``); unlabelled attempts are left out.
@@ -381,15 +388,21 @@ def _encode_rows(
     return np.concatenate(out).astype(np.float32)
 
 
-def _encode_future(world_model, dataset, attempts, columns, horizon, batch_size, device) -> np.ndarray:
-    """(N, K, D) latents of frames t+1 .. t+K of every attempt; NaN for frames past the episode end."""
+def _encode_future(
+    world_model, dataset, attempts, columns, horizon, batch_size, device, last: bool = False
+) -> np.ndarray:
+    """(N, K, D) latents of frames t+1 .. t+K of every attempt, or (N, 1, D) of frame t+K alone (``last``); NaN
+    for frames past the episode end."""
     rows, inside = [], []
     for a in attempts:
         episode_rows = columns[a.episode_index]["row"]
-        frames = np.arange(a.anchor_frame + 1, a.anchor_frame + horizon + 1)  # (K,)
+        frames = np.arange(
+            a.anchor_frame + (horizon if last else 1), a.anchor_frame + horizon + 1
+        )  # (K,) | (1,)
         inside.append(frames < len(episode_rows))
         rows.append(episode_rows[np.minimum(frames, len(episode_rows) - 1)])
-    future = _encode_rows(world_model, dataset, rows, max(1, batch_size // 4), device, "encode futures")
+    runs_per_batch = batch_size if last else max(1, batch_size // 4)
+    future = _encode_rows(world_model, dataset, rows, runs_per_batch, device, "encode futures")
     future[~np.stack(inside)] = np.nan
     return future
 

@@ -160,7 +160,7 @@ def training_latents(train: AttemptFeatures, world_model, fit_on: str) -> tuple[
             "the other %d",
             int((~keep).sum()),
             len(keep),
-            train.future.shape[1],
+            train.metadata["horizon"],
             int(keep.sum()),
         )
     return future[keep], train.labels[keep]
@@ -232,7 +232,7 @@ def fit_guard(cfg: FitConfig) -> ContactGuard:
             cfg.horizon,
             cfg.batch_size,
             cfg.device,
-            future=future,
+            future="last" if future else False,  # z_{t+K} is all a probe fit on the future reads
         )
         for source, future in ((cfg.train, cfg.fit_on == "future"), (cfg.val, out_of_fold_future))
     )

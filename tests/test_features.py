@@ -142,6 +142,14 @@ def test_future_latents_are_the_encoded_frames_after_the_anchor(setup):
     with pytest.raises(ValueError, match="without future latents"):
         AttemptFeatures.from_dataset(wm, dataset, attempts, horizon=K).future_latent()
 
+    # future="last" encodes frame t+K alone: the same z_{t+K} (NaN past the episode's end), a K-th of the frames
+    last = AttemptFeatures.from_dataset(wm, dataset, [attempts[1], late], horizon=K, future="last")
+    assert last.future.shape == (2, 1, 16)
+    np.testing.assert_allclose(last.future_latent()[0], feats.future_latent()[0], atol=1e-6)
+    assert np.isnan(last.future_latent()[1]).all()
+    with pytest.raises(ValueError, match="future must be False, True or 'last', got 'all'"):
+        AttemptFeatures.from_dataset(wm, dataset, attempts, horizon=K, future="all")
+
 
 def test_encode_labelled_attempts_is_find_then_encode_with_the_guards_input_ranges(setup, tmp_path):
     dataset, attempts, wm = setup
