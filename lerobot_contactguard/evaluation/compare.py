@@ -163,10 +163,10 @@ def _offline(metrics: dict) -> dict:
 
 
 def _guard_test(metrics: dict) -> dict:
-    """The guard (``name``) on the test split: its ``auc`` and, at its tau, ``recall`` and ``false_abort_rate``
-    (None where its row has no score), its AUC with each chunk ablation (``ablations``: name -> AUC, e.g. ``shuffled``, ``zero``,
-    ``mean``) and the share of successes whose P(fail) a failure's chunk raises (``swap_raised``), each None
-    where an older ``metrics.json`` lacks it."""
+    """The guard (``name``) on the test split: its ``auc`` and, at its ``tau``, ``recall`` and
+    ``false_abort_rate`` (None where its row has no score); its AUC with each chunk ablation (``ablations``:
+    name -> AUC, e.g. ``shuffled``, ``zero``, ``mean``); the share of successes whose P(fail) a failure's chunk
+    raises (``swap_raised``). Each is None (``ablations`` empty) where an older ``metrics.json`` lacks it."""
     guard = metrics.get("guard")
     row = next((r for r in metrics["held_out"] if r["name"] == guard and r.get("status") == "ok"), None)
     swap = metrics.get("counterfactual_swap", {}).get(guard)
