@@ -163,7 +163,7 @@ def _offline(metrics: dict) -> dict:
 
 
 def _guard_test(metrics: dict) -> dict:
-    """The guard (``name``) on the test split: its ``auc`` and, at its ``tau``, ``recall`` and
+    """The guard (``name``; its test AUC is ``test_auc[name]``) on the test split: at its ``tau``, ``recall`` and
     ``false_abort_rate`` (None where its row has no score); its AUC with each chunk ablation (``ablations``:
     name -> AUC, e.g. ``shuffled``, ``zero``, ``mean``); the share of successes whose P(fail) a failure's chunk
     raises (``swap_raised``). Each is None (``ablations`` empty) where an older ``metrics.json`` lacks it."""
@@ -172,7 +172,7 @@ def _guard_test(metrics: dict) -> dict:
     swap = metrics.get("counterfactual_swap", {}).get(guard)
     return {
         "name": guard,
-        **{k: None if row is None else row.get(k) for k in ("auc", "tau", "recall", "false_abort_rate")},
+        **{k: None if row is None else row.get(k) for k in ("tau", "recall", "false_abort_rate")},
         "ablations": {name: a.get("auc") for name, a in metrics.get("ablations", {}).items()},
         "swap_raised": None if swap is None else swap.get("fraction_raised"),
     }
@@ -490,7 +490,7 @@ def _guard_test_markdown(names: list[str], runs: list[dict]) -> list[str]:
     )
     for n, r in zip(names, runs, strict=True):
         g = r["guard_test"]
-        cells = [g["auc"], g["tau"], g["recall"], g["false_abort_rate"]]
+        cells = [r["test_auc"].get(g["name"]), g["tau"], g["recall"], g["false_abort_rate"]]
         cells += [g["ablations"].get(a) for a in ablations]
         swap = "n/a" if g["swap_raised"] is None else f"{100 * g['swap_raised']:.0f} %"
         lines.append(f"| {n} | " + " | ".join([*map(_f, cells), swap]) + " |")

@@ -452,7 +452,8 @@ def test_two_eval_runs_side_by_side_through_contactguard_compare(guard_and_data,
     assert comparison["replicates"]["ContactGuard"] is expected
     table = (out / "compare.md").read_text()
     a = comparison["runs"][0]["guard_test"]
-    assert f"| seed_a | {a['auc']:.3f} | {a['tau']:.3f} | {a['recall']:.3f} |" in table
+    auc = comparison["runs"][0]["test_auc"]["ContactGuard"]
+    assert f"| seed_a | {auc:.3f} | {a['tau']:.3f} | {a['recall']:.3f} |" in table
     assert f"| {a['ablations']['shuffled']:.3f} |" in table and f"| {100 * a['swap_raised']:.0f} % |" in table
     assert (
         "| CV seed_a | CV seed_b |" in table
