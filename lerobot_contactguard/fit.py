@@ -13,6 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from lerobot_contactguard.attempts import DatasetSource, LabelConfig, check_window
+from lerobot_contactguard.attempts.dataset_files import name_episodes, shared_episodes
 from lerobot_contactguard.evaluation.cross_fit import CrossFitter
 from lerobot_contactguard.evaluation.cross_validation import CVConfig, out_of_fold_scores
 from lerobot_contactguard.evaluation.held_out import pooled_episode_groups
@@ -108,6 +109,7 @@ class FitConfig:
             raise ValueError(f"--tau_from must be one of {list(TAU_FROM)}, got {self.tau_from!r}.")
         if self.tau_from == "val" and self.val.root is None:
             raise ValueError("--tau_from=val chooses tau on the validation attempts: pass --val.root=DIR.")
+        self._check_disjoint_splits()
         if self.cross_fit is not None:
             if self.tau_from != "out_of_fold":
                 raise ValueError("--cross_fit is read only by --tau_from=out_of_fold; pass both or neither.")
@@ -116,6 +118,20 @@ class FitConfig:
             raise ValueError(f"--tau_folds must be >= 2, got {self.tau_folds}.")
         if not self.tau_fold_seeds:
             raise ValueError("--tau_fold_seeds must name at least one seed.")
+
+    def _check_disjoint_splits(self) -> None:
+        """Refuse a validation split that reads episodes of the training split (one dataset, overlapping
+        ``episodes``): tau and P(fail)'s calibration would be chosen on attempts the probe was fit on."""
+        if self.train.root is None or self.val.root is None:
+            return
+        shared = shared_episodes((self.train.root, self.train.episodes), (self.val.root, self.val.episodes))
+        if shared:
+            raise ValueError(
+                f"--train.root={self.train.root} and --val.root={self.val.root} both read episodes "
+                f"{name_episodes(shared)}: tau and the calibration of P(fail) would be chosen on attempts the "
+                "probe is fit on, and the validation numbers would overstate the guard. Give the two splits "
+                "disjoint --train.episodes and --val.episodes of the dataset, or another --val.root."
+            )
 
 
 def training_ranges(*splits: AttemptFeatures) -> tuple[dict, dict]:
@@ -271,7 +287,9 @@ def fit_guard(cfg: FitConfig) -> ContactGuard:
             "calibration": probe.calibration,
             "C": probe.C,
             "train_root": str(cfg.train.root),
+            "train_episodes": cfg.train.episodes,  # None: every episode of train_root
             "val_root": None if cfg.val.root is None else str(cfg.val.root),
+            "val_episodes": cfg.val.episodes,
         },
         offline_metrics={f"{cfg.tau_from}_{k}": float(v) for k, v in probe.val_metrics.items()},
     )

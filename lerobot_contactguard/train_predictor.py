@@ -31,7 +31,7 @@ from safetensors.torch import load_file, save_file
 from torch import Tensor
 from tqdm.auto import tqdm
 
-from lerobot_contactguard.attempts.dataset_files import missing_datasets
+from lerobot_contactguard.attempts.dataset_files import check_episodes, dataset_episodes, missing_datasets
 from lerobot_contactguard.attempts.extract import episode_columns
 from lerobot_contactguard.attempts.find import check_dataset_actions
 from lerobot_contactguard.features import encode_episodes
@@ -86,6 +86,8 @@ class TrainPredictorConfig:
             ``checkpoints/last/pretrained_model``). Required.
         datasets: unlabelled LeRobot dataset roots to train on (every episode that is not a test episode).
             Required.
+        episodes: episode indices of the one ``datasets`` root to train on; None: every episode of each.
+            With a single dataset, every episode but the test episodes. Default None.
         output_dir: where the trained world model and its records go; must not exist or be empty unless
             ``resume``. Required.
         training: the schedule and objective (``--training.steps=...``).
@@ -108,6 +110,7 @@ class TrainPredictorConfig:
 
     world_model: Path | None = None
     datasets: list[Path] = field(default_factory=list)
+    episodes: list[int] | None = None
     output_dir: Path | None = None
     training: PredictorTrainingConfig = field(default_factory=PredictorTrainingConfig)
     forecaster: ForecasterConfig = field(default_factory=ForecasterConfig)
@@ -127,6 +130,19 @@ class TrainPredictorConfig:
         missing = missing_datasets(self.datasets)
         if missing:
             raise FileNotFoundError(f"--datasets: not a LeRobot dataset (no meta/info.json): {missing}.")
+        if self.episodes is not None and len(self.datasets) != 1:
+            raise ValueError(
+                f"--episodes selects episodes of one dataset, but --datasets names {len(self.datasets)} roots "
+                f"{[str(d) for d in self.datasets]}; give one root, or leave --episodes out."
+            )
+        if self.episodes is not None:
+            check_episodes(self.datasets[0], self.episodes, "--episodes")
+        n_episodes = sum(len(dataset_episodes(root, self.episodes)) for root in self.datasets)
+        if n_episodes < 2:
+            raise ValueError(
+                f"--datasets {[str(d) for d in self.datasets]} hold {n_episodes} episode(s): the step kept and "
+                "the forecaster's ridge strength are chosen on held-out episodes, so this stage needs at least 2."
+            )
         unknown = sorted(set(self.predictor) - set(PREDICTOR_SIZES))
         if unknown:
             raise ValueError(
@@ -148,6 +164,7 @@ class TrainPredictorConfig:
         return {
             "world_model": str(self.world_model),
             "datasets": [str(d) for d in self.datasets],
+            "dataset_episodes": self.episodes,  # None: every episode of each dataset
             "training": asdict(self.training),
             "predictor": dict(self.predictor),
             "forecaster": asdict(self.forecaster),
@@ -163,21 +180,19 @@ def read_latents(cache_file: Path) -> EpisodeLatents:
 
 def cached_latents(world_model, root: Path, cache_file: Path, cfg: TrainPredictorConfig) -> EpisodeLatents:
     """The frame latents of ``root``: read from ``cache_file`` if this world model wrote it, else encoded."""
-    fingerprint = world_model.fingerprint()
+    identity = {"fingerprint": world_model.fingerprint(), "episodes": cfg.episodes}
     meta = cache_file.with_suffix(".json")
-    if (
-        cache_file.is_file()
-        and meta.is_file()
-        and json.loads(meta.read_text()).get("fingerprint") == fingerprint
-    ):
-        logger.info("latents of %s read from %s", root, cache_file)
-        return read_latents(cache_file)
-    dataset = LeRobotDataset(f"local/{root.name}", root=root)
+    if cache_file.is_file() and meta.is_file():
+        written = json.loads(meta.read_text())
+        if {k: written.get(k) for k in identity} == identity:
+            logger.info("latents of %s read from %s", root, cache_file)
+            return read_latents(cache_file)
+    dataset = LeRobotDataset(f"local/{root.name}", root=root, episodes=cfg.episodes)
     check_dataset_actions(dataset, world_model.config.action_feature_names or [])
     cache = encode_episodes(world_model, dataset, cfg.encode_batch_size, cfg.num_workers)
     cache_file.parent.mkdir(parents=True, exist_ok=True)
     save_file(asdict(cache), str(cache_file))
-    cache_file.with_suffix(".json").write_text(json.dumps({"fingerprint": fingerprint, "root": str(root)}))
+    meta.write_text(json.dumps({**identity, "root": str(root)}))
     return cache
 
 
@@ -345,6 +360,7 @@ def _save_state(out: Path, cfg: TrainPredictorConfig, state: TrainingState) -> N
 
 def _load_state(out: Path, cfg: TrainPredictorConfig) -> TrainingState:
     saved = torch.load(out / STATE_FILE, weights_only=False)
+    saved["identity"] = {"dataset_episodes": None, **saved["identity"]}  # a run before --episodes read all
     if saved["identity"] != cfg.identity():
         raise ValueError(
             f"--resume=true: {out / STATE_FILE} was written by a run with other settings "

@@ -51,7 +51,9 @@ def test_fit_guard_records_what_it_was_fit_on_and_never_refits_into_its_director
         "calibration": guard.probe.calibration,  # P(fail) calibrated on the validation scores
         "C": 1.0,  # the paper's, fixed
         "train_root": str(setup / "train"),
+        "train_episodes": None,  # every episode of train_root
         "val_root": str(setup / "val"),
+        "val_episodes": None,
     }
     assert guard.metadata.offline_metrics["val_n"] == 4
     loaded = ContactGuard.from_pretrained(out)
@@ -183,3 +185,38 @@ def test_too_few_attempts_for_the_tau_folds_are_named(setup):
     with pytest.raises(ValueError, match=r"6-fold CV needs >= 6 attempts of each class, got \[5, 5\]"):
         fit_guard(_config(setup, setup / "guard_few", tau_from="out_of_fold", tau_folds=6))
     assert not (setup / "guard_few").exists()
+
+
+def test_one_dataset_splits_by_episode_and_guard_json_records_the_episodes(setup):
+    """train and val from one dataset's episodes: the attempts of each split's episodes only, recorded."""
+    out = setup / "guard_one_dataset"
+    cfg = _config(setup, out)
+    cfg.train, cfg.val = (DatasetSource(root=setup / "train", episodes=e) for e in ([0, 1], [2]))
+    guard = fit_guard(cfg)
+    fitted = guard.metadata.probe_training
+    assert (fitted["train_attempts"], fitted["val_attempts"]) == (4, 2)  # two attempts per episode
+    assert (fitted["train_root"], fitted["val_root"]) == (str(setup / "train"),) * 2
+    assert (fitted["train_episodes"], fitted["val_episodes"]) == ([0, 1], [2])
+    assert ContactGuard.from_pretrained(out).metadata.probe_training == fitted
+
+
+@pytest.mark.parametrize(
+    "train_episodes, val_episodes, shared",
+    [([0, 1], [1, 2], r"\[1\]"), (None, [2], r"\[2\]"), ([0], None, r"\[0\]")],
+)
+def test_a_validation_split_with_training_episodes_is_refused(setup, train_episodes, val_episodes, shared):
+    """The same root and a shared episode (None: every episode) would choose tau on attempts the probe was fit
+    on; the error names the episodes, before anything is encoded or written."""
+    out = setup / "guard_overlap"
+    with pytest.raises(
+        ValueError, match=rf"--train.root=.*train and --val.root=.*train both read episodes {shared}"
+    ):
+        FitConfig(
+            world_model=setup / "wm",
+            train=DatasetSource(root=setup / "train", episodes=train_episodes),
+            val=DatasetSource(root=setup / "train", episodes=val_episodes),
+            trigger=TriggerConfig(preset="piper"),
+            labels=LabelConfig(source="weak"),
+            output_dir=out,
+        )
+    assert not out.exists()

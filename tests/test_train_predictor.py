@@ -277,3 +277,39 @@ def test_the_forecaster_is_fit_before_closures_and_the_fitted_guard_reads_it(tmp
     decision = loaded.check(shaky[0])
     assert decision.verdict in ("pass", "abort") and not decision.fail_safe
     assert "outside the forecaster's fitted range, clamped to it" in decision.reason
+
+
+def test_episodes_of_one_dataset_are_all_it_encodes_trains_and_records(source, tmp_path):
+    """--episodes: one dataset's other episodes (its test episodes) are neither encoded nor trained on."""
+    keep = [0, 2, 3, 5, 6, 7]
+    _command(
+        source / "wm",
+        [source / "data"],
+        tmp_path / "out",
+        f"--episodes=[{','.join(map(str, keep))}]",
+        "--training.horizon=5",
+        "--training.steps=4",
+        "--training.eval_every=2",
+        "--training.val_fraction=0.25",
+    )
+    summary = json.loads((tmp_path / "out" / "train_predictor.json").read_text())
+    assert summary["dataset_episodes"] == keep and summary["episodes"] == len(keep)
+    assert summary["frames"] == len(keep) * 30
+    cached = load_file(str(next((tmp_path / "out" / "latents").glob("*.safetensors"))))
+    assert sorted(set(cached["episode"].tolist())) == keep  # the dataset's own episode indices
+
+
+def test_bad_episode_selections_are_named_before_anything_is_encoded(source, tmp_path):
+    with pytest.raises(
+        ValueError, match=r"--episodes=\[3, 8, 9\]: the dataset at .*data has episodes 0\.\.7, not \[8, 9\]"
+    ):
+        _config(source, tmp_path / "a", episodes=[3, 8, 9])
+    with pytest.raises(
+        ValueError, match=r"--episodes selects episodes of one dataset, but --datasets names 2 roots"
+    ):
+        TrainPredictorConfig(
+            world_model=source / "wm", datasets=[source / "data"] * 2, episodes=[0], output_dir=tmp_path / "b"
+        )
+    with pytest.raises(ValueError, match=r"hold 1 episode\(s\): .* needs at least 2"):
+        _config(source, tmp_path / "c", episodes=[4])
+    assert not any((tmp_path / d).exists() for d in "abc")

@@ -74,3 +74,37 @@ def _check_videos(root: Path, info: dict, video_keys: list[str], episodes: list[
             f"The dataset at {root} lacks {len(missing)} video file(s) of {video_keys}, e.g. {root / missing[0]}: "
             "it was copied without (all of) its videos/ folder. Copy the videos, or use a dataset with them."
         )
+
+
+def dataset_episodes(root: Path, episodes: list[int] | None) -> set[int]:
+    """The episode indices a split reads from the dataset at ``root``: ``episodes``, or (None) all that its
+    ``meta/info.json`` counts; empty where there is no info.json (opening the split then names that)."""
+    if episodes is not None:
+        return set(episodes)
+    info = Path(root) / "meta" / "info.json"
+    return set(range(int(json.loads(info.read_text())["total_episodes"]))) if info.is_file() else set()
+
+
+def shared_episodes(a: tuple[Path, list[int] | None], b: tuple[Path, list[int] | None]) -> list[int]:
+    """The episodes two splits, each (root, episodes or None for all), both read: none unless their roots
+    are one folder (``Path.resolve``: a copy of a dataset elsewhere is another dataset here)."""
+    if Path(a[0]).resolve() != Path(b[0]).resolve():
+        return []
+    return sorted(dataset_episodes(*a) & dataset_episodes(*b))
+
+
+def check_episodes(root: Path, episodes: list[int], flag: str) -> None:
+    """Raise unless ``episodes`` (given by ``flag``) are episodes of the dataset at ``root``, naming the others."""
+    available = dataset_episodes(root, None)
+    wrong = sorted(set(episodes) - available)
+    if wrong or not episodes:
+        raise ValueError(
+            f"{flag}={name_episodes(sorted(set(episodes)))}: the dataset at {root} has episodes "
+            f"0..{len(available) - 1}{f', not {name_episodes(wrong)}' if wrong else ''}."
+        )
+
+
+def name_episodes(episodes: list[int], limit: int = 8) -> str:
+    """``[0, 1, 2]``, or the first ``limit`` and how many more: episode lists in error messages."""
+    shown = ", ".join(str(e) for e in episodes[:limit])
+    return f"[{shown}]" if len(episodes) <= limit else f"[{shown}, ... ({len(episodes)} in all)]"

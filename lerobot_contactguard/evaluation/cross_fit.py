@@ -110,7 +110,8 @@ class CrossFitter:
 
     def forecasts(self, attempts: AttemptFeatures) -> np.ndarray:
         """(N, D) z_hat_{t+K} of ``attempts``: cross-fitted for those of a dataset the forecaster was fit on,
-        the deployed forecast for the others. The datasets are read from the attempts' metadata."""
+        the deployed forecast for the others (another dataset's, or an episode left out of its dataset with
+        contactguard-train-predictor --episodes). The datasets are read from the attempts' metadata."""
         out = attempts.predicted_latent(self.world_model)  # (N, D)
         episode = self.cache_episodes(attempts)  # (N,)
         for fold in np.unique(episode[episode >= 0] % self.folds):
@@ -119,13 +120,14 @@ class CrossFitter:
         return out
 
     def cache_episodes(self, attempts: AttemptFeatures) -> np.ndarray:
-        """(N,) int64: each attempt's episode id in the merged cache, -1 for an attempt of a dataset the
+        """(N,) int64: each attempt's episode id in the merged cache, -1 for an attempt of an episode the
         forecaster was not fit on."""
         episode = np.full(len(attempts), -1, dtype=np.int64)
         for root, rows, offset in dataset_parts(attempts):
             if root.resolve() in self.shift:
                 episode[rows] = attempts.episode_index[rows] - offset + self.shift[root.resolve()]
-        return episode
+        fitted = np.isin(episode, self.cache.episode_ids().numpy())  # a dataset's episodes it was not fit on
+        return np.where(fitted, episode, -1)
 
     def attempts_cross_fitted(self, attempts: AttemptFeatures) -> int:
         """How many of ``attempts`` come from a dataset the forecaster was fit on."""

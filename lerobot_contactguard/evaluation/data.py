@@ -10,6 +10,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from lerobot_contactguard.attempts.dataset_files import name_episodes, shared_episodes
 from lerobot_contactguard.attempts.extract import DatasetSource
 from lerobot_contactguard.attempts.labels import LabelConfig
 from lerobot_contactguard.evaluation.held_out import SPLIT_NAMES, Splits, episode_offsets
@@ -49,7 +50,7 @@ def concat_features(parts: list[AttemptFeatures]) -> AttemptFeatures:
 
 
 def load_split(
-    roots: list[Path],
+    sources: list[DatasetSource],
     world_model,
     trigger: GripperTrigger,
     k_pre: int,
@@ -57,36 +58,39 @@ def load_split(
     labels: LabelConfig,
     future: bool = False,
 ) -> AttemptFeatures:
-    """The labelled attempts of every root of a split, encoded by `world_model` (`encode_labelled_attempts`
-    per root); ``future`` also encodes the K frames after each anchor (the diagnostics' real future latents)."""
+    """The labelled attempts of every dataset of a split (a root and, optionally, its episodes), encoded by
+    `world_model` (`encode_labelled_attempts` per dataset); ``future`` also encodes the K frames after each
+    anchor (the diagnostics' real future latents)."""
     return concat_features(
         [
-            encode_labelled_attempts(
-                world_model, DatasetSource(root=Path(r)), trigger, labels, k_pre, horizon, future=future
-            )
-            for r in roots
+            encode_labelled_attempts(world_model, source, trigger, labels, k_pre, horizon, future=future)
+            for source in sources
         ]
     )
 
 
 def load_splits(
-    roots: dict[str, list[Path]], world_model, guard: ContactGuard, labels: LabelConfig, future: bool = False
+    sources: dict[str, list[DatasetSource]],
+    world_model,
+    guard: ContactGuard,
+    labels: LabelConfig,
+    future: bool = False,
 ) -> Splits:
-    """Every split of ``roots`` (``test``, and ``train`` / ``val`` where given) as labelled attempts encoded by
-    ``world_model`` with the guard's trigger, k_pre and K (``load_split``)."""
+    """Every split of ``sources`` (``test``, and ``train`` / ``val`` where given) as labelled attempts encoded
+    by ``world_model`` with the guard's trigger, k_pre and K (``load_split``)."""
     k_pre, horizon = guard.config.k_pre, guard.config.horizon
     return Splits(
         **{
-            name: load_split(roots[name], world_model, guard.trigger, k_pre, horizon, labels, future)
+            name: load_split(sources[name], world_model, guard.trigger, k_pre, horizon, labels, future)
             for name in SPLIT_NAMES
-            if roots.get(name)
+            if sources.get(name)
         }
     )
 
 
 def load_variants(
     checkpoints: dict[str, Path | None],
-    roots: dict[str, list[Path]],
+    sources: dict[str, list[DatasetSource]],
     guard: ContactGuard,
     labels: LabelConfig,
     future: bool = False,
@@ -106,19 +110,26 @@ def load_variants(
             continue
         world_model = load_world_model(path, device=device)
         variants.append(
-            WorldModelVariant(name, world_model, load_splits(roots, world_model, guard, labels, future))
+            WorldModelVariant(name, world_model, load_splits(sources, world_model, guard, labels, future))
         )
     return variants
 
 
-def check_held_out(guard: ContactGuard, test_roots: list[Path]) -> None:
-    """Refuse a test root that the guard's probe was fit or thresholded on (guard.json records them)."""
+def check_held_out(guard: ContactGuard, test: list[DatasetSource]) -> None:
+    """Refuse test episodes that the guard's probe was fit or thresholded on: the same dataset root as its
+    train or val split (guard.json records them) and a shared episode (every episode where either split names
+    none, as guards written before the episodes were recorded do)."""
     fitted = guard.metadata.probe_training
-    used = {name: fitted.get(f"{name}_root") for name in ("train", "val")}
-    for root in test_roots:
-        for name, other in used.items():
-            if other and Path(other).resolve() == Path(root).resolve():
+    for source in test:
+        for name in ("train", "val"):
+            root = fitted.get(f"{name}_root")
+            if not root:
+                continue
+            shared = shared_episodes((source.root, source.episodes), (root, fitted.get(f"{name}_episodes")))
+            if shared:
                 raise ValueError(
-                    f"--test={root} is the guard's {name} split (guard.json probe_training.{name}_root): its "
-                    "attempts are not held out, so the report would overstate the guard; pass the test split."
+                    f"--test={source.root} reads episodes {name_episodes(shared)} of the guard's {name} split "
+                    f"(guard.json probe_training.{name}_root and .{name}_episodes): those attempts are not held "
+                    "out, so the report would overstate the guard. Pass the test split, or with one dataset "
+                    "--test_episodes that the guard was not fit on."
                 )

@@ -16,14 +16,20 @@ from pathlib import Path
 
 import draccus
 
-from lerobot_contactguard.attempts.dataset_files import missing_datasets
+from lerobot_contactguard.attempts import DatasetSource
+from lerobot_contactguard.attempts.dataset_files import (
+    check_episodes,
+    missing_datasets,
+    name_episodes,
+    shared_episodes,
+)
 from lerobot_contactguard.attempts.labels import LabelConfig
 from lerobot_contactguard.evaluation.ablations import AblationConfig
 from lerobot_contactguard.evaluation.baselines import SINGLE_VIEW, WITH_STATE, BaselineConfig
 from lerobot_contactguard.evaluation.cross_validation import CVConfig
 from lerobot_contactguard.evaluation.data import check_held_out, load_splits, load_variants
 from lerobot_contactguard.evaluation.evaluate import EvaluationConfig, evaluate_guard
-from lerobot_contactguard.evaluation.held_out import ThresholdConfig
+from lerobot_contactguard.evaluation.held_out import SPLIT_NAMES, ThresholdConfig
 from lerobot_contactguard.evaluation.report import EvaluationResults, write_outputs
 from lerobot_contactguard.guard import ContactGuard
 from lerobot_contactguard.scripts.cli import cli_main
@@ -45,6 +51,13 @@ class EvalConfig:
     """Dataset root(s) the baselines are fit on (the guard's training split); empty: baselines not run."""
     val: list[Path] = field(default_factory=list)
     """Dataset root(s) the baselines choose tau on (the guard's validation split)."""
+    test_episodes: list[int] | None = None
+    """Episode indices of the one --test root (None: all): with a single dataset, the episodes the guard was
+    neither fit nor thresholded on (its contactguard-fit --train.episodes and --val.episodes)."""
+    train_episodes: list[int] | None = None
+    """Episode indices of the one --train root (None: all): the guard's --train.episodes."""
+    val_episodes: list[int] | None = None
+    """Episode indices of the one --val root (None: all): the guard's --val.episodes."""
     labels: LabelConfig = field(default_factory=LabelConfig)
     """Where attempt labels come from (`--labels.source=sim` for contactguard-sim datasets)."""
     output_dir: Path = Path("outputs/contactguard_eval")
@@ -81,14 +94,69 @@ class EvalConfig:
         if any(missing.values()):
             named = "; ".join(f"{flag} {roots}" for flag, roots in missing.items() if roots)
             raise FileNotFoundError(f"not a LeRobot dataset (no meta/info.json): {named}")
+        self._check_disjoint_splits()
         if self.cross_fit is not None:
-            read_summary(self.cross_fit, "--cross_fit")  # before any attempt is encoded
+            self._check_test_unseen(
+                read_summary(self.cross_fit, "--cross_fit")
+            )  # before any attempt is encoded
         out = Path(self.output_dir)
         if out.is_dir() and any(out.iterdir()):
             raise FileExistsError(
                 f"output_dir {out} is not empty: a report written there would mix with what it holds; choose a "
                 "new folder (nothing was changed)."
             )
+
+    def sources(self) -> dict[str, list[DatasetSource]]:
+        """Each split's datasets: its roots, with its ``--<split>_episodes`` where given."""
+        return {
+            split: [
+                DatasetSource(root=r, episodes=getattr(self, f"{split}_episodes"))
+                for r in getattr(self, split)
+            ]
+            for split in SPLIT_NAMES
+        }
+
+    def _check_disjoint_splits(self) -> None:
+        """Each ``--<split>_episodes`` selects episodes of the one root of its split, and no two splits read
+        an episode of one dataset: the baselines would be fit or thresholded on the attempts they are scored
+        on, and the CV, which pools the splits, would count them twice."""
+        for split in SPLIT_NAMES:
+            roots, episodes = getattr(self, split), getattr(self, f"{split}_episodes")
+            if episodes is not None and len(roots) != 1:
+                raise ValueError(
+                    f"--{split}_episodes selects episodes of one dataset, but --{split} names {len(roots)} "
+                    f"roots {[str(r) for r in roots]}; give that split one root."
+                )
+            if episodes is not None:
+                check_episodes(roots[0], episodes, f"--{split}_episodes")
+        sources = self.sources()
+        for i, a in enumerate(SPLIT_NAMES):
+            for b in SPLIT_NAMES[i + 1 :]:
+                for x, y in ((x, y) for x in sources[a] for y in sources[b]):
+                    shared = shared_episodes((x.root, x.episodes), (y.root, y.episodes))
+                    if shared:
+                        raise ValueError(
+                            f"--{a}={x.root} and --{b}={y.root} both read episodes {name_episodes(shared)}: "
+                            "the baselines would be scored on attempts they were fit or thresholded on, and "
+                            f"the CV would count them twice. Give disjoint --{a}_episodes and --{b}_episodes "
+                            "of the dataset, or other roots."
+                        )
+
+    def _check_test_unseen(self, stage2: dict) -> None:
+        """Refuse test episodes that the --cross_fit second stage fit its forecaster on (its
+        ``train_predictor.json`` datasets and episodes): their forecasts could recall their real futures."""
+        fitted = [(Path(root), stage2.get("dataset_episodes")) for root in stage2["datasets"]]
+        for test in self.sources()["test"]:
+            for root, episodes in fitted:
+                shared = shared_episodes((test.root, test.episodes), (root, episodes))
+                if shared:
+                    raise ValueError(
+                        f"--test={test.root} reads episodes {name_episodes(shared)} that the second stage in "
+                        f"--cross_fit={self.cross_fit} was fit on (train_predictor.json datasets {root}): their "
+                        "forecasts can recall their real futures, so the test table would overstate the guard. "
+                        "Fit the second stage without the test episodes (contactguard-train-predictor "
+                        "--episodes with one dataset)."
+                    )
 
     def evaluation(self) -> EvaluationConfig:
         threshold = (
@@ -101,7 +169,8 @@ class EvalConfig:
 
 def run(cfg: EvalConfig) -> EvaluationResults:
     guard = ContactGuard.from_pretrained(cfg.guard, device=cfg.device)
-    check_held_out(guard, cfg.test)
+    sources = cfg.sources()
+    check_held_out(guard, sources["test"])
     if guard.probe.metadata.get("fit_on") == "future" and not cfg.future_frames and cfg.cv.enabled:
         raise ValueError(
             f"{cfg.guard}: its probe was fit on the real z_{{t+K}} (contactguard-fit --fit_on=future), and "
@@ -111,24 +180,20 @@ def run(cfg: EvalConfig) -> EvaluationResults:
     logger.info(
         "guard %s: tau=%.3f, k_pre=%d, K=%d", cfg.guard, guard.tau, guard.config.k_pre, guard.config.horizon
     )
-    roots = {"test": cfg.test, "train": cfg.train, "val": cfg.val}
-    splits = load_splits(roots, guard.world_model, guard, cfg.labels, cfg.future_frames)
+    splits = load_splits(sources, guard.world_model, guard, cfg.labels, cfg.future_frames)
     checkpoints = {
         SINGLE_VIEW: cfg.baselines.single_view_world_model,
         WITH_STATE: cfg.baselines.state_world_model,
     }
-    variants = load_variants(checkpoints, roots, guard, cfg.labels, cfg.future_frames, cfg.device)
+    variants = load_variants(checkpoints, sources, guard, cfg.labels, cfg.future_frames, cfg.device)
     provenance = {
         "package_version": __version__,
         "guard": str(cfg.guard),
         "world_model_fingerprint": guard.fingerprint,
         "k_pre": guard.config.k_pre,
         "horizon": guard.config.horizon,
-        "datasets": {
-            "test": [str(p) for p in cfg.test],
-            "train": [str(p) for p in cfg.train],
-            "val": [str(p) for p in cfg.val],
-        },
+        "datasets": {split: [str(p) for p in getattr(cfg, split)] for split in SPLIT_NAMES},
+        "episodes": {split: getattr(cfg, f"{split}_episodes") for split in SPLIT_NAMES},
         "labels": cfg.labels.source,
     }
     results = evaluate_guard(guard.world_model, guard.probe, splits, cfg.evaluation(), variants, provenance)

@@ -14,7 +14,10 @@ from helpers.sim import benchmark_flags
 from helpers.tiny_guard import tiny_world_model
 from sklearn.metrics import roc_auc_score
 
+from lerobot_contactguard.attempts import DatasetSource, LabelConfig
 from lerobot_contactguard.evaluation.forecaster_study import CONCAT, MEAN, MeanLogitProbes
+from lerobot_contactguard.features import encode_labelled_attempts
+from lerobot_contactguard.guard import ContactGuard
 from lerobot_contactguard.probe import FailureProbe, ProbeConfig
 from lerobot_contactguard.scripts import contactguard_bench
 from lerobot_contactguard.world_model import load_world_model, save_world_model
@@ -369,3 +372,60 @@ def _study(demo_folder: Path, tmp_path: Path, *flags: str) -> list[dict]:
     """The rows ``contactguard-bench --only=[forecaster]`` writes for ``demo_folder`` with ``flags``."""
     contactguard_bench.main(_study_flags(demo_folder, tmp_path, *flags))
     return json.loads((tmp_path / "forecaster.json").read_text())["rows"]
+
+
+def test_test_episodes_the_second_stage_was_fit_on_are_refused_before_encoding(demo_folder, tmp_path):
+    """The second stage fit its forecaster on the world_model split: as a test split its forecasts could recall
+    their real futures. The guard's probe never saw it, so only --cross_fit's record can tell."""
+    from lerobot_contactguard.scripts.contactguard_eval import EvalConfig
+
+    test = demo_folder / "simulate" / "world_model"
+    with pytest.raises(
+        ValueError, match=r"--test=.*world_model reads episodes \[0, 1\] that the second stage in"
+    ):
+        EvalConfig(
+            guard=demo_folder / "fit",
+            test=[test],
+            cross_fit=demo_folder / "train_predictor",
+            output_dir=tmp_path / "o",
+        )
+    assert not (tmp_path / "o").exists()
+
+
+def test_a_second_stage_on_some_episodes_cross_fits_only_those(demo_folder, tmp_path):
+    """contactguard-train-predictor --episodes on one dataset: the attempts of the episodes it left out (a
+    user's test episodes) keep the deployed forecast; the others are cross-fitted."""
+    from lerobot_contactguard.evaluation.cross_fit import CrossFitter
+    from lerobot_contactguard.scripts.contactguard_train_predictor import main as train_predictor
+
+    data = demo_folder / "simulate" / "probe_train"
+    stage2 = tmp_path / "stage2"
+    train_predictor(
+        [
+            f"--world_model={demo_folder / 'train_world_model'}",
+            f"--datasets=[{data}]",
+            "--episodes=[0,1,2,3,4,5,6]",
+            f"--output_dir={stage2}",
+            "--num_workers=0",
+            "--training.steps=1",
+            "--training.eval_every=1",
+            "--forecaster.fit=true",
+            "--forecaster.folds=3",
+            "--trigger.preset=aloha_sim",
+        ]
+    )
+    world_model = load_world_model(stage2)
+    guard = ContactGuard.from_pretrained(demo_folder / "fit")
+    attempts = encode_labelled_attempts(
+        world_model, DatasetSource(root=data), guard.trigger, LabelConfig(source="sim"), guard.config.k_pre,
+        guard.config.horizon,
+    )  # fmt: skip
+    fitter = CrossFitter.from_stage2(world_model, stage2)
+    left_out = attempts.episode_index >= 7
+    assert left_out.any() and (~left_out).any()
+    episodes = fitter.cache_episodes(attempts)
+    assert (episodes[left_out] == -1).all() and (episodes[~left_out] >= 0).all()
+    forecasts = fitter.forecasts(attempts)
+    deployed = attempts.predicted_latent(world_model)
+    assert np.allclose(forecasts[left_out], deployed[left_out])
+    assert not np.allclose(forecasts[~left_out], deployed[~left_out])

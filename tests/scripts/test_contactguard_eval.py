@@ -226,9 +226,83 @@ def test_the_guards_own_training_split_is_not_accepted_as_held_out(guard_and_dat
         cfg = contactguard_eval.EvalConfig(
             guard=fitted, test=[roots[split]], labels=LABELS, output_dir=tmp_path / split
         )
-        with pytest.raises(ValueError, match=f"is the guard's {split} split"):
+        with pytest.raises(ValueError, match=rf"reads episodes \[0, 1, 2, .* of the guard's {split} split"):
             contactguard_eval.run(cfg)
         assert not (tmp_path / split).exists()
+
+
+def _fit_on_episodes(guard, roots, tmp_path) -> Path:
+    """A copy of the guard as contactguard-fit records one fit on episodes 0-3 (train) and 4-5 (val) of the
+    one dataset ``roots["train"]`` (8 episodes)."""
+    fitted = tmp_path / "one_dataset_guard"
+    shutil.copytree(guard, fitted)
+    info = json.loads((fitted / "guard.json").read_text())
+    one = str(roots["train"])
+    info["metadata"]["probe_training"] = {
+        "train_root": one, "train_episodes": [0, 1, 2, 3], "val_root": one, "val_episodes": [4, 5]
+    }  # fmt: skip
+    (fitted / "guard.json").write_text(json.dumps(info))
+    return fitted
+
+
+def test_one_dataset_is_evaluated_on_the_episodes_the_guard_was_not_fit_on(
+    guard_and_data, tmp_path, monkeypatch
+):
+    """--<split>_episodes: train, val and test are episodes of one dataset, as a user with one recording has
+    them; each split reads its episodes' attempts only (two closures per episode)."""
+    guard, roots, _ = guard_and_data
+    fitted, one = _fit_on_episodes(guard, roots, tmp_path), roots["train"]
+    out = tmp_path / "out"
+    argv = [
+        *_argv(fitted, {"test": one, "train": one, "val": one}, out),
+        "--train_episodes=[0,1,2,3]",
+        "--val_episodes=[4,5]",
+        "--test_episodes=[6,7]",
+    ]
+    monkeypatch.setattr(sys, "argv", ["contactguard-eval", *argv])
+    contactguard_eval.main()
+    metrics = json.loads((out / "metrics.json").read_text())
+    counts = {split: c["failures"] + c["successes"] for split, c in metrics["counts"].items()}
+    assert counts == {"train": 8, "val": 4, "test": 4}
+    assert metrics["provenance"]["episodes"] == {"train": [0, 1, 2, 3], "val": [4, 5], "test": [6, 7]}
+
+
+def test_test_episodes_the_guard_was_fit_or_thresholded_on_are_refused(guard_and_data, tmp_path):
+    guard, roots, _ = guard_and_data
+    fitted = _fit_on_episodes(guard, roots, tmp_path)
+    for episodes, split, shared in (([5, 6], "val", r"\[5\]"), (None, "train", r"\[0, 1, 2, 3\]")):
+        cfg = contactguard_eval.EvalConfig(
+            guard=fitted,
+            test=[roots["train"]],
+            test_episodes=episodes,
+            labels=LABELS,
+            output_dir=tmp_path / "o",
+        )
+        with pytest.raises(ValueError, match=rf"reads episodes {shared} of the guard's {split} split"):
+            contactguard_eval.run(cfg)
+        assert not (tmp_path / "o").exists()
+
+
+def test_splits_that_share_episodes_or_select_episodes_of_several_roots_are_refused(guard_and_data):
+    guard, roots, _ = guard_and_data
+    one = roots["train"]
+    with pytest.raises(ValueError, match=r"--train=.*train and --test=.*train both read episodes \[6\]"):
+        contactguard_eval.EvalConfig(
+            guard=guard,
+            test=[one],
+            test_episodes=[6, 7],
+            train=[one],
+            train_episodes=[0, 6],
+            val=[roots["val"]],
+        )
+    with pytest.raises(
+        ValueError, match=r"--test_episodes selects episodes of one dataset, but --test names 2"
+    ):
+        contactguard_eval.EvalConfig(guard=guard, test=[roots["test"], one], test_episodes=[0])
+    with pytest.raises(
+        ValueError, match=r"--test_episodes=\[5, 9\]: the dataset at .*test has episodes 0\.\.5, not \[9\]"
+    ):
+        contactguard_eval.EvalConfig(guard=guard, test=[roots["test"]], test_episodes=[9, 5])
 
 
 def test_a_used_output_dir_is_refused_before_anything_is_written(guard_and_data, tmp_path):
