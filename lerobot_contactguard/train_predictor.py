@@ -179,7 +179,8 @@ def read_latents(cache_file: Path) -> EpisodeLatents:
 
 
 def cached_latents(world_model, root: Path, cache_file: Path, cfg: TrainPredictorConfig) -> EpisodeLatents:
-    """The frame latents of ``root``: read from ``cache_file`` if this world model wrote it, else encoded."""
+    """The frame latents of ``root`` (its ``cfg.episodes``): read from ``cache_file`` if this world model wrote it
+    for the same episodes, else encoded."""
     identity = {"fingerprint": world_model.fingerprint(), "episodes": cfg.episodes}
     meta = cache_file.with_suffix(".json")
     if cache_file.is_file() and meta.is_file():
