@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import logging
 from dataclasses import dataclass, field
+from itertools import combinations, product
 from pathlib import Path
 
 import draccus
@@ -95,10 +96,8 @@ class EvalConfig:
             named = "; ".join(f"{flag} {roots}" for flag, roots in missing.items() if roots)
             raise FileNotFoundError(f"not a LeRobot dataset (no meta/info.json): {named}")
         self._check_disjoint_splits()
-        if self.cross_fit is not None:
-            self._check_test_unseen(
-                read_summary(self.cross_fit, "--cross_fit")
-            )  # before any attempt is encoded
+        if self.cross_fit is not None:  # before any attempt is encoded
+            self._check_test_unseen(read_summary(self.cross_fit, "--cross_fit"))
         out = Path(self.output_dir)
         if out.is_dir() and any(out.iterdir()):
             raise FileExistsError(
@@ -130,17 +129,16 @@ class EvalConfig:
             if episodes is not None:
                 check_episodes(roots[0], episodes, f"--{split}_episodes")
         sources = self.sources()
-        for i, a in enumerate(SPLIT_NAMES):
-            for b in SPLIT_NAMES[i + 1 :]:
-                for x, y in ((x, y) for x in sources[a] for y in sources[b]):
-                    shared = shared_episodes((x.root, x.episodes), (y.root, y.episodes))
-                    if shared:
-                        raise ValueError(
-                            f"--{a}={x.root} and --{b}={y.root} both read episodes {name_episodes(shared)}: "
-                            "the baselines would be scored on attempts they were fit or thresholded on, and "
-                            f"the CV would count them twice. Give disjoint --{a}_episodes and --{b}_episodes "
-                            "of the dataset, or other roots."
-                        )
+        for a, b in combinations(SPLIT_NAMES, 2):
+            for x, y in product(sources[a], sources[b]):
+                shared = shared_episodes((x.root, x.episodes), (y.root, y.episodes))
+                if shared:
+                    raise ValueError(
+                        f"--{a}={x.root} and --{b}={y.root} both read episodes {name_episodes(shared)}: "
+                        "the baselines would be scored on attempts they were fit or thresholded on, and the "
+                        f"CV would count them twice. Give disjoint --{a}_episodes and --{b}_episodes of the "
+                        "dataset, or other roots."
+                    )
 
     def _check_test_unseen(self, stage2: dict) -> None:
         """Refuse test episodes that the --cross_fit second stage fit its forecaster on (its
