@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
+from lerobot_contactguard.attempts.dataset_files import name_episodes
 from lerobot_contactguard.evaluation.ablations import SwapResult
 from lerobot_contactguard.evaluation.baselines import CURRENT
 from lerobot_contactguard.evaluation.cross_validation import BootstrapCI
@@ -381,6 +382,19 @@ def cv_section(res: EvaluationResults) -> list[str]:
     return [*lines, *memorisation_warning(res)]
 
 
+def datasets_lines(provenance: dict) -> list[str]:
+    """Which dataset roots, and which of their episodes, each split read (contactguard-eval's provenance)."""
+    datasets, episodes = provenance.get("datasets") or {}, provenance.get("episodes") or {}
+    parts = [
+        f"{split}: "
+        + ", ".join(f"`{root}`" for root in roots)
+        + (f" (episodes {name_episodes(episodes[split])})" if episodes.get(split) is not None else "")
+        for split, roots in datasets.items()
+        if roots
+    ]
+    return [f"Datasets ({'; '.join(parts)}).", ""] if parts else []
+
+
 def render_markdown(res: EvaluationResults, figures: dict[str, str]) -> str:
     counts = ", ".join(
         f"{s}: {c['failures']} failures / {c['successes']} successes" for s, c in res.counts.items()
@@ -390,6 +404,7 @@ def render_markdown(res: EvaluationResults, figures: dict[str, str]) -> str:
         "",
         f"Attempts ({counts}). Label 1 = failure; abort = P(fail) > tau.",
         "",
+        *datasets_lines(res.provenance),
     ]
     lines += ["## Held-out test split", "", "Trained methods: fit on train, tau on validation.", ""]
     lines += held_out_table(res)

@@ -265,6 +265,11 @@ def test_one_dataset_is_evaluated_on_the_episodes_the_guard_was_not_fit_on(
     counts = {split: c["failures"] + c["successes"] for split, c in metrics["counts"].items()}
     assert counts == {"train": 8, "val": 4, "test": 4}
     assert metrics["provenance"]["episodes"] == {"train": [0, 1, 2, 3], "val": [4, 5], "test": [6, 7]}
+    report = (out / "report.md").read_text()
+    assert (
+        f"Datasets (train: `{one}` (episodes [0, 1, 2, 3]); val: `{one}` (episodes [4, 5]); test: `{one}` (episodes [6, 7]))."
+        in report
+    )
 
 
 def test_test_episodes_the_guard_was_fit_or_thresholded_on_are_refused(guard_and_data, tmp_path):
