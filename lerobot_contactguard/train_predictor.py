@@ -31,7 +31,11 @@ from safetensors.torch import load_file, save_file
 from torch import Tensor
 from tqdm.auto import tqdm
 
-from lerobot_contactguard.attempts.dataset_files import check_episodes, dataset_episodes, missing_datasets
+from lerobot_contactguard.attempts.dataset_files import (
+    check_episode_selection,
+    dataset_episodes,
+    missing_datasets,
+)
 from lerobot_contactguard.attempts.extract import episode_columns
 from lerobot_contactguard.attempts.find import check_dataset_actions
 from lerobot_contactguard.features import encode_episodes
@@ -130,13 +134,7 @@ class TrainPredictorConfig:
         missing = missing_datasets(self.datasets)
         if missing:
             raise FileNotFoundError(f"--datasets: not a LeRobot dataset (no meta/info.json): {missing}.")
-        if self.episodes is not None and len(self.datasets) != 1:
-            raise ValueError(
-                f"--episodes selects episodes of one dataset, but --datasets names {len(self.datasets)} roots "
-                f"{[str(d) for d in self.datasets]}; give one root, or leave --episodes out."
-            )
-        if self.episodes is not None:
-            check_episodes(self.datasets[0], self.episodes, "--episodes")
+        check_episode_selection(self.datasets, self.episodes, "--episodes", "--datasets")
         n_episodes = sum(len(dataset_episodes(root, self.episodes)) for root in self.datasets)
         if n_episodes < 2:
             raise ValueError(

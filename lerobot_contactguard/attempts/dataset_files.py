@@ -93,6 +93,21 @@ def shared_episodes(a: tuple[Path, list[int] | None], b: tuple[Path, list[int] |
     return sorted(dataset_episodes(*a) & dataset_episodes(*b))
 
 
+def check_episode_selection(
+    roots: list[Path], episodes: list[int] | None, flag: str, roots_flag: str
+) -> None:
+    """Raise unless ``episodes`` (``flag``; None: every episode) select episodes of the one dataset that
+    ``roots`` (``roots_flag``) name (``check_episodes``)."""
+    if episodes is None:
+        return
+    if len(roots) != 1:
+        raise ValueError(
+            f"{flag} selects episodes of one dataset, but {roots_flag} names {len(roots)} roots "
+            f"{[str(r) for r in roots]}; give one root, or leave {flag} out."
+        )
+    check_episodes(roots[0], episodes, flag)
+
+
 def check_episodes(root: Path, episodes: list[int], flag: str) -> None:
     """Raise unless ``episodes`` (given by ``flag``) are episodes of the dataset at ``root``, naming the others."""
     available = dataset_episodes(root, None)

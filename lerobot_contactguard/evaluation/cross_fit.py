@@ -56,6 +56,7 @@ class CrossFitter:
     ):
         self.world_model, self.cache, self.rows, self.cfg, self.folds = world_model, cache, rows, cfg, folds
         self.shift = {Path(root).resolve(): int(s) for root, s in shifts.items()}
+        self.fitted_episodes = cache.episode_ids().numpy()  # (E,) the merged cache's episode ids
         self.horizon, self._refits = world_model.forecaster.horizon, {}
 
     @classmethod
@@ -126,8 +127,7 @@ class CrossFitter:
         for root, rows, offset in dataset_parts(attempts):
             if root.resolve() in self.shift:
                 episode[rows] = attempts.episode_index[rows] - offset + self.shift[root.resolve()]
-        fitted = np.isin(episode, self.cache.episode_ids().numpy())  # a dataset's episodes it was not fit on
-        return np.where(fitted, episode, -1)
+        return np.where(np.isin(episode, self.fitted_episodes), episode, -1)  # -1: an episode it left out
 
     def attempts_cross_fitted(self, attempts: AttemptFeatures) -> int:
         """How many of ``attempts`` come from a dataset the forecaster was fit on."""

@@ -19,7 +19,7 @@ import draccus
 
 from lerobot_contactguard.attempts import DatasetSource
 from lerobot_contactguard.attempts.dataset_files import (
-    check_episodes,
+    check_episode_selection,
     missing_datasets,
     name_episodes,
     shared_episodes,
@@ -120,14 +120,8 @@ class EvalConfig:
         an episode of one dataset: the baselines would be fit or thresholded on the attempts they are scored
         on, and the CV, which pools the splits, would count them twice."""
         for split in SPLIT_NAMES:
-            roots, episodes = getattr(self, split), getattr(self, f"{split}_episodes")
-            if episodes is not None and len(roots) != 1:
-                raise ValueError(
-                    f"--{split}_episodes selects episodes of one dataset, but --{split} names {len(roots)} "
-                    f"roots {[str(r) for r in roots]}; give that split one root."
-                )
-            if episodes is not None:
-                check_episodes(roots[0], episodes, f"--{split}_episodes")
+            episodes = getattr(self, f"{split}_episodes")
+            check_episode_selection(getattr(self, split), episodes, f"--{split}_episodes", f"--{split}")
         sources = self.sources()
         for a, b in combinations(SPLIT_NAMES, 2):
             for x, y in product(sources[a], sources[b]):
