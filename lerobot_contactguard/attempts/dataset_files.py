@@ -28,7 +28,7 @@ def check_local_dataset(root: Path, episodes: list[int] | None = None) -> None:
         raise FileNotFoundError(f"No LeRobot dataset at root={root} (expected meta/info.json).")
     try:
         info = json.loads(info_path.read_text())
-        total = int(info["total_episodes"])
+        int(info["total_episodes"])
     except (json.JSONDecodeError, KeyError, TypeError, ValueError) as err:
         raise ValueError(f"{info_path} is not a LeRobot info.json ({type(err).__name__}: {err}).") from err
     for path in sorted((root / "meta").rglob("*.parquet")) + sorted((root / "data").rglob("*.parquet")):
@@ -40,12 +40,7 @@ def check_local_dataset(root: Path, episodes: list[int] | None = None) -> None:
                 "copied incompletely."
             ) from err
     if episodes is not None:
-        wrong = sorted({e for e in episodes if not isinstance(e, int) or not 0 <= e < total})
-        if wrong or not episodes:
-            raise ValueError(
-                f"--dataset.episodes={episodes}: the dataset at {root} has episodes 0..{total - 1} "
-                f"({total} episodes){f'; not {wrong}' if wrong else ''}."
-            )
+        check_episodes(root, episodes, "--dataset.episodes")
     video_keys = [k for k, f in info.get("features", {}).items() if f.get("dtype") == "video"]
     if video_keys:
         _check_videos(root, info, video_keys, episodes)

@@ -124,7 +124,7 @@ def test_a_window_the_probe_cannot_read_is_refused_before_any_work(tmp_path):
 def test_an_episode_the_dataset_lacks_is_named(grasp_root):
     result = run_cli(f"--dataset.root={grasp_root}", "--dataset.episodes=[99]", "--k_pre=5", "--horizon=10")
     message = command_error(result, PROG)
-    assert "--dataset.episodes=[99]" in message and "has episodes 0..1 (2 episodes); not [99]" in message
+    assert "--dataset.episodes=[99]" in message and "has episodes 0..1, not [99]" in message
 
 
 def test_a_truncated_parquet_file_is_named(grasp_root, tmp_path, capsys):
