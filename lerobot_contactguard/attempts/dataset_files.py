@@ -28,7 +28,7 @@ def check_local_dataset(root: Path, episodes: list[int] | None = None) -> None:
         raise FileNotFoundError(f"No LeRobot dataset at root={root} (expected meta/info.json).")
     try:
         info = json.loads(info_path.read_text())
-        int(info["total_episodes"])
+        int(info["total_episodes"])  # check_episodes counts the episodes by it
     except (json.JSONDecodeError, KeyError, TypeError, ValueError) as err:
         raise ValueError(f"{info_path} is not a LeRobot info.json ({type(err).__name__}: {err}).") from err
     for path in sorted((root / "meta").rglob("*.parquet")) + sorted((root / "data").rglob("*.parquet")):
