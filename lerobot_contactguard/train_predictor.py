@@ -32,9 +32,12 @@ from torch import Tensor
 from tqdm.auto import tqdm
 
 from lerobot_contactguard.attempts.dataset_files import (
+    EpisodeSelection,
     check_episode_selection,
     dataset_episodes,
+    episodes_per_root,
     missing_datasets,
+    name_episodes,
 )
 from lerobot_contactguard.attempts.extract import episode_columns
 from lerobot_contactguard.attempts.find import check_dataset_actions
@@ -90,8 +93,10 @@ class TrainPredictorConfig:
             ``checkpoints/last/pretrained_model``). Required.
         datasets: unlabelled LeRobot dataset roots to train on (every episode that is not a test episode).
             Required.
-        episodes: episode indices of the one ``datasets`` root to train on; None: every episode of each.
-            With a single dataset, every episode but the test episodes. Default None.
+        episodes: the episodes to train on (every episode but the test episodes): indices of the one
+            ``datasets`` root, or with several roots one entry per root, in their order, each a list of indices
+            or null for all of that root (``--episodes='[null,[0,1,2]]'``). None: every episode of each root.
+            Default None.
         output_dir: where the trained world model and its records go; must not exist or be empty unless
             ``resume``. Required.
         training: the schedule and objective (``--training.steps=...``).
@@ -114,7 +119,7 @@ class TrainPredictorConfig:
 
     world_model: Path | None = None
     datasets: list[Path] = field(default_factory=list)
-    episodes: list[int] | None = None
+    episodes: EpisodeSelection = None
     output_dir: Path | None = None
     training: PredictorTrainingConfig = field(default_factory=PredictorTrainingConfig)
     forecaster: ForecasterConfig = field(default_factory=ForecasterConfig)
@@ -134,8 +139,8 @@ class TrainPredictorConfig:
         missing = missing_datasets(self.datasets)
         if missing:
             raise FileNotFoundError(f"--datasets: not a LeRobot dataset (no meta/info.json): {missing}.")
-        check_episode_selection(self.datasets, self.episodes, "--episodes", "--datasets")
-        n_episodes = sum(len(dataset_episodes(root, self.episodes)) for root in self.datasets)
+        selection = check_episode_selection(self.datasets, self.episodes, "--episodes", "--datasets")
+        n_episodes = sum(len(dataset_episodes(r, e)) for r, e in zip(self.datasets, selection, strict=True))
         if n_episodes < 2:
             raise ValueError(
                 f"--datasets {[str(d) for d in self.datasets]} hold {n_episodes} episode(s): the step kept and "
@@ -157,12 +162,16 @@ class TrainPredictorConfig:
         if self.resume and not (self.output_dir / STATE_FILE).is_file():
             raise FileNotFoundError(f"--resume=true: {self.output_dir} has no {STATE_FILE} to resume from.")
 
+    def root_episodes(self) -> list[list[int] | None]:
+        """Each ``datasets`` root's episodes to train on, in order (None: all of that root)."""
+        return episodes_per_root(len(self.datasets), self.episodes, "--episodes", "--datasets")
+
     def identity(self) -> dict:
         """What a resumed run must share with the one it continues."""
         return {
             "world_model": str(self.world_model),
             "datasets": [str(d) for d in self.datasets],
-            "dataset_episodes": self.episodes,  # None: every episode of each dataset
+            "dataset_episodes": self.episodes,  # as given: None, one root's list, or one entry per root
             "training": asdict(self.training),
             "predictor": dict(self.predictor),
             "forecaster": asdict(self.forecaster),
@@ -176,17 +185,19 @@ def read_latents(cache_file: Path) -> EpisodeLatents:
     return EpisodeLatents(tensors["latents"], tensors["actions"], tensors["episode"])
 
 
-def cached_latents(world_model, root: Path, cache_file: Path, cfg: TrainPredictorConfig) -> EpisodeLatents:
-    """The frame latents of ``root`` (its ``cfg.episodes``): read from ``cache_file`` if this world model wrote it
-    for the same episodes, else encoded."""
-    identity = {"fingerprint": world_model.fingerprint(), "episodes": cfg.episodes}
+def cached_latents(
+    world_model, root: Path, episodes: list[int] | None, cache_file: Path, cfg: TrainPredictorConfig
+) -> EpisodeLatents:
+    """The frame latents of ``root``'s ``episodes`` (None: all): read from ``cache_file`` if this world model
+    wrote it for the same episodes, else encoded."""
+    identity = {"fingerprint": world_model.fingerprint(), "episodes": episodes}
     meta = cache_file.with_suffix(".json")
     if cache_file.is_file() and meta.is_file():
         written = json.loads(meta.read_text())
         if {k: written.get(k) for k in identity} == identity:
             logger.info("latents of %s read from %s", root, cache_file)
             return read_latents(cache_file)
-    dataset = LeRobotDataset(f"local/{root.name}", root=root, episodes=cfg.episodes)
+    dataset = LeRobotDataset(f"local/{root.name}", root=root, episodes=episodes)
     check_dataset_actions(dataset, world_model.config.action_feature_names or [])
     cache = encode_episodes(world_model, dataset, cfg.encode_batch_size, cfg.num_workers)
     cache_file.parent.mkdir(parents=True, exist_ok=True)
@@ -216,8 +227,8 @@ def run(cfg: TrainPredictorConfig) -> dict:
         )
         world_model.config.frame_stride = 1  # what the predictor is judged and trained as from here on
     caches = [
-        cached_latents(world_model, root, out / LATENTS_DIR / f"{i}_{root.name}.safetensors", cfg)
-        for i, root in enumerate(cfg.datasets)
+        cached_latents(world_model, root, episodes, out / LATENTS_DIR / f"{i}_{root.name}.safetensors", cfg)
+        for i, (root, episodes) in enumerate(zip(cfg.datasets, cfg.root_episodes(), strict=True))
     ]
     cache = EpisodeLatents.concat(caches)
     t = cfg.training
@@ -394,7 +405,7 @@ def write_report(summary: dict, out: Path) -> None:
         "# Predictor trained on cached latents",
         "",
         f"From `{summary['world_model']}` on {summary['episodes']} episodes ({summary['frames']} frames) of "
-        f"{', '.join(f'`{d}`' for d in summary['datasets'])}; {summary['held_out_episodes']} episodes held out. "
+        f"{_named_datasets(summary)}; {summary['held_out_episodes']} episodes held out. "
         f"Kept step {summary['best_step']} of {summary['training']['steps']} (lowest held-out MSE at k={k}).",
         "",
         "| k | rollout before | rollout after | nothing changes (z_t) |",
@@ -454,3 +465,13 @@ def _forecaster_lines(record: dict | None, k: int) -> list[str]:
         f"| {held['forecast']:.4f} | {held['rollout']:.4f} | {held['persistence']:.4f} |",
         "",
     ]
+
+
+def _named_datasets(summary: dict) -> str:
+    """The report's datasets, each with the episodes read from it: "`a` (all), `b` (episodes [0, 1, 2])"."""
+    roots = summary["datasets"]
+    selection = episodes_per_root(len(roots), summary.get("dataset_episodes"), "--episodes", "--datasets")
+    return ", ".join(
+        f"`{root}` ({'all' if chosen is None else f'episodes {name_episodes(sorted(chosen))}'})"
+        for root, chosen in zip(roots, selection, strict=True)
+    )

@@ -299,17 +299,50 @@ def test_episodes_of_one_dataset_are_all_it_encodes_trains_and_records(source, t
     assert sorted(set(cached["episode"].tolist())) == keep  # the dataset's own episode indices
 
 
+def test_episodes_per_dataset_select_each_roots_own(source, tmp_path):
+    """--episodes with several --datasets roots: one entry per root, a list or null (all of it), as a user
+    leaves out the test episodes of one recording and keeps every episode of another."""
+    make_dataset(tmp_path / "more", n_episodes=3, n_frames=30, action_dim=14, step=0.1)
+    out = tmp_path / "out"
+    _command(
+        source / "wm",
+        [source / "data", tmp_path / "more"],
+        out,
+        "--episodes=[[0,2,3],null]",
+        "--training.horizon=5",
+        "--training.steps=2",
+        "--training.eval_every=1",
+        "--training.val_fraction=0.34",
+    )
+    summary = json.loads((out / "train_predictor.json").read_text())
+    assert summary["dataset_episodes"] == [[0, 2, 3], None]
+    assert summary["episodes"] == 6 and summary["frames"] == 6 * 30
+    cached = {
+        f.name: load_file(str(f))["episode"].unique().tolist()
+        for f in (out / "latents").glob("*.safetensors")
+    }
+    assert cached == {"0_data.safetensors": [0, 2, 3], "1_more.safetensors": [0, 1, 2]}
+    report = (out / "report.md").read_text()
+    assert f"`{source / 'data'}` (episodes [0, 2, 3]), `{tmp_path / 'more'}` (all)" in report
+
+
 def test_bad_episode_selections_are_named_before_anything_is_encoded(source, tmp_path):
     with pytest.raises(
         ValueError, match=r"--episodes=\[3, 8, 9\]: the dataset at .*data has episodes 0\.\.7, not \[8, 9\]"
     ):
         _config(source, tmp_path / "a", episodes=[3, 8, 9])
+    two = {"world_model": source / "wm", "datasets": [source / "data"] * 2, "output_dir": tmp_path / "b"}
     with pytest.raises(
-        ValueError, match=r"--episodes selects episodes of one dataset, but --datasets names 2 roots"
+        ValueError,
+        match=r"--episodes=\[0\] selects episodes of one dataset, but --datasets names 2 roots; give one",
     ):
-        TrainPredictorConfig(
-            world_model=source / "wm", datasets=[source / "data"] * 2, episodes=[0], output_dir=tmp_path / "b"
-        )
+        TrainPredictorConfig(**two, episodes=[0])
+    with pytest.raises(ValueError, match=r"--episodes gives 1 episode lists for the 2 roots of --datasets"):
+        TrainPredictorConfig(**two, episodes=[[0]])
+    with pytest.raises(ValueError, match=r"--episodes\[1\]=\[9\]: the dataset at .*data has episodes 0\.\.7"):
+        TrainPredictorConfig(**two, episodes=[None, [9]])
+    with pytest.raises(ValueError, match=r"not both"):
+        TrainPredictorConfig(**two, episodes=[0, [1]])
     with pytest.raises(ValueError, match=r"hold 1 episode\(s\): .* needs at least 2"):
         _config(source, tmp_path / "c", episodes=[4])
     assert not any((tmp_path / d).exists() for d in "abc")

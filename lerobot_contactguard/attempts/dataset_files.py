@@ -88,19 +88,50 @@ def shared_episodes(a: tuple[Path, list[int] | None], b: tuple[Path, list[int] |
     return sorted(dataset_episodes(*a) & dataset_episodes(*b))
 
 
-def check_episode_selection(
-    roots: list[Path], episodes: list[int] | None, flag: str, roots_flag: str
-) -> None:
-    """Raise unless ``episodes`` (``flag``; None: every episode) select episodes of the one dataset that
-    ``roots`` (``roots_flag``) name (``check_episodes``)."""
+EpisodeSelection = list[int] | list[list[int] | None] | None
+"""A command's episode flag: None (every episode of each root), one list of indices (of its one root), or one
+entry per root, a list of indices or None (every episode of that root)."""
+
+
+def episodes_per_root(
+    n_roots: int, episodes: EpisodeSelection, flag: str, roots_flag: str
+) -> list[list[int] | None]:
+    """Each of ``n_roots`` roots' episodes (None: all of it) that ``episodes`` (``flag``) select; raises where
+    its form does not fit the roots ``roots_flag`` names. Reads nothing from disk (``check_episode_selection``
+    also checks the indices)."""
     if episodes is None:
-        return
-    if len(roots) != 1:
+        return [None] * n_roots
+    if all(isinstance(e, int) for e in episodes):
+        if n_roots != 1:
+            raise ValueError(
+                f"{flag}={name_episodes(list(episodes))} selects episodes of one dataset, but {roots_flag} names "
+                f"{n_roots} roots; give one list per root (null: all of that root), e.g. {flag}='[[0,1,2],null]'."
+            )
+        return [list(episodes)]
+    if not all(e is None or isinstance(e, list) for e in episodes):
         raise ValueError(
-            f"{flag} selects episodes of one dataset, but {roots_flag} names {len(roots)} roots "
-            f"{[str(r) for r in roots]}; give one root, or leave {flag} out."
+            f"{flag}={episodes}: give either episode indices of one dataset or one list per {roots_flag} root "
+            "(null: all of that root), not both."
         )
-    check_episodes(roots[0], episodes, flag)
+    if len(episodes) != n_roots:
+        raise ValueError(
+            f"{flag} gives {len(episodes)} episode lists for the {n_roots} roots of {roots_flag}; give one per "
+            "root, in its order (null: all of that root)."
+        )
+    return [None if e is None else list(e) for e in episodes]
+
+
+def check_episode_selection(
+    roots: list[Path], episodes: EpisodeSelection, flag: str, roots_flag: str
+) -> list[list[int] | None]:
+    """Each root's episodes (``episodes_per_root``), raising unless each list names episodes its root has
+    (``check_episodes``; the flag named as ``flag[i]`` for the i-th root's list)."""
+    selection = episodes_per_root(len(roots), episodes, flag, roots_flag)
+    nested = episodes is not None and not all(isinstance(e, int) for e in episodes)
+    for i, (root, chosen) in enumerate(zip(roots, selection, strict=True)):
+        if chosen is not None:
+            check_episodes(root, chosen, f"{flag}[{i}]" if nested else flag)
+    return selection
 
 
 def check_episodes(root: Path, episodes: list[int], flag: str) -> None:

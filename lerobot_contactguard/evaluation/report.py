@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
-from lerobot_contactguard.attempts.dataset_files import name_episodes
+from lerobot_contactguard.attempts.dataset_files import episodes_per_root, name_episodes
 from lerobot_contactguard.evaluation.ablations import SwapResult
 from lerobot_contactguard.evaluation.baselines import CURRENT
 from lerobot_contactguard.evaluation.cross_validation import BootstrapCI
@@ -385,13 +385,16 @@ def cv_section(res: EvaluationResults) -> list[str]:
 def datasets_lines(provenance: dict) -> list[str]:
     """Which dataset roots, and which of their episodes, each split read (contactguard-eval's provenance)."""
     datasets, episodes = provenance.get("datasets") or {}, provenance.get("episodes") or {}
-    parts = [
-        f"{split}: "
-        + ", ".join(f"`{root}`" for root in roots)
-        + (f" (episodes {name_episodes(episodes[split])})" if episodes.get(split) is not None else "")
-        for split, roots in datasets.items()
-        if roots
-    ]
+    parts = []
+    for split, roots in datasets.items():
+        if not roots:
+            continue
+        chosen = episodes_per_root(len(roots), episodes.get(split), f"--{split}_episodes", f"--{split}")
+        named = [
+            f"`{root}`" + ("" if e is None else f" (episodes {name_episodes(e)})")
+            for root, e in zip(roots, chosen, strict=True)
+        ]
+        parts.append(f"{split}: " + ", ".join(named))
     return [f"Datasets ({'; '.join(parts)}).", ""] if parts else []
 
 

@@ -19,7 +19,9 @@ import draccus
 
 from lerobot_contactguard.attempts import DatasetSource
 from lerobot_contactguard.attempts.dataset_files import (
+    EpisodeSelection,
     check_episode_selection,
+    episodes_per_root,
     missing_datasets,
     name_episodes,
     shared_episodes,
@@ -52,13 +54,14 @@ class EvalConfig:
     """Dataset root(s) the baselines are fit on (the guard's training split); empty: baselines not run."""
     val: list[Path] = field(default_factory=list)
     """Dataset root(s) the baselines choose tau on (the guard's validation split)."""
-    test_episodes: list[int] | None = None
-    """Episode indices of the one --test root (None: all): with a single dataset, the episodes the guard was
-    neither fit nor thresholded on (its contactguard-fit --train.episodes and --val.episodes)."""
-    train_episodes: list[int] | None = None
-    """Episode indices of the one --train root (None: all): the guard's --train.episodes."""
-    val_episodes: list[int] | None = None
-    """Episode indices of the one --val root (None: all): the guard's --val.episodes."""
+    test_episodes: EpisodeSelection = None
+    """Episode indices of the one --test root, or one entry per --test root (a list, or null for all of it);
+    None: all. With a single dataset, the episodes the guard was neither fit nor thresholded on (its
+    contactguard-fit --train.episodes and --val.episodes)."""
+    train_episodes: EpisodeSelection = None
+    """Episodes of the --train roots, as --test_episodes (None: all): the guard's --train.episodes."""
+    val_episodes: EpisodeSelection = None
+    """Episodes of the --val roots, as --test_episodes (None: all): the guard's --val.episodes."""
     labels: LabelConfig = field(default_factory=LabelConfig)
     """Where attempt labels come from (`--labels.source=sim` for contactguard-sim datasets)."""
     output_dir: Path = Path("outputs/contactguard_eval")
@@ -106,17 +109,16 @@ class EvalConfig:
             )
 
     def sources(self) -> dict[str, list[DatasetSource]]:
-        """Each split's datasets: its roots, with its ``--<split>_episodes`` where given."""
-        return {
-            split: [
-                DatasetSource(root=r, episodes=getattr(self, f"{split}_episodes"))
-                for r in getattr(self, split)
-            ]
-            for split in SPLIT_NAMES
-        }
+        """Each split's datasets: its roots, each with its ``--<split>_episodes`` where given."""
+        sources = {}
+        for split in SPLIT_NAMES:
+            roots, flag = getattr(self, split), f"--{split}_episodes"
+            episodes = episodes_per_root(len(roots), getattr(self, f"{split}_episodes"), flag, f"--{split}")
+            sources[split] = [DatasetSource(root=r, episodes=e) for r, e in zip(roots, episodes, strict=True)]
+        return sources
 
     def _check_disjoint_splits(self) -> None:
-        """Each ``--<split>_episodes`` selects episodes of the one root of its split, and no two splits read
+        """Each ``--<split>_episodes`` selects episodes its split's roots have, and no two splits read
         an episode of one dataset: the baselines would be fit or thresholded on the attempts they are scored
         on, and the CV, which pools the splits, would count them twice."""
         for split in SPLIT_NAMES:
@@ -137,7 +139,9 @@ class EvalConfig:
     def _check_test_unseen(self, stage2: dict) -> None:
         """Refuse test episodes that the --cross_fit second stage fit its forecaster on (its
         ``train_predictor.json`` datasets and episodes): their forecasts could recall their real futures."""
-        fitted = [(Path(root), stage2.get("dataset_episodes")) for root in stage2["datasets"]]
+        roots = [Path(root) for root in stage2["datasets"]]
+        episodes = episodes_per_root(len(roots), stage2.get("dataset_episodes"), "--episodes", "--datasets")
+        fitted = list(zip(roots, episodes, strict=True))
         for test in self.sources()["test"]:
             for root, episodes in fitted:
                 shared = shared_episodes((test.root, test.episodes), (root, episodes))
@@ -147,7 +151,7 @@ class EvalConfig:
                         f"--cross_fit={self.cross_fit} was fit on (train_predictor.json datasets {root}): their "
                         "forecasts can recall their real futures, so the test table would overstate the guard. "
                         "Fit the second stage without the test episodes (contactguard-train-predictor "
-                        "--episodes with one dataset)."
+                        "--episodes, one list per --datasets root)."
                     )
 
     def evaluation(self) -> EvaluationConfig:

@@ -393,9 +393,12 @@ def test_test_episodes_the_second_stage_was_fit_on_are_refused_before_encoding(d
 
 
 def test_a_second_stage_on_some_episodes_cross_fits_only_those(demo_folder, tmp_path):
-    """contactguard-train-predictor --episodes on one dataset: the attempts of the episodes it left out (a
-    user's test episodes) keep the deployed forecast; the others are cross-fitted."""
+    """contactguard-train-predictor --episodes, one entry per dataset: every episode of the unlabelled one, and
+    of the labelled one all but those a user keeps for testing. The attempts of the episodes it left out keep
+    the deployed forecast, the others are cross-fitted, and contactguard-eval takes them as test episodes with
+    --cross_fit and refuses the others."""
     from lerobot_contactguard.evaluation.cross_fit import CrossFitter
+    from lerobot_contactguard.scripts.contactguard_eval import EvalConfig
     from lerobot_contactguard.scripts.contactguard_train_predictor import main as train_predictor
 
     data = demo_folder / "simulate" / "probe_train"
@@ -403,8 +406,8 @@ def test_a_second_stage_on_some_episodes_cross_fits_only_those(demo_folder, tmp_
     train_predictor(
         [
             f"--world_model={demo_folder / 'train_world_model'}",
-            f"--datasets=[{data}]",
-            "--episodes=[0,1,2,3,4,5,6]",
+            f"--datasets=[{demo_folder / 'simulate' / 'world_model'},{data}]",
+            "--episodes=[null,[0,1,2,3,4,5,6]]",
             f"--output_dir={stage2}",
             "--num_workers=0",
             "--training.steps=1",
@@ -429,3 +432,9 @@ def test_a_second_stage_on_some_episodes_cross_fits_only_those(demo_folder, tmp_
     deployed = attempts.predicted_latent(world_model)
     assert np.allclose(forecasts[left_out], deployed[left_out])
     assert not np.allclose(forecasts[~left_out], deployed[~left_out])
+    guard_and_test = {"guard": demo_folder / "fit", "test": [data], "cross_fit": stage2}
+    EvalConfig(**guard_and_test, test_episodes=[7, 8, 9], output_dir=tmp_path / "o")
+    with pytest.raises(
+        ValueError, match=r"--test=.*probe_train reads episodes \[6\] that the second stage in"
+    ):
+        EvalConfig(**guard_and_test, test_episodes=[6, 7], output_dir=tmp_path / "o")

@@ -6,7 +6,7 @@ from lerobot_contactguard.evaluation.ablations import SwapResult
 from lerobot_contactguard.evaluation.cross_validation import BootstrapCI
 from lerobot_contactguard.evaluation.held_out import MethodResult, NotRun
 from lerobot_contactguard.evaluation.metrics import binary_metrics
-from lerobot_contactguard.evaluation.report import CVRow, EvaluationResults, write_outputs
+from lerobot_contactguard.evaluation.report import CVRow, EvaluationResults, datasets_lines, write_outputs
 
 
 def _result(name, scores, labels, tau=0.5):
@@ -48,3 +48,15 @@ def test_outputs_hold_every_section(tmp_path):
     assert "| ContactGuard | +0.300 |" in report
     for key in ("roc", "p_fail_hist", "ablations"):
         assert return_paths[key].read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_the_datasets_line_names_each_roots_episodes():
+    """A split of several roots with one episode list per root (null: all of it) names each root's own."""
+    provenance = {
+        "datasets": {"train": ["a", "b"], "val": ["a"], "test": []},
+        "episodes": {"train": [None, [0, 2]], "val": [5, 6], "test": None},
+    }
+    assert (
+        datasets_lines(provenance)[0]
+        == "Datasets (train: `a`, `b` (episodes [0, 2]); val: `a` (episodes [5, 6]))."
+    )

@@ -301,9 +301,22 @@ def test_splits_that_share_episodes_or_select_episodes_of_several_roots_are_refu
             val=[roots["val"]],
         )
     with pytest.raises(
-        ValueError, match=r"--test_episodes selects episodes of one dataset, but --test names 2"
+        ValueError, match=r"--test_episodes=\[0\] selects episodes of one dataset, but --test names 2"
     ):
         contactguard_eval.EvalConfig(guard=guard, test=[roots["test"], one], test_episodes=[0])
+    with pytest.raises(ValueError, match=r"--train=.*train and --test=.*train both read episodes \[6\]"):
+        contactguard_eval.EvalConfig(
+            guard=guard,
+            test=[roots["test"], one],
+            test_episodes=[None, [6, 7]],
+            train=[one],
+            train_episodes=[0, 6],
+            val=[roots["val"]],
+        )
+    with pytest.raises(ValueError, match=r"--test_episodes\[1\]=\[9\]: the dataset at .*train has episodes"):
+        contactguard_eval.EvalConfig(guard=guard, test=[roots["test"], one], test_episodes=[None, [9]])
+    two = contactguard_eval.EvalConfig(guard=guard, test=[roots["test"], one], test_episodes=[None, [6, 7]])
+    assert [(s.root, s.episodes) for s in two.sources()["test"]] == [(roots["test"], None), (one, [6, 7])]
     with pytest.raises(
         ValueError, match=r"--test_episodes=\[5, 9\]: the dataset at .*test has episodes 0\.\.5, not \[9\]"
     ):
