@@ -337,7 +337,9 @@ def test_bad_episode_selections_are_named_before_anything_is_encoded(source, tmp
         match=r"--episodes=\[0\] selects episodes of one dataset, but --datasets names 2 roots; give one",
     ):
         TrainPredictorConfig(**two, episodes=[0])
-    with pytest.raises(ValueError, match=r"--episodes gives 1 episode lists for the 2 roots of --datasets"):
+    with pytest.raises(
+        ValueError, match=r"--episodes gives 1 episode list\(s\) for the 2 roots of --datasets"
+    ):
         TrainPredictorConfig(**two, episodes=[[0]])
     with pytest.raises(ValueError, match=r"--episodes\[1\]=\[9\]: the dataset at .*data has episodes 0\.\.7"):
         TrainPredictorConfig(**two, episodes=[None, [9]])

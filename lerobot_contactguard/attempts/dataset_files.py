@@ -115,7 +115,7 @@ def episodes_per_root(
         )
     if len(episodes) != n_roots:
         raise ValueError(
-            f"{flag} gives {len(episodes)} episode lists for the {n_roots} roots of {roots_flag}; give one per "
+            f"{flag} gives {len(episodes)} episode list(s) for the {n_roots} roots of {roots_flag}; give one per "
             "root, in its order (null: all of that root)."
         )
     return [None if e is None else list(e) for e in episodes]
