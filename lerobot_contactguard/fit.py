@@ -7,10 +7,11 @@ both), the guard directory written.
 """
 
 import logging
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
+from sklearn.metrics import roc_auc_score
 
 from lerobot_contactguard.attempts import DatasetSource, LabelConfig, check_window
 from lerobot_contactguard.attempts.dataset_files import name_episodes, shared_episodes
@@ -44,7 +45,9 @@ class FitConfig:
             ``tau_from=out_of_fold``.
         trigger: gripper trigger (preset and overrides), resolved against the world model's action names.
         labels: label source, applied to both splits.
-        probe: probe hyper-parameters and the threshold rule.
+        probe: probe hyper-parameters and the threshold rule. With ``fit_on=future``, a ``probe.C_grid`` is
+            chosen on the out-of-fold forecasts that choose tau (``forecast_chosen_C``), so it needs
+            ``tau_from=out_of_fold``.
         fit_on: what the probe is fit on: ``forecast``, the world model's z_hat_{t+K} of the training attempts
             (the paper), or ``future``, their real z_{t+K} (the latent of the recorded frame K steps after the
             anchor; attempts whose episode ends before it are left out of the fit). The guard reads the
@@ -109,6 +112,12 @@ class FitConfig:
             raise ValueError(f"--tau_from must be one of {list(TAU_FROM)}, got {self.tau_from!r}.")
         if self.tau_from == "val" and self.val.root is None:
             raise ValueError("--tau_from=val chooses tau on the validation attempts: pass --val.root=DIR.")
+        if self.fit_on == "future" and self.probe.C_grid and self.tau_from != "out_of_fold":
+            raise ValueError(
+                f"--probe.C_grid={self.probe.C_grid} with --fit_on=future is chosen on out-of-fold forecasts of "
+                "the training and validation attempts: pass --tau_from=out_of_fold (a CV on the real futures "
+                "would choose the C that reads the future best, not the forecast the guard scores)."
+            )
         self._check_disjoint_splits()
         if self.cross_fit is not None:
             if self.tau_from != "out_of_fold":
@@ -182,13 +191,24 @@ def training_latents(train: AttemptFeatures, world_model, fit_on: str) -> tuple[
     return future[keep], train.labels[keep]
 
 
-def out_of_fold_p_fail(
-    splits: list[AttemptFeatures], world_model, cfg: FitConfig
-) -> tuple[np.ndarray, np.ndarray]:
-    """Labels (N,) and out-of-fold P(fail) (S, N) of the attempts of ``splits`` pooled, one row per seed of
-    ``cfg.tau_fold_seeds`` (``FitConfig.tau_from``): each fold's probe fit with ``cfg.probe`` on the other
-    folds' ``cfg.fit_on`` features, scoring the held-out attempts' forecasts (cross-fitted with
-    ``cfg.cross_fit``)."""
+@dataclass
+class OutOfFoldInputs:
+    """What the out-of-fold scores of the training and validation attempts pooled are computed from."""
+
+    fit_x: np.ndarray
+    """(N, D) the features each fold's probe is fit on (``fit_on``; NaN rows, futures past an episode's end,
+    are left out of each fit)."""
+    score_x: np.ndarray
+    """(N, D) the forecasts the held-out attempts are scored on (cross-fitted with ``cross_fit``)."""
+    labels: np.ndarray
+    """(N,) 1 = failure."""
+    groups: np.ndarray
+    """(N,) episode ids, distinct across the splits: one episode's attempts share a fold."""
+
+
+def out_of_fold_inputs(splits: list[AttemptFeatures], world_model, cfg: FitConfig) -> OutOfFoldInputs:
+    """The pooled attempts of ``splits`` as ``out_of_fold_p_fail`` scores them: fit on ``cfg.fit_on``'s
+    features, scored on the deployed forecasts or, with ``cfg.cross_fit``, on cross-fitted ones."""
     fitter = None
     if cfg.cross_fit is not None:
         fitter = CrossFitter.from_stage2(world_model, cfg.cross_fit, needed_by="--cross_fit")
@@ -211,23 +231,51 @@ def out_of_fold_p_fail(
             "these episodes, pass --cross_fit=<its contactguard-train-predictor folder> so that tau is chosen "
             "on forecasts of episodes it did not see"
         )
-    fit_x = [
-        a.future_latent() if cfg.fit_on == "future" else a.predicted_latent(world_model) for a in splits
-    ]  # (N_i, D) each; a future past the episode's end reads NaN and is left out of each fold's fit
+    fit_x = [a.future_latent() if cfg.fit_on == "future" else a.predicted_latent(world_model) for a in splits]
     score_x = [a.predicted_latent(world_model) if fitter is None else fitter.forecasts(a) for a in splits]
-    groups = pooled_episode_groups(splits)  # (N,)
-    y = np.concatenate([a.labels for a in splits])
-    folds = CVConfig(seeds=list(cfg.tau_fold_seeds), n_folds=cfg.tau_folds)
-    oof = out_of_fold_scores(
-        lambda: RecordedRowsScorer(FailureProbe(cfg.probe)),
+    return OutOfFoldInputs(
         np.concatenate(fit_x),
-        y,
-        groups,
-        folds,
-        desc="--tau_from=out_of_fold",
-        x_score=np.concatenate(score_x),
+        np.concatenate(score_x),
+        np.concatenate([a.labels for a in splits]),
+        pooled_episode_groups(splits),
     )
-    return y, oof
+
+
+def out_of_fold_p_fail(inputs: OutOfFoldInputs, probe: ProbeConfig, cfg: FitConfig) -> np.ndarray:
+    """Out-of-fold P(fail) (S, N) of the pooled attempts, one row per seed of ``cfg.tau_fold_seeds``
+    (``FitConfig.tau_from``): each fold's probe fit with ``probe`` on the other folds' ``fit_x``, scoring
+    the held-out attempts' ``score_x``."""
+    return out_of_fold_scores(
+        lambda: RecordedRowsScorer(FailureProbe(probe)),
+        inputs.fit_x,
+        inputs.labels,
+        inputs.groups,
+        CVConfig(seeds=list(cfg.tau_fold_seeds), n_folds=cfg.tau_folds),
+        desc="--tau_from=out_of_fold",
+        x_score=inputs.score_x,
+    )
+
+
+C_ON_FORECASTS = "out-of-fold AUC of the forecasts of train and val"
+"""How ``forecast_chosen_C`` chose C, in the probe's metadata (``C_chosen_by``) and the fit's summary."""
+
+
+def forecast_chosen_C(
+    inputs: OutOfFoldInputs, cfg: FitConfig
+) -> tuple[float, dict[float, float], np.ndarray]:
+    """``fit_on=future`` with ``probe.C_grid``: the C of the grid whose out-of-fold P(fail) of the forecasts
+    has the highest ROC AUC (the mean over the fold assignments; ties go to the smaller C), each C's AUC, and
+    that C's out-of-fold P(fail) (S, N), which then choose tau. A CV on the real futures alone would choose
+    the C that reads the future best, not the forecast the guard scores."""
+    scores = {
+        float(c): out_of_fold_p_fail(inputs, replace(cfg.probe, C=float(c), C_grid=[]), cfg)
+        for c in sorted(cfg.probe.C_grid)
+    }
+    auc = {c: float(np.mean([roc_auc_score(inputs.labels, row) for row in oof])) for c, oof in scores.items()}
+    best = max(auc.values())
+    chosen = min(c for c, a in auc.items() if a == best)
+    logger.info("probe C %g of %s, by the %s: %s", chosen, sorted(auc), C_ON_FORECASTS, auc)
+    return chosen, auc, scores[chosen]
 
 
 def fit_guard(cfg: FitConfig) -> ContactGuard:
@@ -262,12 +310,20 @@ def fit_guard(cfg: FitConfig) -> ContactGuard:
         "horizon": cfg.horizon,
     }
     action_range, frame_shapes = training_ranges(*labelled)
-    probe = FailureProbe(cfg.probe, metadata=metadata).fit(*training_latents(train, world_model, cfg.fit_on))
+    chosen_C = None
+    if cfg.tau_from == "out_of_fold":
+        inputs = out_of_fold_inputs(labelled, world_model, cfg)
+        if cfg.fit_on == "future" and cfg.probe.C_grid:
+            C, cv_auc, oof = forecast_chosen_C(inputs, cfg)
+            chosen_C = (C, cv_auc)
+            metadata["C_chosen_by"] = C_ON_FORECASTS
+        else:
+            oof = out_of_fold_p_fail(inputs, cfg.probe, cfg)
+        held_out = (inputs.labels, oof)  # (N,), (S, N)
+    probe = FailureProbe(cfg.probe, metadata=metadata)
+    probe.fit(*training_latents(train, world_model, cfg.fit_on), chosen_C=chosen_C)
     if cfg.tau_from == "val":
-        p_val = probe.predict_proba(val.predicted_latent(world_model))[None]  # (1, N_val)
-        held_out = (val.labels, p_val)
-    else:
-        held_out = out_of_fold_p_fail(labelled, world_model, cfg)  # (N,), (S, N)
+        held_out = (val.labels, probe.predict_proba(val.predicted_latent(world_model))[None])  # (1, N_val)
     probe.threshold_on_scores(*held_out, interval=True, out_of_fold=cfg.tau_from != "val")
     if probe.calibrate(*held_out) is None:
         logger.warning(
@@ -286,6 +342,7 @@ def fit_guard(cfg: FitConfig) -> ContactGuard:
             "tau_resamples": probe.val_metrics["tau_resamples"],
             "calibration": probe.calibration,
             "C": probe.C,
+            **({"C_chosen_by": probe.C_chosen_by} if probe.cv_auc else {}),
             "train_root": str(cfg.train.root),
             "train_episodes": cfg.train.episodes,  # None: every episode of train_root
             "val_root": None if cfg.val.root is None else str(cfg.val.root),

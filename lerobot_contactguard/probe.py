@@ -105,17 +105,30 @@ class FailureProbe:
     :meth:`calibrate` on held-out scores; None: the logistic regression's own P(fail) (probes saved before it)."""
 
     # ----- fitting -----------------------------------------------------------------------------------
-    def fit(self, X: np.ndarray, y: np.ndarray) -> "FailureProbe":
-        """Fits the standardisation and the logistic regression on the training split (N, D), (N,)."""
+    def fit(
+        self, X: np.ndarray, y: np.ndarray, chosen_C: tuple[float, dict[float, float]] | None = None
+    ) -> "FailureProbe":
+        """Fits the standardisation and the logistic regression on the training split (N, D), (N,).
+
+        ``chosen_C``: (C, each grid C's AUC) chosen elsewhere (``fit.forecast_chosen_C``, with the criterion in
+        ``metadata["C_chosen_by"]``), used instead of ``config.C`` or ``config.C_grid``'s CV on X."""
         X, y = _check_xy(X, y, "training")
         self.C, self.cv_auc = self.config.C, {}
-        if self.config.C_grid:
+        if chosen_C is not None:
+            self.C, self.cv_auc = float(chosen_C[0]), dict(chosen_C[1])
+        elif self.config.C_grid:
             self.C, self.cv_auc = choose_C(X, y, self.config)
         scaler = StandardScaler().fit(X)
         model = _logistic(self.config, self.C).fit(scaler.transform(X), y)
         self.mean, self.scale = scaler.mean_.copy(), scaler.scale_.copy()
         self.coef, self.intercept = model.coef_[0].copy(), float(model.intercept_[0])
         return self
+
+    @property
+    def C_chosen_by(self) -> str:
+        """How C was set: ``fixed`` (``config.C``), ``CV on train`` (``config.C_grid``) or the criterion of a C
+        chosen elsewhere (``metadata["C_chosen_by"]``)."""
+        return self.metadata.get("C_chosen_by", "CV on train") if self.cv_auc else "fixed"
 
     def decision_function(self, X: np.ndarray) -> np.ndarray:
         """Logits (N,) of P(fail) for features (N, D), through the calibration when there is one."""

@@ -3,11 +3,18 @@ from pathlib import Path
 import numpy as np
 import pytest
 from helpers.fit_data import make_fit_data
+from sklearn.metrics import roc_auc_score
 from sklearn.model_selection import StratifiedGroupKFold
 
 from lerobot_contactguard.attempts import DatasetSource, LabelConfig
 from lerobot_contactguard.features import encode_labelled_attempts
-from lerobot_contactguard.fit import FitConfig, fit_guard
+from lerobot_contactguard.fit import (
+    FitConfig,
+    OutOfFoldInputs,
+    fit_guard,
+    forecast_chosen_C,
+    out_of_fold_p_fail,
+)
 from lerobot_contactguard.guard import ContactGuard
 from lerobot_contactguard.probe import FailureProbe, ProbeConfig
 from lerobot_contactguard.robots.trigger import TriggerConfig
@@ -90,11 +97,11 @@ def test_an_unknown_fit_on_is_named(setup):
         _config(setup, setup / "guard_bad", fit_on="real")
 
 
-def _encoded(base: Path, split: str):
+def _encoded(base: Path, split: str, future: bool | str = False):
     wm = load_world_model(base / "wm")
     trigger = TriggerConfig(preset="piper").build(wm.config.action_feature_names)
     return wm, encode_labelled_attempts(
-        wm, DatasetSource(root=base / split), trigger, LabelConfig(source="weak"), 5, 10
+        wm, DatasetSource(root=base / split), trigger, LabelConfig(source="weak"), 5, 10, future=future
     )
 
 
@@ -146,6 +153,71 @@ def test_tau_from_out_of_fold_keeps_the_probe_and_chooses_tau_on_held_out_folds(
     assert "P(fail) is calibrated on these scores (Platt: sigmoid(" in card
 
 
+def test_a_c_grid_with_fit_on_future_is_chosen_on_the_out_of_fold_forecasts_it_is_scored_on(setup):
+    grid = [0.001, 0.1, 1000.0]
+    guard = fit_guard(
+        _config(
+            setup,
+            setup / "guard_future_grid",
+            fit_on="future",
+            tau_from="out_of_fold",
+            tau_fold_seeds=[0, 1],
+            probe=ProbeConfig(C_grid=grid),
+        )
+    )
+    # by hand: each C's out-of-fold P(fail), every fold's probe fit on the real z_{t+K} of the other
+    # episodes' attempts and scoring the held-out ones' forecasts z_hat_{t+K}
+    wm, train = _encoded(setup, "train", future="last")
+    _, val = _encoded(setup, "val", future="last")
+    future = np.concatenate([train.future_latent(), val.future_latent()])
+    forecast = np.concatenate([train.predicted_latent(wm), val.predicted_latent(wm)])
+    y = np.concatenate([train.labels, val.labels])
+    groups = np.concatenate([train.episode_index, val.episode_index + train.episode_index.max() + 1])
+    auc = {}
+    for c in grid:
+        oof = np.full((2, len(y)), np.nan)
+        for s in (0, 1):
+            for fit_rows, held_out in StratifiedGroupKFold(5, shuffle=True, random_state=s).split(
+                future, y, groups
+            ):
+                probe = FailureProbe(ProbeConfig(C=c)).fit(future[fit_rows], y[fit_rows])
+                oof[s, held_out] = probe.predict_proba(forecast[held_out])
+        auc[c] = np.mean([roc_auc_score(y, row) for row in oof])
+    assert guard.probe.cv_auc == pytest.approx(auc)
+    best = max(auc.values())
+    assert min(c for c in grid if auc[c] == best) == guard.probe.C
+    assert guard.probe.C_chosen_by == "out-of-fold AUC of the forecasts of train and val"
+    loaded = ContactGuard.from_pretrained(setup / "guard_future_grid")
+    assert loaded.probe.C == guard.probe.C and loaded.probe.C_chosen_by == guard.probe.C_chosen_by
+    assert loaded.metadata.probe_training["C_chosen_by"] == guard.probe.C_chosen_by
+    assert (
+        "C_chosen_by = `out-of-fold AUC of the forecasts"
+        in (setup / "guard_future_grid" / "README.md").read_text()
+    )
+
+
+def test_forecast_chosen_c_is_the_c_whose_out_of_fold_forecast_scores_rank_best(setup):
+    # 60 attempts of 30 episodes: the probe is fit on "futures" whose first feature carries the outcome
+    # and scores "forecasts" that carry it less; twenty noise features reward a strong regularisation
+    rng = np.random.default_rng(0)
+    y = np.tile([0, 1], 30)
+    future = rng.normal(size=(60, 21))
+    future[:, 0] += 2.0 * y
+    forecast = future + rng.normal(scale=1.0, size=future.shape)
+    inputs = OutOfFoldInputs(future, forecast, y, np.repeat(np.arange(30), 2))
+    grid = [1e-3, 1e-2, 1.0, 100.0]
+    cfg = _config(
+        setup, setup / "unused", fit_on="future", tau_from="out_of_fold", probe=ProbeConfig(C_grid=grid)
+    )
+    chosen, auc, oof = forecast_chosen_C(inputs, cfg)
+    for c in grid:  # each C's AUC is that of its own out-of-fold scores
+        at_c = out_of_fold_p_fail(inputs, ProbeConfig(C=c), cfg)
+        assert auc[c] == pytest.approx(np.mean([roc_auc_score(y, row) for row in at_c]))
+    assert max(auc.values()) - min(auc.values()) > 0.01  # the grid's Cs read the forecasts differently
+    assert chosen == max(grid, key=lambda c: (auc[c], -c))  # the best; a tie goes to the smaller C
+    np.testing.assert_array_equal(oof, out_of_fold_p_fail(inputs, ProbeConfig(C=chosen), cfg))
+
+
 def test_tau_from_out_of_fold_needs_no_validation_split(setup):
     guard = fit_guard(_config(setup, setup / "guard_no_val", val=None, tau_from="out_of_fold", tau_folds=3))
     counts = guard.metadata.probe_training
@@ -169,6 +241,11 @@ def test_tau_from_out_of_fold_needs_no_validation_split(setup):
         ({"cross_fit": Path("stage2")}, r"--cross_fit is read only by --tau_from=out_of_fold"),
         ({"tau_from": "out_of_fold", "tau_folds": 1}, r"--tau_folds must be >= 2, got 1"),
         ({"tau_from": "out_of_fold", "tau_fold_seeds": []}, r"--tau_fold_seeds must name at least one seed"),
+        (
+            {"fit_on": "future", "probe": ProbeConfig(C_grid=[0.1, 1.0])},
+            r"--probe.C_grid=\[0.1, 1.0\] with --fit_on=future is chosen on out-of-fold forecasts .* pass "
+            r"--tau_from=out_of_fold \(a CV on the real futures would choose the C that reads the future best",
+        ),
     ],
 )
 def test_bad_tau_options_are_named(setup, kw, message):

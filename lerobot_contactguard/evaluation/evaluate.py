@@ -7,7 +7,7 @@ from datasets); output is an `EvaluationResults` for `report.write_outputs`.
 from __future__ import annotations
 
 import logging
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -357,7 +357,15 @@ def cross_validate_pool(
             "the guard's probe was fit on the real z_{t+K} (contactguard-fit --fit_on=future): its CV refits "
             "need the attempts' future frames; run contactguard-eval with --future_frames=true."
         )
-    trainable = {**ran, GUARD: refit_guard_method(world_model, probe.config, fit_on)}
+    refit = probe.config
+    if "C_chosen_by" in probe.metadata:  # chosen on out-of-fold forecasts, which a fold's refit cannot repeat
+        refit = replace(probe.config, C=probe.C, C_grid=[])
+        res.notes.append(
+            f"The guard's CV row refits its probe at the C = {probe.C:g} that contactguard-fit chose by the "
+            f"{probe.metadata['C_chosen_by']} (no test attempt among them); the other probe rows choose their "
+            f"own C in each fold by CV of {probe.config.C_grid} on its training attempts."
+        )
+    trainable = {**ran, GUARD: refit_guard_method(world_model, refit, fit_on)}
     score_features = None
     if cross_fit is not None:
         fitter = CrossFitter.from_stage2(world_model, cross_fit)

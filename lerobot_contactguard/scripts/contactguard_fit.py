@@ -23,7 +23,10 @@ def format_summary(probe: FailureProbe, counts: dict) -> str:
     rows = [
         ("train attempts (failures)", f"{counts['train_attempts']} ({counts['train_failures']})"),
         ("val attempts (failures)", f"{counts['val_attempts']} ({counts['val_failures']})"),
-        ("probe C", f"{probe.C:g}" + (" (chosen by CV on train)" if probe.cv_auc else " (fixed)")),
+        (
+            "probe C",
+            f"{probe.C:g} (" + ("fixed" if not probe.cv_auc else f"chosen by {probe.C_chosen_by}") + ")",
+        ),
         (f"tau ({tau_rule(probe)})", f"{probe.tau:.4f}"),
         (f"tau on resampled {chose} (90 %)", f"{m['tau_low']:.4f} .. {m['tau_high']:.4f}"),
         (f"{chose} AUC", f"{m['auc']:.3f}"),

@@ -8,7 +8,7 @@ from lerobot_contactguard.evaluation.baselines import BaselineConfig
 from lerobot_contactguard.evaluation.cross_validation import CVConfig
 from lerobot_contactguard.evaluation.evaluate import EvaluationConfig, WorldModelVariant, evaluate_guard
 from lerobot_contactguard.evaluation.held_out import NotRun, Splits
-from lerobot_contactguard.probe import FailureProbe
+from lerobot_contactguard.probe import FailureProbe, ProbeConfig
 
 CFG = EvaluationConfig(
     baselines=BaselineConfig(chunk_step_size=False, direct_linear=False, direct_mlp=False, rnd=False),
@@ -268,3 +268,31 @@ def test_a_world_model_with_a_forecaster_is_scored_and_reported_on_its_forecast(
     text = render_markdown(res, {})
     assert "The guard does not read this rollout" in text
     assert "on the forecaster's z_hat_{t+K}**" in text
+
+
+def test_a_c_chosen_on_the_forecasts_is_kept_by_the_guards_cv_row_while_the_baselines_choose_their_own(
+    world_model_factory, attempt_factory
+):
+    """contactguard-fit chose the guard's C on out-of-fold forecasts, which a fold's refit cannot repeat: its
+    CV row refits at that C, as a fixed-C guard's does, and Current latent chooses its C from the grid in
+    each fold, as under a guard whose grid was cross-validated on its training split."""
+    wm = world_model_factory()
+    splits = _splits(attempt_factory, wm.fingerprint(), sizes=(60, 30, 40))
+    x, y = splits.train.predicted_latent(wm), splits.train.labels
+    grid = [1e-4, 1.0]
+    chosen = FailureProbe(ProbeConfig(C_grid=grid), metadata={"C_chosen_by": "out-of-fold forecasts"})
+    chosen.fit(x, y, chosen_C=(1e-4, {1e-4: 0.7, 1.0: 0.6}))
+    fixed = FailureProbe(ProbeConfig(C=1e-4)).fit(x, y)
+    by_cv = FailureProbe(ProbeConfig(C_grid=grid)).fit(x, y)
+    cfg = dataclasses.replace(CFG, cv=CVConfig(seeds=[0, 1], n_folds=3, n_bootstrap=100))
+    cv = {}
+    for name, probe in (("chosen", chosen), ("fixed", fixed), ("by_cv", by_cv)):
+        probe.choose_threshold(splits.val.predicted_latent(wm), splits.val.labels)
+        res = evaluate_guard(wm, probe, splits, cfg, variants=[])
+        cv[name] = {r.name: r.mean for r in res.cv}
+        notes = " ".join(res.notes)
+        assert ("refits its probe at the C = 0.0001 that contactguard-fit chose" in notes) == (
+            name == "chosen"
+        )
+    assert cv["chosen"]["ContactGuard"] == cv["fixed"]["ContactGuard"] != cv["by_cv"]["ContactGuard"]
+    assert cv["chosen"]["Current latent"] == cv["by_cv"]["Current latent"] != cv["fixed"]["Current latent"]
