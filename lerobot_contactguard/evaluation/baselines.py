@@ -10,7 +10,7 @@ same attempts.
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from functools import partial
 from pathlib import Path
 
@@ -69,6 +69,12 @@ class BaselineConfig:
     """Which latent RND reads: "current" (z_t, the observation at the trigger) or "predicted" (z_hat_{t+K})."""
     rnd_config: RNDConfig = field(default_factory=RNDConfig)
     """Networks and schedule of RND."""
+    C_grid: list[float] = field(default_factory=list)
+    """C grid of every fitted probe row but the guard's (Current latent, its chunk-step-size variant,
+    Direct-linear, the oracle, the world-model variants): each chooses its own C by cross-validated AUC on its
+    own training attempts (in each CV fold, on that fold's), so every baseline is compared at its best C while
+    the guard stays as contactguard-fit fit it. Empty (default): the guard probe's settings (its C, or its
+    grid)."""
     single_view_world_model: Path | None = None
     """A contactguard_wm checkpoint trained on one camera (LeWM in the paper); None: the row is "not run"."""
     state_world_model: Path | None = None
@@ -77,6 +83,8 @@ class BaselineConfig:
     def __post_init__(self) -> None:
         if self.rnd_latent not in RND_LATENTS:
             raise ValueError(f"rnd_latent must be one of {RND_LATENTS}, got {self.rnd_latent!r}")
+        if any(not c > 0 for c in self.C_grid):
+            raise ValueError(f"baselines.C_grid values must all be > 0, got {self.C_grid!r}")
         if self.mlp_cheap:
             self.mlp = MLPSweepConfig.cheap()
         for name in ("single_view_world_model", "state_world_model"):
@@ -99,6 +107,11 @@ def guard_method(world_model, probe: FailureProbe) -> Method:
 def probe_family(config: ProbeConfig) -> Callable[[], FailureProbe]:
     """Fresh probes with the guard's settings (its C, or its C grid): every probe row is fit alike."""
     return partial(FailureProbe, config)
+
+
+def row_probe_config(cfg: BaselineConfig, guard: ProbeConfig) -> ProbeConfig:
+    """The settings of the fitted probe rows: the guard probe's, with ``cfg.C_grid`` where one is given."""
+    return replace(guard, C_grid=list(cfg.C_grid)) if cfg.C_grid else guard
 
 
 def refit_guard_method(world_model, config: ProbeConfig, fit_on: str = "forecast") -> Method:

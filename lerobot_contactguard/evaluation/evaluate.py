@@ -27,6 +27,7 @@ from lerobot_contactguard.evaluation.baselines import (
     guard_method,
     probe_family,
     refit_guard_method,
+    row_probe_config,
     world_model_method,
 )
 from lerobot_contactguard.evaluation.cross_fit import CrossFitter
@@ -115,7 +116,8 @@ def held_out(
 ) -> tuple[list[MethodResult | NotRun], dict[str, Method]]:
     """The held-out table (guard first) and the methods that ran on the guard's encodings."""
     threshold = cfg.threshold or guard_threshold(probe)
-    methods = [guard_method(world_model, probe), *baseline_methods(cfg.baselines, world_model, probe.config)]
+    rows_config = row_probe_config(cfg.baselines, probe.config)
+    methods = [guard_method(world_model, probe), *baseline_methods(cfg.baselines, world_model, rows_config)]
     missing_future = future_missing(splits)
     rows = [
         NotRun(m.name, missing_future)
@@ -132,7 +134,7 @@ def held_out(
         same_attempts(splits, variant.splits, variant.name)
         rows.append(
             evaluate_method(
-                world_model_method(variant.name, variant.world_model, probe.config), variant.splits, threshold
+                world_model_method(variant.name, variant.world_model, rows_config), variant.splits, threshold
             )
         )
     ran = {m.name: m for m in methods}
@@ -265,8 +267,18 @@ OUT_OF_FOLD_TAU_NOTE = (
 """The report's note for a guard whose tau came from ``contactguard-fit --tau_from=out_of_fold``."""
 
 
-def protocol_notes(cfg: EvaluationConfig, threshold: ThresholdConfig) -> list[str]:
+def protocol_notes(cfg: EvaluationConfig, threshold: ThresholdConfig, probe: FailureProbe) -> list[str]:
     """How the numbers were made, for the report."""
+    rows = row_probe_config(cfg.baselines, probe.config)
+    own_c = (
+        [
+            f"Every fitted probe row but the guard's chooses its C by {rows.cv_folds}-fold CV AUC of "
+            f"{sorted(rows.C_grid)} on its own training attempts (in the CV, on each fold's); the guard's "
+            f"probe is as contactguard-fit fit it (C = {probe.C:g}, {probe.C_chosen_by})."
+        ]
+        if rows.C_grid
+        else []
+    )
     scoring = (
         "a fresh probe fit on corrupted train rollouts"
         if cfg.ablations.refit_probe
@@ -287,6 +299,7 @@ def protocol_notes(cfg: EvaluationConfig, threshold: ThresholdConfig) -> list[st
         f"Direct-MLP sweep: {grid} configuration{'s' if grid != 1 else ''}, early stopping patience {mlp.patience} on internal validation AUC.",
         f"Cross-validation pools every given split (train, val, test); "
         f"{'episodes are kept within one fold' if cfg.cv.group_by_episode else 'attempts are folded independently'}.",
+        *own_c,
     ]
 
 
@@ -362,8 +375,7 @@ def cross_validate_pool(
         refit = replace(probe.config, C=probe.C, C_grid=[])
         res.notes.append(
             f"The guard's CV row refits its probe at the C = {probe.C:g} that contactguard-fit chose by the "
-            f"{probe.metadata['C_chosen_by']} (no test attempt among them); the other probe rows choose their "
-            f"own C in each fold by CV of {probe.config.C_grid} on its training attempts."
+            f"{probe.metadata['C_chosen_by']} (no test attempt among them)."
         )
     trainable = {**ran, GUARD: refit_guard_method(world_model, refit, fit_on)}
     score_features = None
@@ -406,7 +418,7 @@ def evaluate_guard(
         ]
     rows, ran = held_out(world_model, probe, splits, cfg, variants)
     threshold = cfg.threshold or guard_threshold(probe)
-    notes = protocol_notes(cfg, threshold)
+    notes = protocol_notes(cfg, threshold, probe)
     if probe.metadata.get("tau_from") == "out_of_fold":
         notes.insert(0, OUT_OF_FOLD_TAU_NOTE.format(n=probe.val_metrics.get("attempts")))
     res = EvaluationResults(

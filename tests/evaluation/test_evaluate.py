@@ -2,6 +2,7 @@ import dataclasses
 
 import numpy as np
 import pytest
+from sklearn.metrics import roc_auc_score
 
 from lerobot_contactguard.evaluation.ablations import AblationConfig
 from lerobot_contactguard.evaluation.baselines import BaselineConfig
@@ -296,3 +297,29 @@ def test_a_c_chosen_on_the_forecasts_is_kept_by_the_guards_cv_row_while_the_base
         )
     assert cv["chosen"]["ContactGuard"] == cv["fixed"]["ContactGuard"] != cv["by_cv"]["ContactGuard"]
     assert cv["chosen"]["Current latent"] == cv["by_cv"]["Current latent"] != cv["fixed"]["Current latent"]
+
+
+def test_baselines_c_grid_compares_every_baseline_at_its_own_c_and_leaves_the_guard_as_it_was_fit(
+    world_model_factory, attempt_factory
+):
+    wm = world_model_factory()
+    splits = _splits(attempt_factory, wm.fingerprint(), sizes=(60, 30, 40))
+    probe = _probe(wm, splits)  # the paper's fixed C = 1
+    grid = [1e-4, 1e-2]
+    tuned = dataclasses.replace(CFG, baselines=dataclasses.replace(CFG.baselines, C_grid=grid))
+    plain, own = (
+        evaluate_guard(wm, probe, splits, CFG, variants=[]),
+        evaluate_guard(wm, probe, splits, tuned, []),
+    )
+    by_hand = FailureProbe(ProbeConfig(C_grid=grid)).fit(splits.train.current_latent(), splits.train.labels)
+    assert by_hand.C in grid and by_hand.cv_auc  # a C other than the guard's, chosen by CV on train
+    expected = roc_auc_score(splits.test.labels, by_hand.predict_proba(splits.test.current_latent()))
+    assert own.find("Current latent").metrics.auc == pytest.approx(expected)
+    assert own.find("Current latent").metrics.auc != plain.find("Current latent").metrics.auc
+    assert own.find("ContactGuard").metrics == plain.find("ContactGuard").metrics
+    assert any(
+        "Every fitted probe row but the guard's chooses its C" in n and "C = 1, fixed" in n for n in own.notes
+    )
+    assert not any("chooses its C" in n for n in plain.notes)
+    with pytest.raises(ValueError, match=r"baselines.C_grid values must all be > 0, got \[0.1, 0.0\]"):
+        BaselineConfig(C_grid=[0.1, 0.0])
