@@ -199,6 +199,11 @@ class DemoConfig:
             ``["--forecaster.plan_residual=true"]`` or ``["--forecaster.landmarks=1024"]``, the forecaster forms
             docs/results.md tried). Default none. Flags the demo sets itself are refused: use
             ``predictor_steps``, ``k_pre`` or ``forecaster``.
+        fit_args: extra ``contactguard-fit`` flags (e.g. ``["--probe.C_grid=[0.01,0.1,1.0]"]``: C chosen on the
+            out-of-fold forecasts). Default none. Flags the demo sets itself are refused: use ``k_pre``,
+            ``fit_on`` or ``tau_from``.
+        eval_args: extra ``contactguard-eval`` flags (e.g. ``["--baselines.C_grid=[0.01,0.1,1.0]"]``: every
+            baseline at its own C). Default none. Flags the demo sets itself are refused.
         redo: steps to run again although they finished (their old output is kept aside). Default none.
     """
 
@@ -217,6 +222,8 @@ class DemoConfig:
     sim_args: list[str] = field(default_factory=list)
     train_args: list[str] = field(default_factory=list)
     predictor_args: list[str] = field(default_factory=list)
+    fit_args: list[str] = field(default_factory=list)
+    eval_args: list[str] = field(default_factory=list)
     redo: list[str] = field(default_factory=list)
 
     def __post_init__(self) -> None:
@@ -257,6 +264,8 @@ PASS_THROUGH = {
     "sim_args": "simulate",
     "train_args": "train_world_model",
     "predictor_args": "train_predictor",
+    "fit_args": "fit",
+    "eval_args": "evaluate",
 }
 """Per pass-through option, the step whose command takes its flags."""
 MANAGED_FLAGS = {
@@ -272,6 +281,13 @@ MANAGED_FLAGS = {
         "--forecaster.fit": "forecaster",
         "--forecaster.k_pre": "k_pre",
     },
+    "fit_args": {
+        "--output_dir": "output_dir",
+        "--k_pre": "k_pre",
+        "--fit_on": "fit_on",
+        "--tau_from": "tau_from",
+    },
+    "eval_args": {"--output_dir": "output_dir"},
 }
 """Per pass-through option, the demo options that set a flag of its command. A flag is refused when the demo's
 command sets it (read from the built argv, so the refusal cannot drift from the command) or when it is listed
@@ -299,7 +315,7 @@ def _check_extra_flags(cfg: DemoConfig, name: str) -> None:
 
 def _own_flags(cfg: DemoConfig, step: str) -> dict[str, str]:
     """``--key`` -> ``--key=value`` of every flag the demo's own command for ``step`` sets (no extra flags)."""
-    bare = replace(cfg, sim_args=[], train_args=[], predictor_args=[])
+    bare = replace(cfg, **{name: [] for name in PASS_THROUGH})
     command = next(s for s in build_steps(bare) if s.name == step).command(cfg.output_dir / step)
     return {arg.split("=", 1)[0]: arg for arg in command[1:] if arg.startswith("--")}
 
@@ -439,6 +455,7 @@ def build_steps(cfg: DemoConfig) -> list[Step]:
                 f"--tau_from={cfg.tau_from}",
                 *(cross_fit if cfg.tau_from == "out_of_fold" else []),
                 f"--output_dir={out}",
+                *cfg.fit_args,
             ],
         ),
         Step(
@@ -454,6 +471,7 @@ def build_steps(cfg: DemoConfig) -> list[Step]:
                 *variants,
                 *cross_fit,
                 f"--output_dir={out}",
+                *cfg.eval_args,
             ],
         ),
         Step(

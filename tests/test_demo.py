@@ -181,3 +181,31 @@ def test_extra_flags_reach_their_commands_and_the_demos_own_are_refused(tmp_path
             DemoConfig(output_dir=tmp_path, **{name: [flag]})
     with pytest.raises(ValueError, match=r"train_args takes flags of the form '--key=value'; got 'seed'"):
         DemoConfig(output_dir=tmp_path, train_args=["seed"])
+
+
+def test_fit_and_eval_flags_reach_their_commands_and_the_demos_own_are_refused(tmp_path):
+    import draccus
+
+    cfg = draccus.parse(
+        DemoConfig,
+        args=[
+            f"--output_dir={tmp_path}",
+            '--fit_args=["--probe.C_grid=[0.01,0.1,1.0]"]',
+            '--eval_args=["--baselines.C_grid=[0.01,1.0]",--baselines.rnd=false]',
+        ],
+    )
+    steps = {s.name: s for s in build_steps(cfg)}
+    fit = steps["fit"].command(tmp_path / "fit")
+    assert fit[-1] == "--probe.C_grid=[0.01,0.1,1.0]" and "--fit_on=future" in fit
+    evaluate = steps["evaluate"].command(tmp_path / "evaluate")
+    assert evaluate[-2:] == ["--baselines.C_grid=[0.01,1.0]", "--baselines.rnd=false"]
+    for name, flag, owner in (
+        ("fit_args", "--k_pre=5", "k_pre"),
+        ("fit_args", "--tau_from=val", "tau_from"),
+        ("fit_args", "--trigger.preset=piper", "fit command has '--trigger.preset=aloha_sim'"),
+        ("eval_args", "--output_dir=elsewhere", "output_dir"),
+        ("eval_args", "--guard=other", rf"evaluate command has '--guard={tmp_path / 'fit'}'"),
+    ):
+        key = flag.split("=")[0]
+        with pytest.raises(ValueError, match=rf"{name}: {key} is set by contactguard-demo .*{owner}"):
+            DemoConfig(output_dir=tmp_path, **{name: [flag]})
