@@ -11,18 +11,17 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
-from sklearn.metrics import roc_auc_score
 
 from lerobot_contactguard.attempts import DatasetSource, LabelConfig, check_window
 from lerobot_contactguard.attempts.dataset_files import name_episodes, shared_episodes
 from lerobot_contactguard.evaluation.cross_fit import CrossFitter
-from lerobot_contactguard.evaluation.cross_validation import CVConfig, out_of_fold_scores
+from lerobot_contactguard.evaluation.cross_validation import CVConfig, out_of_fold_scores, per_seed_auc
 from lerobot_contactguard.evaluation.held_out import pooled_episode_groups
 from lerobot_contactguard.evaluation.methods import RecordedRowsScorer
 from lerobot_contactguard.features import AttemptFeatures, encode_labelled_attempts
 from lerobot_contactguard.guard import ContactGuard, GuardMetadata
 from lerobot_contactguard.guard.directory import load_checked_world_model
-from lerobot_contactguard.probe import FailureProbe, ProbeConfig
+from lerobot_contactguard.probe import FailureProbe, ProbeConfig, best_C
 from lerobot_contactguard.robots.trigger import TriggerConfig
 from lerobot_contactguard.train_predictor import read_summary
 
@@ -271,9 +270,8 @@ def forecast_chosen_C(
         float(c): out_of_fold_p_fail(inputs, replace(cfg.probe, C=float(c), C_grid=[]), cfg)
         for c in sorted(cfg.probe.C_grid)
     }
-    auc = {c: float(np.mean([roc_auc_score(inputs.labels, row) for row in oof])) for c, oof in scores.items()}
-    best = max(auc.values())
-    chosen = min(c for c, a in auc.items() if a == best)
+    auc = {c: float(per_seed_auc(inputs.labels, oof).mean()) for c, oof in scores.items()}
+    chosen = best_C(auc)
     logger.info("probe C %g of %s, by the %s: %s", chosen, sorted(auc), C_ON_FORECASTS, auc)
     return chosen, auc, scores[chosen]
 

@@ -326,8 +326,14 @@ def choose_C(X: np.ndarray, y: np.ndarray, config: ProbeConfig) -> tuple[float, 
         )
         for c in sorted(config.C_grid)
     }
-    best = max(cv_auc.values())
-    return min(c for c, auc in cv_auc.items() if auc == best), cv_auc
+    return best_C(cv_auc), cv_auc
+
+
+def best_C(auc: dict[float, float]) -> float:
+    """The C with the highest AUC of ``auc`` (C -> AUC); a tie goes to the smaller C (the stronger
+    regularisation)."""
+    best = max(auc.values())
+    return min(c for c, a in auc.items() if a == best)
 
 
 # ----- thresholds and metrics --------------------------------------------------------------------------
