@@ -7,7 +7,7 @@ both), the guard directory written.
 """
 
 import logging
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -15,13 +15,20 @@ import numpy as np
 from lerobot_contactguard.attempts import DatasetSource, LabelConfig, check_window
 from lerobot_contactguard.attempts.dataset_files import name_episodes, shared_episodes
 from lerobot_contactguard.evaluation.cross_fit import CrossFitter
-from lerobot_contactguard.evaluation.cross_validation import CVConfig, out_of_fold_scores, per_seed_auc
+from lerobot_contactguard.evaluation.cross_validation import CVConfig
 from lerobot_contactguard.evaluation.held_out import pooled_episode_groups
-from lerobot_contactguard.evaluation.methods import RecordedRowsScorer
+from lerobot_contactguard.evaluation.out_of_fold import (
+    C_ON_FORECASTS,
+    TAU_FOLD_SEEDS,
+    TAU_FOLDS,
+    OutOfFoldInputs,
+    forecast_chosen_C,
+    out_of_fold_p_fail,
+)
 from lerobot_contactguard.features import AttemptFeatures, encode_labelled_attempts
 from lerobot_contactguard.guard import ContactGuard, GuardMetadata
 from lerobot_contactguard.guard.directory import load_checked_world_model
-from lerobot_contactguard.probe import FailureProbe, ProbeConfig, best_C
+from lerobot_contactguard.probe import FailureProbe, ProbeConfig
 from lerobot_contactguard.robots.trigger import TriggerConfig
 from lerobot_contactguard.train_predictor import read_summary
 
@@ -87,8 +94,8 @@ class FitConfig:
     fit_on: str = "forecast"
     tau_from: str = "val"
     cross_fit: Path | None = None
-    tau_folds: int = 5
-    tau_fold_seeds: list[int] = field(default_factory=lambda: [0, 1, 2, 3, 4])
+    tau_folds: int = TAU_FOLDS
+    tau_fold_seeds: list[int] = field(default_factory=lambda: list(TAU_FOLD_SEEDS))
     k_pre: int = 15
     horizon: int = 30
     output_dir: Path | None = None
@@ -126,6 +133,11 @@ class FitConfig:
             raise ValueError(f"--tau_folds must be >= 2, got {self.tau_folds}.")
         if not self.tau_fold_seeds:
             raise ValueError("--tau_fold_seeds must name at least one seed.")
+
+    @property
+    def tau_cv(self) -> CVConfig:
+        """The folds of ``tau_from=out_of_fold`` (and of a C chosen on the forecasts)."""
+        return CVConfig(seeds=list(self.tau_fold_seeds), n_folds=self.tau_folds)
 
     def _check_disjoint_splits(self) -> None:
         """Refuse a validation split that reads episodes of the training split (one dataset, overlapping
@@ -190,21 +202,6 @@ def training_latents(train: AttemptFeatures, world_model, fit_on: str) -> tuple[
     return future[keep], train.labels[keep]
 
 
-@dataclass
-class OutOfFoldInputs:
-    """What the out-of-fold scores of the training and validation attempts pooled are computed from."""
-
-    fit_x: np.ndarray
-    """(N, D) the features each fold's probe is fit on (``fit_on``; NaN rows, futures past an episode's end,
-    are left out of each fit)."""
-    score_x: np.ndarray
-    """(N, D) the forecasts the held-out attempts are scored on (cross-fitted with ``cross_fit``)."""
-    labels: np.ndarray
-    """(N,) 1 = failure."""
-    groups: np.ndarray
-    """(N,) episode ids, distinct across the splits: one episode's attempts share a fold."""
-
-
 def out_of_fold_inputs(splits: list[AttemptFeatures], world_model, cfg: FitConfig) -> OutOfFoldInputs:
     """The pooled attempts of ``splits`` as ``out_of_fold_p_fail`` scores them: fit on ``cfg.fit_on``'s
     features, scored on the deployed forecasts or, with ``cfg.cross_fit``, on cross-fitted ones."""
@@ -238,42 +235,6 @@ def out_of_fold_inputs(splits: list[AttemptFeatures], world_model, cfg: FitConfi
         np.concatenate([a.labels for a in splits]),
         pooled_episode_groups(splits),
     )
-
-
-def out_of_fold_p_fail(inputs: OutOfFoldInputs, probe: ProbeConfig, cfg: FitConfig) -> np.ndarray:
-    """Out-of-fold P(fail) (S, N) of the pooled attempts, one row per seed of ``cfg.tau_fold_seeds``
-    (``FitConfig.tau_from``): each fold's probe fit with ``probe`` on the other folds' ``fit_x``, scoring
-    the held-out attempts' ``score_x``."""
-    return out_of_fold_scores(
-        lambda: RecordedRowsScorer(FailureProbe(probe)),
-        inputs.fit_x,
-        inputs.labels,
-        inputs.groups,
-        CVConfig(seeds=list(cfg.tau_fold_seeds), n_folds=cfg.tau_folds),
-        desc="--tau_from=out_of_fold",
-        x_score=inputs.score_x,
-    )
-
-
-C_ON_FORECASTS = "out-of-fold AUC of the forecasts of train and val"
-"""How ``forecast_chosen_C`` chose C, in the probe's metadata (``C_chosen_by``) and the fit's summary."""
-
-
-def forecast_chosen_C(
-    inputs: OutOfFoldInputs, cfg: FitConfig
-) -> tuple[float, dict[float, float], np.ndarray]:
-    """``fit_on=future`` with ``probe.C_grid``: the C of the grid whose out-of-fold P(fail) of the forecasts
-    has the highest ROC AUC (the mean over the fold assignments; ties go to the smaller C), each C's AUC, and
-    that C's out-of-fold P(fail) (S, N), which then choose tau. A CV on the real futures alone would choose
-    the C that reads the future best, not the forecast the guard scores."""
-    scores = {
-        float(c): out_of_fold_p_fail(inputs, replace(cfg.probe, C=float(c), C_grid=[]), cfg)
-        for c in sorted(cfg.probe.C_grid)
-    }
-    auc = {c: float(per_seed_auc(inputs.labels, oof).mean()) for c, oof in scores.items()}
-    chosen = best_C(auc)
-    logger.info("probe C %g of %s, by the %s: %s", chosen, sorted(auc), C_ON_FORECASTS, auc)
-    return chosen, auc, scores[chosen]
 
 
 def fit_guard(cfg: FitConfig) -> ContactGuard:
@@ -312,11 +273,13 @@ def fit_guard(cfg: FitConfig) -> ContactGuard:
     if cfg.tau_from == "out_of_fold":
         inputs = out_of_fold_inputs(labelled, world_model, cfg)
         if cfg.fit_on == "future" and cfg.probe.C_grid:
-            C, cv_auc, oof = forecast_chosen_C(inputs, cfg)
+            C, cv_auc, oof = forecast_chosen_C(inputs, cfg.probe, cfg.tau_cv)
+            logger.info("probe C %g of %s, by the %s: %s", C, sorted(cv_auc), C_ON_FORECASTS, cv_auc)
             chosen_C = (C, cv_auc)
             metadata["C_chosen_by"] = C_ON_FORECASTS
         else:
-            oof = out_of_fold_p_fail(inputs, cfg.probe, cfg)
+            oof = out_of_fold_p_fail(inputs, cfg.probe, cfg.tau_cv)
+        metadata.update(tau_folds=cfg.tau_folds, tau_fold_seeds=list(cfg.tau_fold_seeds))
         held_out = (inputs.labels, oof)  # (N,), (S, N)
     probe = FailureProbe(cfg.probe, metadata=metadata)
     probe.fit(*training_latents(train, world_model, cfg.fit_on), chosen_C=chosen_C)

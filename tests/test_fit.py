@@ -8,13 +8,7 @@ from sklearn.model_selection import StratifiedGroupKFold
 
 from lerobot_contactguard.attempts import DatasetSource, LabelConfig
 from lerobot_contactguard.features import encode_labelled_attempts
-from lerobot_contactguard.fit import (
-    FitConfig,
-    OutOfFoldInputs,
-    fit_guard,
-    forecast_chosen_C,
-    out_of_fold_p_fail,
-)
+from lerobot_contactguard.fit import FitConfig, fit_guard
 from lerobot_contactguard.guard import ContactGuard
 from lerobot_contactguard.probe import FailureProbe, ProbeConfig
 from lerobot_contactguard.robots.trigger import TriggerConfig
@@ -194,28 +188,6 @@ def test_a_c_grid_with_fit_on_future_is_chosen_on_the_out_of_fold_forecasts_it_i
         "C_chosen_by = `out-of-fold AUC of the forecasts"
         in (setup / "guard_future_grid" / "README.md").read_text()
     )
-
-
-def test_forecast_chosen_c_is_the_c_whose_out_of_fold_forecast_scores_rank_best(setup):
-    # 60 attempts of 30 episodes: the probe is fit on "futures" whose first feature carries the outcome
-    # and scores "forecasts" that carry it less; twenty noise features reward a strong regularisation
-    rng = np.random.default_rng(0)
-    y = np.tile([0, 1], 30)
-    future = rng.normal(size=(60, 21))
-    future[:, 0] += 2.0 * y
-    forecast = future + rng.normal(scale=1.0, size=future.shape)
-    inputs = OutOfFoldInputs(future, forecast, y, np.repeat(np.arange(30), 2))
-    grid = [1e-3, 1e-2, 1.0, 100.0]
-    cfg = _config(
-        setup, setup / "unused", fit_on="future", tau_from="out_of_fold", probe=ProbeConfig(C_grid=grid)
-    )
-    chosen, auc, oof = forecast_chosen_C(inputs, cfg)
-    for c in grid:  # each C's AUC is that of its own out-of-fold scores
-        at_c = out_of_fold_p_fail(inputs, ProbeConfig(C=c), cfg)
-        assert auc[c] == pytest.approx(np.mean([roc_auc_score(y, row) for row in at_c]))
-    assert max(auc.values()) - min(auc.values()) > 0.01  # the grid's Cs read the forecasts differently
-    assert chosen == max(grid, key=lambda c: (auc[c], -c))  # the best; a tie goes to the smaller C
-    np.testing.assert_array_equal(oof, out_of_fold_p_fail(inputs, ProbeConfig(C=chosen), cfg))
 
 
 def test_tau_from_out_of_fold_needs_no_validation_split(setup):

@@ -76,6 +76,8 @@ def out_of_fold_scores(
     x: (N, F) features, y: (N,) labels (1 = failure), groups: (N,) episode ids (used if group_by_episode).
     x_score: (N, F) the features the held-out attempts are scored on, where they differ from those the
     scorer is fit on (the guard's cross-fitted forecasts, ``evaluation/cross_fit.py``); None: ``x``.
+    A scorer with ``fit_scored(x, y, x_score, groups)`` (``fit.ForecastChosenCProbe``) is fit with its
+    training attempts' ``x_score`` and episodes too, to choose its settings on their out-of-fold scores.
     """
     x_score = x if x_score is None else x_score
     y = check_binary_labels(y, f"{desc}: cross-validation pool")
@@ -90,7 +92,11 @@ def out_of_fold_scores(
         for fold in fold_splitter(cfg, seed).split(x, y, groups)
     ]
     for s, _seed, (train_idx, test_idx) in tqdm(jobs, desc=desc, leave=False):
-        scorer = make_scorer().fit(x[train_idx], y[train_idx])
+        scorer = make_scorer()
+        if hasattr(scorer, "fit_scored"):
+            scorer.fit_scored(x[train_idx], y[train_idx], x_score[train_idx], groups[train_idx])
+        else:
+            scorer.fit(x[train_idx], y[train_idx])
         oof[s, test_idx] = scorer.predict_proba(x_score[test_idx])
     return oof
 

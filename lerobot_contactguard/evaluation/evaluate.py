@@ -51,6 +51,7 @@ from lerobot_contactguard.evaluation.metrics import (
     check_binary_labels,
     roc_auc,
 )
+from lerobot_contactguard.evaluation.out_of_fold import TAU_FOLD_SEEDS, TAU_FOLDS, ForecastChosenCProbe
 from lerobot_contactguard.evaluation.readout import readout_along_horizon
 from lerobot_contactguard.evaluation.report import CVRow, EvaluationResults
 from lerobot_contactguard.probe import FailureProbe, ProbeConfig
@@ -370,14 +371,19 @@ def cross_validate_pool(
             "the guard's probe was fit on the real z_{t+K} (contactguard-fit --fit_on=future): its CV refits "
             "need the attempts' future frames; run contactguard-eval with --future_frames=true."
         )
-    refit = probe.config
-    if "C_chosen_by" in probe.metadata:  # chosen on out-of-fold forecasts, which a fold's refit cannot repeat
-        refit = replace(probe.config, C=probe.C, C_grid=[])
-        res.notes.append(
-            f"The guard's CV row refits its probe at the C = {probe.C:g} that contactguard-fit chose by the "
-            f"{probe.metadata['C_chosen_by']} (no test attempt among them)."
+    guard_row = refit_guard_method(world_model, probe.config, fit_on)
+    readout_scorer = guard_row.make_scorer
+    chosen: list[float] = []  # each fold's C, when it is chosen on that fold's forecasts
+    if "C_chosen_by" in probe.metadata:  # C chosen on out-of-fold forecasts: each fold chooses its own so
+        folds = CVConfig(  # that the held-out fold takes no part in it; older guards: the fit's defaults
+            seeds=list(probe.metadata.get("tau_fold_seeds", TAU_FOLD_SEEDS)),
+            n_folds=probe.metadata.get("tau_folds", TAU_FOLDS),
         )
-    trainable = {**ran, GUARD: refit_guard_method(world_model, refit, fit_on)}
+        guard_row = replace(guard_row, make_scorer=lambda: ForecastChosenCProbe(probe.config, folds, chosen))
+        readout_scorer = refit_guard_method(
+            world_model, replace(probe.config, C=probe.C, C_grid=[]), fit_on
+        ).make_scorer
+    trainable = {**ran, GUARD: guard_row}
     score_features = None
     if cross_fit is not None:
         fitter = CrossFitter.from_stage2(world_model, cross_fit)
@@ -396,9 +402,24 @@ def cross_validate_pool(
             "guard's, and scores the held-out attempts' forecasts."
         )
     res.cv, res.bootstrap, res.cv_per_cause = cross_validate(trainable, splits, cfg, score_features)
+    if chosen:
+        res.notes.append(nested_C_note(probe, folds, chosen, readout=bool(cfg.readout_every)))
     if cfg.readout_every:
-        scorer = trainable[GUARD].make_scorer
-        res.readout = readout_along_horizon(world_model, scorer, splits, cfg, cfg.readout_every)
+        res.readout = readout_along_horizon(world_model, readout_scorer, splits, cfg, cfg.readout_every)
+
+
+def nested_C_note(probe: FailureProbe, folds: CVConfig, chosen: list[float], readout: bool) -> str:
+    """The report's note on a guard's CV row whose C each fold chose on its own training attempts' forecasts."""
+    counts = {c: chosen.count(c) for c in sorted(set(chosen))}
+    return (
+        f"The guard's CV row chooses its C in each of its {len(chosen)} folds as contactguard-fit chose it (C = "
+        f"{probe.C:g}, by the {probe.metadata['C_chosen_by']}), on that fold's training attempts alone: the "
+        f"out-of-fold AUC of their forecasts ({folds.n_folds} folds x {len(folds.seeds)} assignments) over "
+        f"{sorted(probe.config.C_grid)}; chosen "
+        + ", ".join(f"C = {c:g} in {n}" for c, n in counts.items())
+        + "."
+        + (f" Its readout curve refits at C = {probe.C:g}." if readout else "")
+    )
 
 
 def evaluate_guard(

@@ -6,9 +6,10 @@ from sklearn.metrics import roc_auc_score
 
 from lerobot_contactguard.evaluation.ablations import AblationConfig
 from lerobot_contactguard.evaluation.baselines import BaselineConfig
-from lerobot_contactguard.evaluation.cross_validation import CVConfig
+from lerobot_contactguard.evaluation.cross_validation import CVConfig, out_of_fold_scores, per_seed_auc
 from lerobot_contactguard.evaluation.evaluate import EvaluationConfig, WorldModelVariant, evaluate_guard
 from lerobot_contactguard.evaluation.held_out import NotRun, Splits
+from lerobot_contactguard.evaluation.out_of_fold import ForecastChosenCProbe
 from lerobot_contactguard.probe import FailureProbe, ProbeConfig
 
 CFG = EvaluationConfig(
@@ -271,31 +272,44 @@ def test_a_world_model_with_a_forecaster_is_scored_and_reported_on_its_forecast(
     assert "on the forecaster's z_hat_{t+K}**" in text
 
 
-def test_a_c_chosen_on_the_forecasts_is_kept_by_the_guards_cv_row_while_the_baselines_choose_their_own(
+def test_a_c_chosen_on_the_forecasts_is_chosen_again_in_each_cv_fold_while_the_baselines_choose_their_own(
     world_model_factory, attempt_factory
 ):
-    """contactguard-fit chose the guard's C on out-of-fold forecasts, which a fold's refit cannot repeat: its
-    CV row refits at that C, as a fixed-C guard's does, and Current latent chooses its C from the grid in
-    each fold, as under a guard whose grid was cross-validated on its training split."""
+    """contactguard-fit chose the guard's C on out-of-fold forecasts of all its training and validation
+    attempts, which are in the CV's pool: the guard's CV row repeats that choice inside each fold, on the fold's
+    training attempts alone, with the fit's recorded folds, and says which C each fold chose. Current latent
+    chooses its C from the grid in each fold, as under a guard whose grid was cross-validated on its training
+    split."""
     wm = world_model_factory()
     splits = _splits(attempt_factory, wm.fingerprint(), sizes=(60, 30, 40))
     x, y = splits.train.predicted_latent(wm), splits.train.labels
     grid = [1e-4, 1.0]
-    chosen = FailureProbe(ProbeConfig(C_grid=grid), metadata={"C_chosen_by": "out-of-fold forecasts"})
+    meta = {"C_chosen_by": "out-of-fold forecasts", "tau_folds": 3, "tau_fold_seeds": [7]}
+    chosen = FailureProbe(ProbeConfig(C_grid=grid), metadata=meta)
     chosen.fit(x, y, chosen_C=(1e-4, {1e-4: 0.7, 1.0: 0.6}))
     fixed = FailureProbe(ProbeConfig(C=1e-4)).fit(x, y)
     by_cv = FailureProbe(ProbeConfig(C_grid=grid)).fit(x, y)
     cfg = dataclasses.replace(CFG, cv=CVConfig(seeds=[0, 1], n_folds=3, n_bootstrap=100))
-    cv = {}
+    cv, notes = {}, {}
     for name, probe in (("chosen", chosen), ("fixed", fixed), ("by_cv", by_cv)):
         probe.choose_threshold(splits.val.predicted_latent(wm), splits.val.labels)
         res = evaluate_guard(wm, probe, splits, cfg, variants=[])
         cv[name] = {r.name: r.mean for r in res.cv}
-        notes = " ".join(res.notes)
-        assert ("refits its probe at the C = 0.0001 that contactguard-fit chose" in notes) == (
-            name == "chosen"
-        )
-    assert cv["chosen"]["ContactGuard"] == cv["fixed"]["ContactGuard"] != cv["by_cv"]["ContactGuard"]
+        notes[name] = " ".join(res.notes)
+    pooled = np.concatenate([f.predicted_latent(wm) for f in splits.present().values()])
+    labels, picks = splits.pooled_labels(), []
+    by_hand = out_of_fold_scores(
+        lambda: ForecastChosenCProbe(ProbeConfig(C_grid=grid), CVConfig(seeds=[7], n_folds=3), picks),
+        pooled,
+        labels,
+        splits.pooled_groups(),
+        cfg.cv,
+    )
+    assert cv["chosen"]["ContactGuard"] == pytest.approx(per_seed_auc(labels, by_hand).mean())
+    counts = ", ".join(f"C = {c:g} in {picks.count(c)}" for c in sorted(set(picks)))
+    assert "chooses its C in each of its 6 folds" in notes["chosen"]
+    assert f"(3 folds x 1 assignments) over [0.0001, 1.0]; chosen {counts}." in notes["chosen"]
+    assert "chooses its C in each" not in notes["fixed"] + notes["by_cv"]
     assert cv["chosen"]["Current latent"] == cv["by_cv"]["Current latent"] != cv["fixed"]["Current latent"]
 
 

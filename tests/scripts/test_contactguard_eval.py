@@ -1,4 +1,5 @@
 import json
+import re
 import shutil
 import sys
 from dataclasses import asdict, replace
@@ -20,10 +21,11 @@ from lerobot_contactguard.evaluation.closed_loop import (
     mode_metrics,
     write_report,
 )
+from lerobot_contactguard.evaluation.out_of_fold import C_ON_FORECASTS
 from lerobot_contactguard.features import AttemptFeatures
 from lerobot_contactguard.probe import FailureProbe
 from lerobot_contactguard.robots.trigger import GripperTrigger
-from lerobot_contactguard.scripts import contactguard_eval
+from lerobot_contactguard.scripts import contactguard_eval, contactguard_fit
 from lerobot_contactguard.sim.constants import SPLITS
 
 K_PRE, HORIZON, FPS = 15, 30, 15
@@ -229,6 +231,49 @@ def test_the_guards_own_training_split_is_not_accepted_as_held_out(guard_and_dat
         with pytest.raises(ValueError, match=rf"reads episodes \[0, 1, 2, .* of the guard's {split} split"):
             contactguard_eval.run(cfg)
         assert not (tmp_path / split).exists()
+
+
+def test_a_guard_whose_c_was_chosen_on_its_forecasts_chooses_it_again_in_each_cv_fold(
+    guard_and_data, tmp_path, monkeypatch
+):
+    """contactguard-fit --fit_on=future --probe.C_grid chooses C on the out-of-fold forecasts of train and val,
+    which are in the CV's pool: contactguard-eval's guard row repeats the choice in each fold, with the folds
+    the fit recorded, and the report says which C each fold chose."""
+    guard, roots, _ = guard_and_data
+    fitted = tmp_path / "guard_grid"
+    monkeypatch.setattr(
+        sys,
+        "argv",
+        [
+            "contactguard-fit",
+            f"--world_model={guard / 'world_model'}",
+            f"--train.root={roots['train']}",
+            f"--val.root={roots['val']}",
+            "--trigger.preset=piper",
+            "--labels.source=episode_field",
+            f"--k_pre={K_PRE}",
+            f"--horizon={HORIZON}",
+            "--fit_on=future",
+            "--tau_from=out_of_fold",
+            "--tau_folds=2",
+            "--tau_fold_seeds=[0,1]",
+            "--probe.C_grid=[0.01,1.0]",
+            f"--output_dir={fitted}",
+        ],
+    )
+    contactguard_fit.main()
+    meta = json.loads((fitted / "probe.json").read_text())
+    assert (meta["tau_folds"], meta["tau_fold_seeds"], meta["C_chosen_by"]) == (2, [0, 1], C_ON_FORECASTS)
+    out = tmp_path / "out"
+    monkeypatch.setattr(
+        sys, "argv", ["contactguard-eval", *_argv(fitted, roots, out, "--future_frames=true")]
+    )
+    contactguard_eval.main()
+    report = (out / "report.md").read_text()
+    note = next(line for line in report.splitlines() if "chooses its C in each of its" in line)
+    assert "in each of its 6 folds" in note and "(2 folds x 2 assignments) over [0.01, 1.0]" in note
+    picks = [int(n) for n in re.findall(r"C = [0-9.e-]+ in (\d+)", note)]
+    assert sum(picks) == 6  # every fold chose one C of the grid
 
 
 def _fit_on_episodes(guard, roots, tmp_path) -> Path:
