@@ -110,8 +110,9 @@ class FailureProbe:
     ) -> "FailureProbe":
         """Fits the standardisation and the logistic regression on the training split (N, D), (N,).
 
-        ``chosen_C``: (C, each grid C's AUC) chosen elsewhere (``evaluation.out_of_fold.forecast_chosen_C``, with the criterion in
-        ``metadata["C_chosen_by"]``), used instead of ``config.C`` or ``config.C_grid``'s CV on X."""
+        ``chosen_C``: (C, each grid C's AUC) chosen elsewhere (``evaluation.out_of_fold.forecast_chosen_C``,
+        with the criterion in ``metadata["C_chosen_by"]``), used instead of ``config.C`` or ``config.C_grid``'s
+        CV on X."""
         X, y = _check_xy(X, y, "training")
         self.C, self.cv_auc = self.config.C, {}
         if chosen_C is not None:
@@ -186,8 +187,8 @@ class FailureProbe:
     ) -> float:
         """``choose_threshold`` on given P(fail) (S, N) of N labelled attempts (y (N,)): a validation split
         scored by this probe (S = 1), or with ``out_of_fold`` the out-of-fold scores of the same attempts under
-        S fold assignments (``evaluation.out_of_fold.out_of_fold_p_fail``), whose resamples are drawn for each row and pooled, and
-        whose metrics at tau pool the S rows (``n`` = S x N scores; recorded with ``attempts`` = N and
+        S fold assignments (``evaluation.out_of_fold.out_of_fold_p_fail``), whose resamples are drawn for each
+        row and pooled, and whose metrics at tau pool the S rows (``n`` = S x N scores; recorded with ``attempts`` = N and
         ``fold_assignments`` = S)."""
         method = method or self.config.threshold
         target_far = self.config.target_far if target_far is None else target_far
@@ -215,8 +216,8 @@ class FailureProbe:
 
     def calibrate(self, y: np.ndarray, p_fail: np.ndarray) -> dict[str, float] | None:
         """Fits the Platt map on held-out P(fail) (S, N) of N labelled attempts (y (N,)) that this probe's own
-        logistic regression, uncalibrated, gave (a validation split, or ``evaluation.out_of_fold.out_of_fold_p_fail``'s rows,
-        pooled), and maps tau and its interval through it; returns the map.
+        logistic regression, uncalibrated, gave (a validation split, or
+        ``evaluation.out_of_fold.out_of_fold_p_fail``'s rows, pooled), and maps tau and its interval through it; returns the map.
 
         A probe fit class-balanced on near-separable latents (the real z_{t+K}) and applied to forecasts is
         overconfident; the map, an unregularised logistic regression on the logits, makes P(fail) the failure

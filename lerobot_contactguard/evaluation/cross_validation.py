@@ -76,7 +76,7 @@ def out_of_fold_scores(
     x: (N, F) features, y: (N,) labels (1 = failure), groups: (N,) episode ids (used if group_by_episode).
     x_score: (N, F) the features the held-out attempts are scored on, where they differ from those the
     scorer is fit on (the guard's cross-fitted forecasts, ``evaluation/cross_fit.py``); None: ``x``.
-    A scorer with ``fit_scored(x, y, x_score, groups)`` (``fit.ForecastChosenCProbe``) is fit with its
+    A scorer with ``fit_scored(x, y, x_score, groups)`` (``out_of_fold.ForecastChosenCProbe``) is fit with its
     training attempts' ``x_score`` and episodes too, to choose its settings on their out-of-fold scores.
     """
     x_score = x if x_score is None else x_score

@@ -371,18 +371,19 @@ def cross_validate_pool(
             "the guard's probe was fit on the real z_{t+K} (contactguard-fit --fit_on=future): its CV refits "
             "need the attempts' future frames; run contactguard-eval with --future_frames=true."
         )
-    guard_row = refit_guard_method(world_model, probe.config, fit_on)
+    # C chosen on out-of-fold forecasts: each CV fold chooses its own, so that the held-out fold takes no part
+    # in it (with the fit's recorded folds; older guards: the fit's defaults); the readout refits at the fit's C
+    nested = "C_chosen_by" in probe.metadata
+    refit = replace(probe.config, C=probe.C, C_grid=[]) if nested else probe.config
+    guard_row = refit_guard_method(world_model, refit, fit_on)
     readout_scorer = guard_row.make_scorer
     chosen: list[float] = []  # each fold's C, when it is chosen on that fold's forecasts
-    if "C_chosen_by" in probe.metadata:  # C chosen on out-of-fold forecasts: each fold chooses its own so
-        folds = CVConfig(  # that the held-out fold takes no part in it; older guards: the fit's defaults
-            seeds=list(probe.metadata.get("tau_fold_seeds", TAU_FOLD_SEEDS)),
-            n_folds=probe.metadata.get("tau_folds", TAU_FOLDS),
-        )
+    folds = CVConfig(
+        seeds=list(probe.metadata.get("tau_fold_seeds", TAU_FOLD_SEEDS)),
+        n_folds=probe.metadata.get("tau_folds", TAU_FOLDS),
+    )
+    if nested:
         guard_row = replace(guard_row, make_scorer=lambda: ForecastChosenCProbe(probe.config, folds, chosen))
-        readout_scorer = refit_guard_method(
-            world_model, replace(probe.config, C=probe.C, C_grid=[]), fit_on
-        ).make_scorer
     trainable = {**ran, GUARD: guard_row}
     score_features = None
     if cross_fit is not None:
