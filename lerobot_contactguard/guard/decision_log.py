@@ -43,8 +43,6 @@ class DecisionLog:
         path: the JSON-lines file; None: ``outputs/contactguard/decisions_<time>.jsonl``.
         trigger: the guard's trigger (its threshold goes into episode records and the 0-decision warning).
         k_pre: the guard's k_pre, for the 0-decision warning.
-        final_path: where the file will be once its writer moves it into place (shown in the summary);
-            None: ``path``.
         episode_context: fields every decision and episode record gets (e.g. ``{"abort_mode": "hold"}``).
     """
 
@@ -53,12 +51,10 @@ class DecisionLog:
         path: str | Path | None,
         trigger: GripperTrigger | None = None,
         k_pre: int | None = None,
-        final_path: str | Path | None = None,
         episode_context: dict[str, Any] | None = None,
     ):
         stamp = time.strftime("%Y%m%d_%H%M%S")
         self.path = Path(path) if path else Path("outputs/contactguard") / f"decisions_{stamp}.jsonl"
-        self.final_path = Path(final_path) if final_path else self.path
         self.trigger, self.k_pre = trigger, k_pre
         self.episode_context = dict(episode_context or {})
         self._file = None
@@ -129,7 +125,7 @@ class DecisionLog:
             "ticks": self.ticks,
             "mean_latency_ms": mean,
             "max_latency_ms": self._latency_max if self.decisions else None,
-            "log": str(self.final_path),
+            "log": str(self.path),
         }
 
     def no_decision_message(self) -> str:
@@ -161,11 +157,3 @@ class DecisionLog:
             "log %s",
             s["decisions"], s["aborts"], s["fail_safe"], mean, worst, s["log"],
         )  # fmt: skip
-
-    def abandon(self) -> None:
-        """Closes the file without a summary or a message (a run that was interrupted; idempotent)."""
-        self._unsummarised = False
-        self._gripper, self._closures = [], []
-        if self._file is not None:
-            self._file.close()
-            self._file = None

@@ -36,7 +36,6 @@ logger = logging.getLogger(__name__)
 
 ENCODE_PATHS = ("fp32", "bf16", "int8")
 ROLLOUT_PATHS = ("fp32", "bf16", "compiled")
-EXACT_PATHS = ("fp32",)  # float32, bit-for-bit the module path; "compiled" is float32 up to reassociation
 
 EncodeFn = Callable[[Tensor], Tensor]
 RolloutFn = Callable[..., Tensor]

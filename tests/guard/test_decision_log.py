@@ -71,12 +71,3 @@ def test_an_unwritable_log_warns_and_keeps_counting(tmp_path, caplog):
     with caplog.at_level(logging.WARNING):
         log.write(record(0, "abort", 1.0))
     assert "could not write" in caplog.text and log.summary()["aborts"] == 1
-
-
-def test_an_abandoned_run_writes_no_summary(tmp_path):
-    log = DecisionLog(tmp_path / "log.jsonl", final_path=tmp_path / "final.jsonl")
-    log.write(record(0, "pass", 1.0))
-    assert log.summary()["log"] == str(tmp_path / "final.jsonl")
-    log.abandon()
-    log.close()
-    assert [r["record"] for r in lines(log)] == ["decision"]
