@@ -15,7 +15,7 @@ import datasets
 import draccus
 
 from lerobot_contactguard.scripts.cli import TIMED_LOG_FORMAT, cli_main
-from lerobot_contactguard.sim.generate import SPLITS, GenerationConfig, generate
+from lerobot_contactguard.sim.generate import SPLITS, EncoderFailed, GenerationConfig, generate
 from lerobot_contactguard.sim.report import write_report
 
 logger = logging.getLogger("contactguard-sim")
@@ -64,9 +64,10 @@ def run(cfg: SimCommandConfig) -> dict:
     return report
 
 
-@cli_main("contactguard-sim", log_format=TIMED_LOG_FORMAT)
+@cli_main("contactguard-sim", errors=(EncoderFailed,), log_format=TIMED_LOG_FORMAT)
 def main(argv: list[str] | None = None) -> None:
-    """Console entry point; bad input and interruptions end with a one-line error and exit code 2 / 130."""
+    """Console entry point; bad input and a failed video encoder end with a one-line error and exit code 2,
+    interruptions with exit code 130."""
     datasets.disable_progress_bars()  # one tqdm bar (episodes) instead of one per saved episode
     run(draccus.parse(SimCommandConfig, args=argv))
 

@@ -55,6 +55,40 @@ class GenerationInterrupted(RuntimeError):
     """Raised after a clean stop: finished episodes are saved, ``resume=true`` continues."""
 
 
+class EncoderFailed(RuntimeError):
+    """Raised when lerobot's streaming video encoder lost an episode's video or statistics: the split is left
+    unfinished (no manifest), and ``resume=true`` regenerates it from its seeds."""
+
+
+ENCODER_LOGGER = "lerobot.datasets.video_utils"
+"""The logger of lerobot's streaming encoder. It waits 120 s for each camera's encoder thread at the end of an
+episode, or 5 s for the thread's result; past either it logs an error and saves the episode without that camera's
+statistics, its video possibly cut short (a dataset that later fails to finalise: "Column ... stats/... expected
+length 10 but got length 9")."""
+
+
+class _ErrorRecords(logging.Handler):
+    """Collects the messages a logger emits at ERROR and above while attached."""
+
+    def __init__(self) -> None:
+        super().__init__(logging.ERROR)
+        self.messages: list[str] = []
+
+    def emit(self, record: logging.LogRecord) -> None:
+        self.messages.append(record.getMessage())
+
+
+@contextmanager
+def _encoder_errors() -> Iterator[list[str]]:
+    """The error messages lerobot's streaming encoder logs inside the block."""
+    handler, encoder_logger = _ErrorRecords(), logging.getLogger(ENCODER_LOGGER)
+    encoder_logger.addHandler(handler)
+    try:
+        yield handler.messages
+    finally:
+        encoder_logger.removeHandler(handler)
+
+
 @dataclass
 class GenerationConfig:
     """What ``contactguard-sim`` writes.
@@ -325,7 +359,16 @@ class SplitWriter:
                 {"observation.state": record.state[t], "action": record.action[t], "episode_success": success}
             )
             self.dataset.add_frame({**frame, "task": task})
-        self.dataset.save_episode()
+        with _encoder_errors() as errors:
+            self.dataset.save_episode()
+        if errors:
+            raise EncoderFailed(
+                f"{self.root}: lerobot's video encoder failed on episode {len(self.rows)} ({'; '.join(errors)}), "
+                f"so that episode's video or statistics are incomplete. It waits 120 s for each camera at the "
+                f"end of an episode: a run stopped that long (Ctrl-Z, SIGSTOP) or starved of CPU runs past it. "
+                f"This split is left unfinished and finished splits are kept: rerun the same command with "
+                f"--resume=true to regenerate it from its seeds."
+            )
         self.rows.append(attempt_row(len(self.rows), record))
         self._write_attempts()
 

@@ -137,6 +137,45 @@ def test_a_split_a_hard_kill_left_without_its_manifest_is_regenerated(fresh, tmp
         assert_same_split(fresh, out, split)
 
 
+def _losing_a_result(real):
+    """lerobot's camera encoder thread, except that the first one of probe_train's top camera finishes its
+    video but hands back no result: what lerobot's streaming encoder sees of a thread that overran its 120 s
+    wait (a stopped run), after its 5 s wait for the result instead."""
+    lost = []
+
+    def run(self):
+        real(self)
+        path = Path(self.video_path)
+        if not lost and "probe_train" in path.parts and "images.top" in path.name:
+            lost.append(self.result_queue.get())
+
+    return run
+
+
+@pytest.mark.slow
+def test_an_episode_the_video_encoder_lost_stops_its_split_and_resume_regenerates_it(
+    fresh, tmp_path, monkeypatch, capsys
+):
+    from lerobot.datasets.video_utils import _CameraEncoderThread
+
+    from lerobot_contactguard.scripts.contactguard_sim import main
+
+    out = tmp_path / "out"
+    flags = [f"--output_dir={out}", "--report=false", f"--scene.image_height={TINY_PX}"]
+    flags += [f"--scene.image_width={TINY_PX}", "--world_model_episodes=1", "--probe_train_episodes=2"]
+    flags += ["--probe_val_episodes=0", "--probe_test_episodes=0", "--workers=1"]
+    with monkeypatch.context() as patched:
+        patched.setattr(_CameraEncoderThread, "run", _losing_a_result(_CameraEncoderThread.run))
+        message = main_error(main, flags, capsys, "contactguard-sim")
+    assert message.startswith(f"{out / 'probe_train'}: lerobot's video encoder failed on episode 0 (")
+    assert "observation.images.top" in message and "--resume=true" in message
+    assert (out / "world_model" / MANIFEST_FILE).is_file()  # the finished split is kept
+    assert not (out / "probe_train" / MANIFEST_FILE).exists()  # the failed one is not taken for finished
+    generate(_config(out, resume=True))
+    for split in SPLITS_USED:
+        assert_same_split(fresh, out, split)
+
+
 def test_overwrite_refuses_a_folder_contactguard_sim_did_not_write(tmp_path, capsys):
     from lerobot_contactguard.scripts.contactguard_sim import main
 
