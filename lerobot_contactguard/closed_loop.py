@@ -250,7 +250,8 @@ def _write_policies(config: ClosedLoopConfig, root: Path) -> dict[str, Path]:
 def lerobot_eval_command(
     config: ClosedLoopConfig, policy_dir: Path, run_dir: Path, guarded: bool
 ) -> list[str]:
-    """The lerobot-eval command line of one run (the env configured as the closed loop's scene)."""
+    """The lerobot-eval command line of one run (the env configured as the closed loop's scene; its cameras
+    rendered only for a guarded run, since the scripted policy plans from the env's state)."""
     env = [
         "--env.type=contactguard_aloha",
         f"--env.task={config.scene.task}",
@@ -258,6 +259,7 @@ def lerobot_eval_command(
         f"--env.episode_length={config.max_frames}",
         f"--env.judge_after_s={config.judge_after_s}",
         f"--env.outcome_log={run_dir / OUTCOME_LOG}",
+        f"--env.render_cameras={str(guarded).lower()}",  # the scripted policy alone does not look
         *dotted_flags("env.scene", config.scene),
         *dotted_flags("env.outcome", config.outcome),
     ]

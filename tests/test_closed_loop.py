@@ -131,6 +131,12 @@ def test_the_report_links_every_run_and_its_files(vetoing):
         assert len(read_run(out / run["dir"], None if name == "unguarded" else name)) == 2
     assert (out / "policies/hold/guard/guard.json").is_file()  # a contactguard_guarded directory
     assert "lerobot-eval --policy.path=policies/unguarded" in markdown
+    # the scripted policy alone does not look at the cameras, so its run renders none
+    renders = {
+        name: run["command"].split("--env.render_cameras=")[1].split()[0]
+        for name, run in saved["runs"].items()
+    }
+    assert renders == {"unguarded": "false", "pause_resume": "true", "hold": "true", "replan": "true"}
     for t in report.timelines:
         assert (out / t["file"]).read_bytes()[:4] == b"\x89PNG" and t["label"] in ("prevented", "false abort")
     assert not list(out.glob(".closed_loop.*"))

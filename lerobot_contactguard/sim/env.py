@@ -42,7 +42,7 @@ def _make_env(cfg: ContactGuardAlohaEnvConfig) -> gym.Env:
     from lerobot_contactguard.sim.gym_env import ContactGuardAlohaGymEnv
 
     return ContactGuardAlohaGymEnv(
-        cfg.scene, cfg.outcome, cfg.episode_length, cfg.judge_after_s, cfg.outcome_log
+        cfg.scene, cfg.outcome, cfg.episode_length, cfg.judge_after_s, cfg.outcome_log, cfg.render_cameras
     )
 
 
@@ -60,6 +60,9 @@ class ContactGuardAlohaEnvConfig(EnvConfig):
             outcome is the one the benchmark's datasets record. Default 2.2.
         outcome_log: JSON-lines file each finished episode appends its outcome to (seed, episode seed,
             frames, closure frame, success, failure kind); None: none. Default None.
+        render_cameras: render the cameras into ``pixels``; false: every camera's image is black and nothing
+            is rendered, for a policy that does not look at them (the scripted pick policy alone; rendering is
+            most of a step's cost, and the physics do not depend on it). Default True.
         scene: scene, cameras and image size (px).
         outcome: how ``info["is_success"]`` judges a grasp (held for ``outcome.hold_s`` at the judging frame).
     """
@@ -69,6 +72,7 @@ class ContactGuardAlohaEnvConfig(EnvConfig):
     episode_length: int = 100
     judge_after_s: float = 2.2
     outcome_log: str | None = None
+    render_cameras: bool = True
     scene: SceneConfig = field(default_factory=SceneConfig)
     outcome: OutcomeConfig = field(default_factory=OutcomeConfig)
     features: dict[str, PolicyFeature] = field(default_factory=dict)

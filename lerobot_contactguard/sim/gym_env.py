@@ -31,6 +31,8 @@ class ContactGuardAlohaGymEnv(gym.Env):
     it once the planned grasp is over: the episode then terminates with ``info["is_success"]`` (held) and
     ``info["failure_kind"]``. An episode without a closure runs until truncation. With ``outcome_log``
     every finished episode appends one JSON line (seed, episode seed, frames, closure frame, outcome).
+    With ``render_cameras`` false every camera's image is black and nothing is rendered (``render()`` still
+    renders, for lerobot-eval's videos).
     """
 
     metadata: ClassVar[dict] = {"render_modes": ["rgb_array"]}
@@ -42,6 +44,7 @@ class ContactGuardAlohaGymEnv(gym.Env):
         episode_length: int,
         judge_after_s: float,
         outcome_log: str | None = None,
+        render_cameras: bool = True,
     ):
         super().__init__()
         self.render_mode = "rgb_array"
@@ -53,6 +56,7 @@ class ContactGuardAlohaGymEnv(gym.Env):
         self._max_episode_steps = episode_length  # what gym's TimeLimit sets and lerobot-eval reads
         self.metadata = {**self.metadata, "render_fps": scene.fps}
         shape = (scene.image_height, scene.image_width, 3)
+        self.blank = None if render_cameras else {cam: np.zeros(shape, np.uint8) for cam in scene.cameras}
         self.observation_space = spaces.Dict(
             {
                 "pixels": spaces.Dict(
@@ -75,7 +79,7 @@ class ContactGuardAlohaGymEnv(gym.Env):
     def _observation(self) -> dict:
         env_state = np.array([*self._cube, self._episode_seed, self._frame, *self._applied])  # (19,)
         return {
-            "pixels": self.scene.render(),
+            "pixels": self.scene.render() if self.blank is None else self.blank,
             "agent_pos": self.scene.state().astype(np.float64),
             "environment_state": env_state,
         }

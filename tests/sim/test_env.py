@@ -39,6 +39,27 @@ def test_make_env_builds_three_camera_env_and_steps():
     vec.close()
 
 
+@pytest.mark.slow
+def test_an_env_that_does_not_render_gives_black_images_and_the_same_physics():
+    scene = SceneConfig(image_height=TINY_PX, image_width=TINY_PX)
+    last = {}
+    for render in (True, False):
+        cfg = make_env_config("contactguard_aloha", scene=scene, episode_length=5, render_cameras=render)
+        vec = make_env(cfg, n_envs=1)["contactguard_aloha"][0]
+        obs, _ = vec.reset(seed=3)
+        action = obs["agent_pos"].copy()
+        action[0, 7] += 0.2  # right waist
+        for _ in range(3):
+            obs, *_ = vec.step(action.astype(np.float32))
+        last[render] = obs
+        vec.close()
+    for key in ("agent_pos", "environment_state"):
+        assert np.array_equal(last[True][key], last[False][key]), key
+    assert all(last[True]["pixels"][cam].any() for cam in scene.cameras)
+    assert not any(last[False]["pixels"][cam].any() for cam in scene.cameras)
+    assert last[False]["pixels"]["top"].shape == (1, TINY_PX, TINY_PX, 3)
+
+
 def test_env_config_is_registered_and_validated():
     assert EnvConfig.get_choice_class("contactguard_aloha") is ContactGuardAlohaEnvConfig
     with pytest.raises(ValueError, match=r"fps=30 does not match.*--env\.fps=25"):
