@@ -89,7 +89,7 @@ def out_of_fold_scores(
     jobs = [
         (s, seed, fold)
         for s, seed in enumerate(cfg.seeds)
-        for fold in fold_splitter(cfg, seed).split(x, y, groups)
+        for fold in fold_splitter(cfg, seed).split(x, y, groups if cfg.group_by_episode else None)
     ]
     for s, _seed, (train_idx, test_idx) in tqdm(jobs, desc=desc, leave=False):
         scorer = make_scorer()
