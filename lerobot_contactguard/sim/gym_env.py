@@ -56,7 +56,7 @@ class ContactGuardAlohaGymEnv(gym.Env):
         self._max_episode_steps = episode_length  # what gym's TimeLimit sets and lerobot-eval reads
         self.metadata = {**self.metadata, "render_fps": scene.fps}
         shape = (scene.image_height, scene.image_width, 3)
-        self.blank = None if render_cameras else {cam: np.zeros(shape, np.uint8) for cam in scene.cameras}
+        self._blank = None if render_cameras else {cam: np.zeros(shape, np.uint8) for cam in scene.cameras}
         self.observation_space = spaces.Dict(
             {
                 "pixels": spaces.Dict(
@@ -79,7 +79,7 @@ class ContactGuardAlohaGymEnv(gym.Env):
     def _observation(self) -> dict:
         env_state = np.array([*self._cube, self._episode_seed, self._frame, *self._applied])  # (19,)
         return {
-            "pixels": self.scene.render() if self.blank is None else self.blank,
+            "pixels": self.scene.render() if self._blank is None else self._blank,
             "agent_pos": self.scene.state().astype(np.float64),
             "environment_state": env_state,
         }

@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pytest
 from helpers.cli import main_error
-from helpers.sim import TINY_PX, assert_same_split
+from helpers.sim import TINY_PX, assert_same_split, benchmark_flags
 
 from lerobot_contactguard.sim.constants import MANIFEST_FILE
 from lerobot_contactguard.sim.episode import EpisodeRunner
@@ -161,9 +161,8 @@ def test_an_episode_the_video_encoder_lost_stops_its_split_and_resume_regenerate
     from lerobot_contactguard.scripts.contactguard_sim import main
 
     out = tmp_path / "out"
-    flags = [f"--output_dir={out}", "--report=false", f"--scene.image_height={TINY_PX}"]
-    flags += [f"--scene.image_width={TINY_PX}", "--world_model_episodes=1", "--probe_train_episodes=2"]
-    flags += ["--probe_val_episodes=0", "--probe_test_episodes=0", "--workers=1"]
+    episodes = {"world_model": 1, "probe_train": 2, "probe_val": 0, "probe_test": 0}  # as _config
+    flags = benchmark_flags(out, report="false", **{f"{split}_episodes": n for split, n in episodes.items()})
     with monkeypatch.context() as patched:
         patched.setattr(_CameraEncoderThread, "run", _losing_a_result(_CameraEncoderThread.run))
         message = main_error(main, flags, capsys, "contactguard-sim")
